@@ -1,0 +1,42 @@
+# rsbench: every target creates the virtual environment when it is missing, so on a fresh
+# machine `make test` and `make bench TASK=<task>` are the only set-up commands needed.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+TASK    ?= reach
+METHODS ?= all
+SEEDS   ?= 0-4
+PROFILE ?= quick
+WORKERS ?= 2
+
+.PHONY: setup test lint bench figures clean-venv
+
+setup: $(STAMP)
+
+# The CPU build of torch goes in first: with no torch installed, the range in
+# pyproject.toml would otherwise pull a multi-GB CUDA build.
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+lint: $(STAMP)
+	$(BIN)/ruff check benchmark methods envs tests paper
+
+test: $(STAMP)
+	$(BIN)/ruff check benchmark methods envs tests paper
+	MUJOCO_GL=egl $(BIN)/python -m pytest
+
+bench: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/rsbench sweep --tasks $(TASK) --methods $(METHODS) \
+		--seeds $(SEEDS) --profile $(PROFILE) --workers $(WORKERS)
+
+figures: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/rsbench figures
+
+clean-venv:
+	rm -rf $(VENV)

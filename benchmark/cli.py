@@ -1,0 +1,212 @@
+"""The ``rsbench`` command line: list, run, sweep, results, figures."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from benchmark.errors import RsbenchError, RunError
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _die_with_parent() -> None:
+    """In a sweep worker, asks Linux to SIGKILL this process when the sweep process dies."""
+    parent = os.environ.get("RSBENCH_PARENT_PID")
+    if not parent or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    if os.getppid() != int(parent):  # the parent died before prctl took effect
+        raise SystemExit(1)
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from benchmark.config import PROFILE_DIR, load_profile
+    from envs import TASKS
+    from methods import METHODS
+
+    print("tasks:")
+    for name in TASKS:
+        spec = TASKS.get(name)
+        print(f"  {name:<12} {spec.summary}  [{spec.env_id}, {spec.episode_steps} steps]")
+    print("methods:")
+    for name in METHODS:
+        print(f"  {name:<12} {METHODS.get(name).summary()}")
+    print("profiles:")
+    for path in sorted(PROFILE_DIR.glob("*.toml")):
+        print(f"  {path.stem:<12} {load_profile(str(path)).description}")
+    return 0
+
+
+def _progress_printer(mode: str):
+    from benchmark.sweep import PROGRESS_PREFIX
+
+    def jsonl(state: str, step: int, total: int) -> None:
+        msg = json.dumps({"state": state, "step": step, "total": total})
+        print(PROGRESS_PREFIX + msg, flush=True)
+
+    def text(state: str, step: int, total: int) -> None:
+        print(f"{state}: {step}/{total} steps", file=sys.stderr, flush=True)
+
+    return {"jsonl": jsonl, "text": text, "none": None}[mode]
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from benchmark.runner import RunSpec, execute, plan
+
+    _die_with_parent()
+    spec = RunSpec(args.profile, args.task, args.method, args.seed, tuple(args.set or ()))
+    planned = plan(spec, args.results, args.out)
+    manifest = execute(planned, _progress_printer(args.progress))
+    final = manifest.get("final", {})
+    if args.progress != "jsonl":
+        print(f"{planned.run_dir}: {manifest.get('status')}, final success "
+              f"{final.get('success_rate', float('nan')):.3f} at step {final.get('step')}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from benchmark.progress import make_display
+    from benchmark.results import final_success, load_results, markdown_table
+    from benchmark.sweep import log_tail, parse_names, parse_seeds, plan_sweep, run_local
+    from envs import TASKS
+    from methods import METHODS
+
+    if args.workers < 1:
+        raise RsbenchError(f"--workers must be >= 1, got {args.workers}")
+    tasks = parse_names(args.tasks, TASKS.names(), "task")
+    methods = parse_names(args.methods, METHODS.names(), "method")
+    seeds = parse_seeds(args.seeds)
+    runs = plan_sweep(tasks, methods, seeds, args.profile, tuple(args.set or ()), args.results)
+    states = run_local(runs, args.workers, make_display(args.workers, args.plain))
+    failed = [s for s in states if s.state == "failed"]
+    table = final_success(load_results([s.planned.run_dir for s in states]))
+    print("\nfinal success per task and method (eval/success_rate at the last evaluation):")
+    print(markdown_table(table))
+    if failed:
+        print(f"\n{len(failed)} of {len(states)} runs failed:", file=sys.stderr)
+        for s in failed:
+            print(f"- {s.label} (exit {s.returncode}), {s.planned.run_dir}/run.log:",
+                  file=sys.stderr)
+            print("    " + log_tail(s.planned.run_dir).replace("\n", "\n    "), file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_results(args: argparse.Namespace) -> int:
+    from benchmark.results import final_success, load_results, markdown_table
+    from benchmark.runner import DEFAULT_RESULTS
+
+    roots = args.roots or [DEFAULT_RESULTS]
+    df = load_results(roots)
+    if df.empty:
+        raise RsbenchError(f"no finished runs under {', '.join(map(str, roots))}")
+    if args.csv:
+        df.to_csv(args.csv, index=False)
+        print(f"wrote {len(df)} rows to {args.csv}")
+    print(markdown_table(final_success(df)))
+    return 0
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    scripts = sorted((REPO_ROOT / "paper").glob("fig_*.py")) + sorted(
+        (REPO_ROOT / "paper").glob("table_*.py"))
+    if not scripts:
+        raise RsbenchError(f"no figure scripts under {REPO_ROOT / 'paper'}")
+    failed = []
+    for script in scripts:
+        print(f"== {script.name}", flush=True)
+        cmd = [sys.executable, str(script), "--results", str(args.results), "--out", str(args.out)]
+        if subprocess.run(cmd).returncode != 0:
+            failed.append(script.name)
+    if failed:
+        raise RunError(f"figure scripts failed: {', '.join(failed)}")
+    return 0
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", default="quick",
+                   help="profile name (smoke, quick, paper) or path to a .toml (default: quick)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="typed config override; SECTION is run, method, or a method's name; "
+                        "VALUE is a TOML literal (repeatable), e.g. --set run.total_steps=500")
+    p.add_argument("--results", type=Path, default=None,
+                   help="results root (default: $RSBENCH_RESULTS or results/runs); runs go to "
+                        "ROOT/<profile>/<task>/<method>/seed<k>/")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Returns the argument parser of the ``rsbench`` command."""
+    parser = argparse.ArgumentParser(
+        prog="rsbench", description="Reproducible benchmark of reward-synthesis methods.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("list", help="list the registered tasks, methods and profiles")
+    p.set_defaults(func=cmd_list)
+
+    p = sub.add_parser("run", help="train and evaluate one method on one task with one seed",
+                       description="Train and evaluate one run; relaunching it resumes from its "
+                                   "last checkpoint, and a finished run is skipped.")
+    p.add_argument("--task", required=True, help="task name (see `rsbench list`)")
+    p.add_argument("--method", required=True, help="method name (see `rsbench list`)")
+    p.add_argument("--seed", type=int, default=0, help="run seed, >= 0 (default: 0)")
+    _add_run_options(p)
+    p.add_argument("--out", type=Path, default=None,
+                   help="exact run folder to write (default: under --results)")
+    p.add_argument("--progress", choices=("text", "jsonl", "none"), default="text",
+                   help="progress on stderr as text, as JSON lines on stdout (used by sweeps), "
+                        "or none (default: text)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("sweep", help="run tasks x methods x seeds on a local process pool",
+                       description="Run every (task, method, seed); finished runs are skipped "
+                                   "and unfinished ones resume. Exits 1 if any run failed.")
+    p.add_argument("--tasks", required=True, help="comma list of tasks, or 'all'")
+    p.add_argument("--methods", default="all", help="comma list of methods, or 'all' (default)")
+    p.add_argument("--seeds", default="0-4",
+                   help="seeds: a range 0-4, a list 0,2,7, or both (default: 0-4)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="runs at a time, one process each (default: 1)")
+    p.add_argument("--plain", action="store_true",
+                   help="print a line per state change instead of the live table")
+    _add_run_options(p)
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("results", help="print final success of stored runs as Markdown")
+    p.add_argument("roots", nargs="*", type=Path, help="run folders or roots holding them "
+                                                       "(default: results/runs)")
+    p.add_argument("--csv", type=Path, default=None, help="also write the tidy table to CSV")
+    p.set_defaults(func=cmd_results)
+
+    p = sub.add_parser("figures", help="regenerate the paper's figures from stored results")
+    p.add_argument("--results", type=Path, default=REPO_ROOT / "results" / "runs",
+                   help="results root to read (default: results/runs of this checkout)")
+    p.add_argument("--out", type=Path, default=REPO_ROOT / "paper" / "figures",
+                   help="folder for the figures (default: paper/figures)")
+    p.set_defaults(func=cmd_figures)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``rsbench`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except RunError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except RsbenchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

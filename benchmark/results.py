@@ -1,0 +1,99 @@
+"""Loading run folders into one tidy table, and the final-success summary.
+
+Tidy: one observation a row, columns ``profile, task, method, seed, run_id, step, metric,
+value``. Evaluation metrics are named ``eval/success_rate`` and ``eval/return``; training
+scalars keep the name the method logged (``train/...``).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from benchmark.errors import RsbenchError
+
+COLUMNS = ["profile", "task", "method", "seed", "run_id", "step", "metric", "value"]
+SUCCESS = "eval/success_rate"
+
+
+def find_runs(root: Path | str) -> list[Path]:
+    """Returns every run folder (one holding manifest.json) under ``root``, sorted."""
+    root = Path(root)
+    if (root / "manifest.json").exists():
+        return [root]
+    return sorted(p.parent for p in root.rglob("manifest.json"))
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    if not path.exists() or path.stat().st_size == 0:
+        return pd.DataFrame()
+    # on_bad_lines="skip": a run killed mid-write may end in a partial row; it is rewritten
+    # on resume, and a finished run never has one.
+    return pd.read_csv(path, on_bad_lines="skip")
+
+
+def load_run(run_dir: Path | str, include_unfinished: bool = False) -> pd.DataFrame:
+    """Returns one run's evaluations and training scalars as a tidy DataFrame."""
+    run_dir = Path(run_dir)
+    try:
+        manifest = json.loads((run_dir / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RsbenchError(f"cannot read {run_dir / 'manifest.json'}: {exc}") from None
+    if manifest.get("status") != "finished" and not include_unfinished:
+        return pd.DataFrame(columns=COLUMNS)
+    frames = []
+    evals = _read_csv(run_dir / "evals.csv")
+    if not evals.empty:
+        long = evals.melt(id_vars=["step"], value_vars=["success_rate", "return"],
+                          var_name="metric", value_name="value")
+        long["metric"] = "eval/" + long["metric"]
+        frames.append(long)
+    train = _read_csv(run_dir / "train.csv")
+    if not train.empty:
+        frames.append(train.rename(columns={"name": "metric"}))
+    if not frames:
+        return pd.DataFrame(columns=COLUMNS)
+    df = pd.concat(frames, ignore_index=True)
+    for key in ("profile", "task", "method", "seed", "run_id"):
+        df[key] = manifest[key]
+    return df[COLUMNS]
+
+
+def load_results(paths: Iterable[Path | str] | Path | str,
+                 include_unfinished: bool = False) -> pd.DataFrame:
+    """Loads any set of run folders (or roots holding them) into one tidy DataFrame."""
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    run_dirs = [run for p in paths for run in find_runs(p)]
+    frames = [load_run(d, include_unfinished) for d in run_dirs]
+    frames = [f for f in frames if not f.empty]
+    if not frames:
+        return pd.DataFrame(columns=COLUMNS)
+    return pd.concat(frames, ignore_index=True)
+
+
+def final_success(df: pd.DataFrame) -> pd.DataFrame:
+    """Returns final success per (task, method): mean, std over seeds, and n.
+
+    A run's final success is its ``eval/success_rate`` at its last evaluated step. The std is
+    the sample std (ddof=1) and is NaN for a single seed.
+    """
+    evals = df[df["metric"] == SUCCESS]
+    if evals.empty:
+        return pd.DataFrame(columns=["task", "method", "mean", "std", "n"])
+    last = evals.sort_values("step").groupby(["task", "method", "seed"]).tail(1)
+    table = last.groupby(["task", "method"])["value"].agg(["mean", "std", "count"])
+    return table.rename(columns={"count": "n"}).reset_index()
+
+
+def markdown_table(table: pd.DataFrame) -> str:
+    """Formats the final-success table as Markdown (success in percent)."""
+    lines = ["| task | method | success (%) mean | std | n |", "|---|---|---:|---:|---:|"]
+    for row in table.itertuples(index=False):
+        std = "-" if np.isnan(row.std) else f"{100 * row.std:.1f}"
+        lines.append(f"| {row.task} | {row.method} | {100 * row.mean:.1f} | {std} | {row.n} |")
+    return "\n".join(lines)

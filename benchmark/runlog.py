@@ -1,0 +1,75 @@
+"""Append-only run logs (train.csv, evals.csv, events.jsonl) that can be rolled back.
+
+A checkpoint records each log's byte length; resuming truncates the logs to those lengths,
+so rows written after the last checkpoint (or a half-written row from a SIGKILL) are dropped
+and then written again, identically, by the resumed run.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+EVALS_HEADER = ("step", "episodes", "success_rate", "return")
+TRAIN_HEADER = ("step", "name", "value")
+
+
+class RunLog:
+    """The three append-only logs of one run folder."""
+
+    FILES = ("evals.csv", "train.csv", "events.jsonl")
+
+    def __init__(self, run_dir: Path) -> None:
+        self.run_dir = Path(run_dir)
+        self._handles: dict[str, io.TextIOWrapper] = {}
+
+    def open(self, sizes: dict[str, int] | None) -> None:
+        """Opens the logs for appending after truncating them to ``sizes`` (None: empty)."""
+        for name in self.FILES:
+            path = self.run_dir / name
+            keep = (sizes or {}).get(name, 0)
+            with open(path, "a+b") as f:
+                f.truncate(keep)
+            self._handles[name] = open(path, "a", newline="", encoding="utf-8")
+        if not (sizes or {}).get("evals.csv"):
+            self._write_csv("evals.csv", EVALS_HEADER)
+        if not (sizes or {}).get("train.csv"):
+            self._write_csv("train.csv", TRAIN_HEADER)
+
+    def _write_csv(self, name: str, row: tuple[Any, ...]) -> None:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(row)
+        self._handles[name].write(buf.getvalue())
+
+    def eval_row(self, step: int, episodes: int, success_rate: float, ret: float) -> None:
+        """Appends one evaluation to evals.csv."""
+        self._write_csv("evals.csv", (step, episodes, repr(float(success_rate)), repr(float(ret))))
+
+    def train_row(self, step: int, name: str, value: float) -> None:
+        """Appends one training scalar to train.csv."""
+        self._write_csv("train.csv", (step, name, repr(float(value))))
+
+    def event(self, step: int, kind: str, data: dict[str, Any]) -> None:
+        """Appends one event to events.jsonl."""
+        record = {"step": step, "kind": kind, **data}
+        self._handles["events.jsonl"].write(json.dumps(record, sort_keys=True, default=str) + "\n")
+
+    def sync(self) -> dict[str, int]:
+        """Flushes every log to disk and returns their byte lengths (for the checkpoint)."""
+        sizes = {}
+        for name, handle in self._handles.items():
+            handle.flush()
+            os.fsync(handle.fileno())
+            sizes[name] = handle.tell()
+        return sizes
+
+    def close(self) -> None:
+        """Flushes and closes the logs."""
+        for handle in self._handles.values():
+            handle.flush()
+            handle.close()
+        self._handles.clear()

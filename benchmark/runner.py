@@ -1,0 +1,282 @@
+"""One run: resolve its config, seed everything, train in chunks, evaluate, checkpoint, resume.
+
+Run folder (DESIGN.md section 4): ``manifest.json``, ``evals.csv``, ``train.csv``,
+``events.jsonl`` and a git-ignored ``checkpoint.pt``. The checkpoint is written atomically
+after every evaluation and records the byte length of every log, so a relaunched run resumes
+exactly where the checkpoint left it, whatever was half-written after it.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import os
+import random
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from benchmark import provenance
+from benchmark.config import Profile, ResolvedConfig, load_profile, resolve
+from benchmark.context import RunContext
+from benchmark.errors import RunError
+from benchmark.evaluation import evaluate
+from benchmark.runlog import RunLog
+
+DEFAULT_RESULTS = Path(os.environ.get("RSBENCH_RESULTS", "results/runs"))
+MANIFEST = "manifest.json"
+CHECKPOINT = "checkpoint.pt"
+
+# progress(state, step, total): state is "running", "finished" or "skipped".
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What identifies a run before its config is resolved."""
+
+    profile: str
+    task: str
+    method: str
+    seed: int
+    overrides: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """A run with its resolved config, id and folder."""
+
+    spec: RunSpec
+    profile: Profile
+    config: ResolvedConfig
+    run_id: str
+    run_dir: Path = field(compare=False)
+
+
+def run_id(profile: str, task: str, method: str, seed: int, config: ResolvedConfig) -> str:
+    """Returns the hash of (profile, task, method, seed, resolved config) that names a run."""
+    identity = {"profile": profile, "task": task, "method": method, "seed": seed,
+                "config": config.to_dict()}
+    blob = json.dumps(identity, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def plan(spec: RunSpec, results_root: Path | None = None, out: Path | None = None) -> PlannedRun:
+    """Resolves a spec's config (raising on any bad input) and places its run folder."""
+    if spec.seed < 0:
+        raise RunError(f"seed must be >= 0, got {spec.seed}")
+    profile = load_profile(spec.profile)
+    config = resolve(profile, spec.task, spec.method, spec.overrides)
+    rid = run_id(profile.name, spec.task, spec.method, spec.seed, config)
+    root = Path(results_root) if results_root is not None else DEFAULT_RESULTS
+    run_dir = out or root / profile.name / spec.task / spec.method / f"seed{spec.seed}"
+    return PlannedRun(spec, profile, config, rid, Path(run_dir))
+
+
+def read_manifest(run_dir: Path) -> dict[str, Any] | None:
+    """Returns a run folder's manifest, or None when it has none."""
+    path = Path(run_dir) / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RunError(f"manifest {path} is unreadable ({exc}); move the folder aside") from None
+
+
+def run_status(planned: PlannedRun) -> str:
+    """Returns "new", "finished", "running", "failed", or raises if the folder is foreign."""
+    manifest = read_manifest(planned.run_dir)
+    if manifest is None:
+        return "new"
+    if manifest.get("run_id") != planned.run_id:
+        raise RunError(
+            f"results folder {planned.run_dir} belongs to another configuration "
+            f"(run id {manifest.get('run_id')}, this run is {planned.run_id}); nothing was "
+            "changed. Use --out (or --results) to write elsewhere, or move that folder aside."
+        )
+    return str(manifest.get("status", "running"))
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def write_manifest(run_dir: Path, manifest: dict[str, Any]) -> None:
+    """Writes manifest.json atomically."""
+    text = json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n"
+    _atomic_write(Path(run_dir) / MANIFEST, text.encode())
+
+
+def _seed_everything(seed: int, threads: int, device: str) -> None:
+    # DESIGN.md section 5: seed Python, NumPy and torch; deterministic kernels; fixed threads.
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    if device.startswith("cuda"):
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    torch.use_deterministic_algorithms(True)
+    torch.set_num_threads(threads)
+
+
+def _rng_state() -> dict[str, Any]:
+    return {"python": random.getstate(), "numpy": np.random.get_state(),
+            "torch": torch.get_rng_state()}
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+
+
+class _FolderLock:
+    """An exclusive flock on the run folder, so two processes never write one run."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = Path(run_dir) / ".lock"
+
+    def __enter__(self) -> _FolderLock:
+        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(self.fd)
+            raise RunError(f"run folder {self.path.parent} is in use by another process") from None
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        fcntl.flock(self.fd, fcntl.LOCK_UN)
+        os.close(self.fd)
+
+
+def _new_manifest(planned: PlannedRun, old: dict[str, Any] | None) -> dict[str, Any]:
+    spec = planned.spec
+    return {
+        "run_id": planned.run_id,
+        "profile": planned.profile.name,
+        "profile_file": str(planned.profile.path),
+        "task": spec.task,
+        "method": spec.method,
+        "seed": spec.seed,
+        "overrides": list(spec.overrides),
+        "config": planned.config.to_dict(),
+        # Filled by methods that call foundation models (role -> model string).
+        "fm_models": (old or {}).get("fm_models", {}),
+        "versions": provenance.package_versions(),
+        "git": provenance.git_commit(),
+        "machine": provenance.machine(),
+        "status": "running",
+        "attempts": (old or {}).get("attempts", 0) + 1,
+        "created": (old or {}).get("created", time.strftime("%Y-%m-%dT%H:%M:%S%z")),
+    }
+
+
+def execute(planned: PlannedRun, progress: Progress | None = None) -> dict[str, Any]:
+    """Runs (or resumes, or skips) one planned run and returns its final manifest.
+
+    Raises:
+        RunError: the folder belongs to another configuration, is in use, or the run failed.
+    """
+    planned.run_dir.mkdir(parents=True, exist_ok=True)
+    with _FolderLock(planned.run_dir):
+        status = run_status(planned)
+        if status == "finished":
+            total = planned.config.run.total_steps
+            if progress:
+                progress("skipped", total, total)
+            return read_manifest(planned.run_dir) or {}
+        manifest = _new_manifest(planned, read_manifest(planned.run_dir))
+        write_manifest(planned.run_dir, manifest)
+        try:
+            final = _train(planned, manifest, progress)
+        except BaseException as exc:
+            manifest.update(status="failed", error=f"{type(exc).__name__}: {exc}",
+                            traceback=traceback.format_exc(limit=20))
+            write_manifest(planned.run_dir, manifest)
+            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                raise
+            raise RunError(f"run {planned.run_dir} failed: {type(exc).__name__}: {exc}") from exc
+        manifest.update(status="finished", final=final, finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+        write_manifest(planned.run_dir, manifest)
+        return manifest
+
+
+def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | None) -> dict:
+    from envs import get_task
+    from methods import get_method
+
+    run_cfg = planned.config.run
+    task = get_task(planned.spec.task)
+    _seed_everything(planned.spec.seed, run_cfg.torch_threads, run_cfg.device)
+    ckpt_path = planned.run_dir / CHECKPOINT
+    ckpt = torch.load(ckpt_path, weights_only=False) if ckpt_path.exists() else None
+    if ckpt is not None and ckpt.get("run_id") != planned.run_id:
+        raise RunError(f"checkpoint {ckpt_path} belongs to run {ckpt.get('run_id')}")
+    log = RunLog(planned.run_dir)
+    log.open(ckpt["log_sizes"] if ckpt else None)
+    ctx = RunContext(planned.spec.seed, planned.run_dir, log, run_cfg.device)
+    method = get_method(planned.spec.method)(task, planned.config.method, ctx)
+    next_eval = 0
+    if ckpt is not None:
+        method.load_state_dict(ckpt["method"])
+        ctx.load_state_dict(ckpt["ctx"])
+        _set_rng_state(ckpt["rng"])
+        next_eval = ckpt["next_eval"]
+        ctx.event("resumed", from_step=ctx.env_steps, attempt=manifest["attempts"])
+    eval_env = task.make_env()
+    last: dict[str, Any] = ckpt["last_eval"] if ckpt else {}
+    try:
+        while next_eval <= run_cfg.total_steps:
+            if ctx.env_steps < next_eval:
+                method.learn(next_eval - ctx.env_steps)
+            result = evaluate(task, method.act, run_cfg.eval_episodes, env=eval_env)
+            log.eval_row(ctx.env_steps, result.episodes, result.success_rate, result.mean_return)
+            last = {"step": ctx.env_steps, "success_rate": result.success_rate,
+                    "return": result.mean_return}
+            next_eval = _next_eval(ctx.env_steps, run_cfg.eval_every, run_cfg.total_steps)
+            _checkpoint(ckpt_path, planned.run_id, method, ctx, log, next_eval, last)
+            if progress and next_eval <= run_cfg.total_steps:
+                progress("running", ctx.env_steps, run_cfg.total_steps)
+    finally:
+        eval_env.close()
+        log.close()
+    if progress:
+        progress("finished", ctx.env_steps, run_cfg.total_steps)
+    return last
+
+
+def _next_eval(step: int, every: int, total: int) -> int:
+    """Returns the step of the next evaluation; past ``total`` once the last one is done."""
+    if step >= total:
+        return total + 1
+    return min((step // every + 1) * every, total)
+
+
+def _checkpoint(path: Path, rid: str, method: Any, ctx: RunContext, log: RunLog,
+                next_eval: int, last: dict[str, Any]) -> None:
+    state = {"run_id": rid, "method": method.state_dict(), "ctx": ctx.state_dict(),
+             "rng": _rng_state(), "log_sizes": log.sync(), "next_eval": next_eval,
+             "last_eval": last}
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    torch.save(state, tmp)
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)

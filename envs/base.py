@@ -1,0 +1,79 @@
+"""The task contract (DESIGN.md section 4, "Task"): a TaskSpec per task, found by name."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from benchmark.registry import Registry
+
+TASKS: Registry[TaskSpec] = Registry("task")
+
+# Eval episode seeds are fixed per task and far from any training seed, so every method is
+# evaluated on the same start states (DESIGN.md section 5).
+EVAL_SEED_BASE = 1_000_000
+
+
+@dataclass(frozen=True)
+class SubgoalSpace:
+    """Which entries of the achieved state a subgoal addresses, and their bounds."""
+
+    indices: tuple[int, ...]
+    """Indices into ``achieved_goal`` that a subgoal sets."""
+    low: tuple[float, ...]
+    """Lower bound of each addressed entry (metres or radians)."""
+    high: tuple[float, ...]
+    """Upper bound of each addressed entry."""
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Everything a method and the harness need to know about one task."""
+
+    name: str
+    """Short name used on the command line (``reach``, ``maze``, ...)."""
+    summary: str
+    """One line for ``rsbench list``."""
+    instruction: str
+    """Language instruction handed to reward coders."""
+    env_id: str
+    """Registered Gymnasium id (``rsbench/Reach-v0``); dynamics changes bump the version."""
+    episode_steps: int
+    """Steps per episode (the env's time limit)."""
+    success_threshold: float
+    """Distance (m) under which ``achieved_goal`` counts as reaching ``desired_goal``."""
+    subgoal_space: SubgoalSpace
+    """The space the high level of a hierarchical method proposes subgoals in."""
+    reward_api: Callable[[], Any]
+    """Builds the object handed to synthesized reward code."""
+    demo_policy: Callable[[dict[str, np.ndarray]], np.ndarray]
+    """Scripted demonstration policy: observation dict -> action."""
+    camera: str = "external"
+    """Camera name (or description) used for frames."""
+    tags: tuple[str, ...] = field(default_factory=tuple)
+    """Free-form tags ("sanity", "long-horizon", ...)."""
+
+    def make_env(self, render_mode: str | None = None) -> gym.Env:
+        """Creates the task's env with its time limit."""
+        return gym.make(self.env_id, max_episode_steps=self.episode_steps, render_mode=render_mode)
+
+    def eval_seeds(self, episodes: int) -> list[int]:
+        """Returns the fixed env seeds of the first ``episodes`` evaluation episodes."""
+        return [EVAL_SEED_BASE + i for i in range(episodes)]
+
+
+def register_task(spec: TaskSpec) -> TaskSpec:
+    """Registers a task spec under its name and returns it."""
+    TASKS.add(spec.name, spec)
+    return spec
+
+
+def get_task(name: str) -> TaskSpec:
+    """Returns the registered task ``name`` (importing the task package first)."""
+    import envs  # noqa: F401  (importing the package registers every task)
+
+    return TASKS.get(name)

@@ -1,0 +1,78 @@
+"""``reach``: Gymnasium-Robotics FetchReach, the suite's quick sanity task.
+
+The Fetch arm moves its gripper to a goal drawn in a box above the table. It is not one of
+the paper's four tasks; it is kept so every part of the harness can be exercised in seconds.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+import gymnasium as gym
+import numpy as np
+
+# gymnasium_robotics prints a notice about Adroit hand envs (unrelated to Fetch) to stderr on
+# import; swallow it so every rsbench command does not start with it.
+with contextlib.redirect_stderr(io.StringIO()):
+    import gymnasium_robotics  # noqa: F401
+
+from envs.base import SubgoalSpace, TaskSpec, register_task
+
+ENV_ID = "rsbench/Reach-v0"
+EPISODE_STEPS = 50
+SUCCESS_DISTANCE_M = 0.05  # FetchReach's own distance_threshold
+
+if ENV_ID not in gym.registry:
+    # Built directly from the Gymnasium-Robotics class (not gym.make of FetchReach-v4) so the
+    # wrapper stack is the one gym.make(ENV_ID) adds, once.
+    gym.register(
+        id=ENV_ID,
+        entry_point="gymnasium_robotics.envs.fetch.reach:MujocoFetchReachEnv",
+        kwargs={"reward_type": "sparse"},
+        max_episode_steps=EPISODE_STEPS,
+    )
+
+
+class ReachRewardAPI:
+    """The reward API handed to synthesized reward code for ``reach``."""
+
+    success_distance = SUCCESS_DISTANCE_M
+
+    @staticmethod
+    def goal_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Returns the Euclidean distance (m) between batches of positions, shape (N,)."""
+        return np.linalg.norm(np.asarray(a) - np.asarray(b), axis=-1)
+
+    @staticmethod
+    def gripper_position(achieved: np.ndarray) -> np.ndarray:
+        """Returns the gripper position (m) from the achieved state."""
+        return np.asarray(achieved)[..., :3]
+
+
+def reach_demo(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """Scripted demonstration: a proportional controller on the gripper position."""
+    delta = obs["desired_goal"] - obs["achieved_goal"]
+    action = np.zeros(4, dtype=np.float32)
+    action[:3] = np.clip(10.0 * delta, -1.0, 1.0)
+    return action
+
+
+TASK = register_task(
+    TaskSpec(
+        name="reach",
+        summary="FetchReach: move the gripper to a goal above the table (sanity task)",
+        instruction="Move the gripper to the goal position.",
+        env_id=ENV_ID,
+        episode_steps=EPISODE_STEPS,
+        success_threshold=SUCCESS_DISTANCE_M,
+        # FetchReach samples goals within 0.15 m of the initial gripper position.
+        subgoal_space=SubgoalSpace(
+            indices=(0, 1, 2), low=(1.10, 0.50, 0.40), high=(1.55, 1.00, 0.90)
+        ),
+        reward_api=ReachRewardAPI,
+        demo_policy=reach_demo,
+        camera="external",
+        tags=("sanity",),
+    )
+)

@@ -1,0 +1,85 @@
+"""The method contract (DESIGN.md section 4, "Method") and the method registry."""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from benchmark.errors import RsbenchError
+from benchmark.registry import Registry
+
+if TYPE_CHECKING:
+    from benchmark.context import RunContext
+    from envs.base import TaskSpec
+
+METHODS: Registry[type[Method]] = Registry("method")
+
+
+class Method(abc.ABC):
+    """A learning method. The harness owns the schedule; the method owns its learning.
+
+    The harness calls ``learn`` in chunks, evaluates ``act`` with the same protocol for every
+    method, and checkpoints ``state_dict()`` after every evaluation. ``state_dict`` must hold
+    everything needed to continue exactly (networks, optimisers, buffers, normalisers, the
+    method's own RNGs and counters); the harness saves the global RNGs itself.
+    """
+
+    Config: ClassVar[type]
+    """The method's frozen config dataclass; profiles and ``--set`` are checked against it."""
+    name: ClassVar[str]
+    """Registered name, set by ``register_method``."""
+
+    def __init__(self, task: TaskSpec, cfg: Any, ctx: RunContext) -> None:
+        self.task = task
+        self.cfg = cfg
+        self.ctx = ctx
+
+    @abc.abstractmethod
+    def learn(self, env_steps: int) -> None:
+        """Trains for at least ``env_steps`` environment steps, counted with ``ctx.count_steps``."""
+
+    @abc.abstractmethod
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Returns the deployment action for one observation (no exploration noise)."""
+
+    @abc.abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """Returns everything needed to resume training exactly."""
+
+    @abc.abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores what ``state_dict`` returned."""
+
+    @classmethod
+    def summary(cls) -> str:
+        """Returns the first line of the class docstring (shown by ``rsbench list``)."""
+        return (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+
+
+def register_method(name: str):
+    """Class decorator: registers a Method subclass under ``name``.
+
+    Checks the contract that can be checked statically: a frozen ``Config`` dataclass.
+    """
+
+    def decorator(cls: type[Method]) -> type[Method]:
+        config = getattr(cls, "Config", None)
+        if config is None or not dataclasses.is_dataclass(config):
+            raise RsbenchError(f"method '{name}': Config must be a dataclass")
+        if not config.__dataclass_params__.frozen:  # type: ignore[attr-defined]
+            raise RsbenchError(f"method '{name}': Config must be a frozen dataclass")
+        cls.name = name
+        METHODS.add(name, cls)
+        return cls
+
+    return decorator
+
+
+def get_method(name: str) -> type[Method]:
+    """Returns the registered method class ``name`` (importing the methods package first)."""
+    import methods  # noqa: F401  (importing the package registers every method)
+
+    return METHODS.get(name)

@@ -1,0 +1,1 @@
+"""Shared RL pieces (plain functions and small classes) that methods import."""
