@@ -70,16 +70,17 @@ class Profile:
 
 
 def profile_path(name_or_path: str) -> Path:
-    """Returns the file of a built-in profile name, or the path itself if it is a file."""
+    """Returns the file of a built-in profile name, or the given path to a .toml file."""
+    builtin = PROFILE_DIR / f"{name_or_path}.toml"
+    if "/" not in name_or_path and builtin.is_file():
+        return builtin
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    if path.suffix == ".toml" or "/" in name_or_path:
         if not path.is_file():
             raise ConfigError(f"profile file '{path}' does not exist")
         return path
     known = sorted(p.stem for p in PROFILE_DIR.glob("*.toml"))
-    if name_or_path not in known:
-        raise UnknownNameError(unknown_name_message("profile", name_or_path, known))
-    return PROFILE_DIR / f"{name_or_path}.toml"
+    raise UnknownNameError(unknown_name_message("profile", name_or_path, known))
 
 
 def load_profile(name_or_path: str) -> Profile:

@@ -29,12 +29,13 @@ class RunLog:
 
     def open(self, sizes: dict[str, int] | None) -> None:
         """Opens the logs for appending after truncating them to ``sizes`` (None: empty)."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
         for name in self.FILES:
             path = self.run_dir / name
             keep = (sizes or {}).get(name, 0)
             with open(path, "a+b") as f:
                 f.truncate(keep)
-            self._handles[name] = open(path, "a", newline="", encoding="utf-8")
+            self._handles[name] = open(path, "a", newline="", encoding="utf-8")  # noqa: SIM115
         if not (sizes or {}).get("evals.csv"):
             self._write_csv("evals.csv", EVALS_HEADER)
         if not (sizes or {}).get("train.csv"):

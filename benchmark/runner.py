@@ -214,7 +214,8 @@ def execute(planned: PlannedRun, progress: Progress | None = None) -> dict[str, 
             if isinstance(exc, (KeyboardInterrupt, SystemExit)):
                 raise
             raise RunError(f"run {planned.run_dir} failed: {type(exc).__name__}: {exc}") from exc
-        manifest.update(status="finished", final=final, finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+        manifest.update(status="finished", final=final,
+                        finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
         write_manifest(planned.run_dir, manifest)
         return manifest
 

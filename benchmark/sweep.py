@@ -118,10 +118,9 @@ def _start(run: RunState) -> None:
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
            "RSBENCH_PARENT_PID": str(os.getpid())}
     run.planned.run_dir.mkdir(parents=True, exist_ok=True)
-    log = open(run.planned.run_dir / "run.log", "ab")
-    run.proc = subprocess.Popen(_child_command(run.planned), stdout=subprocess.PIPE,
-                                stderr=log, env=env, text=True)
-    log.close()
+    with open(run.planned.run_dir / "run.log", "ab") as log:
+        run.proc = subprocess.Popen(_child_command(run.planned), stdout=subprocess.PIPE,
+                                    stderr=log, env=env, text=True)
     run.state, run.started = "running", time.monotonic()
     threading.Thread(target=_read_progress, args=(run,), daemon=True).start()
 

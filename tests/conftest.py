@@ -1,0 +1,92 @@
+"""Shared fixtures: a test-only learning method that exercises torch state in checkpoints."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from methods.base import METHODS, Method  # noqa: E402
+
+
+@dataclass(frozen=True)
+class TinyConfig:
+    """Config of the test learner."""
+
+    lr: float = 1e-2
+    """Adam learning rate."""
+
+
+class TinyLearner(Method):
+    """A test learner with a network, an optimiser, a buffer and global-RNG use.
+
+    Its evaluations depend on all of them, so a resume that loses any piece of state (model,
+    optimiser moments, buffer, torch/NumPy/Python RNGs, counters) changes its evals.csv.
+    """
+
+    Config = TinyConfig
+    name = "tiny"
+
+    def __init__(self, task, cfg, ctx) -> None:
+        super().__init__(task, cfg, ctx)
+        self.env = task.make_env()
+        self.net = torch.nn.Sequential(torch.nn.Linear(16, 32), torch.nn.Tanh(),
+                                       torch.nn.Linear(32, 4))
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
+        self.buffer: list[np.ndarray] = []
+        self.episodes = 0
+
+    @staticmethod
+    def _x(obs) -> torch.Tensor:
+        flat = np.concatenate([obs["observation"], obs["achieved_goal"], obs["desired_goal"]])
+        return torch.as_tensor(flat, dtype=torch.float32)
+
+    def learn(self, env_steps: int) -> None:
+        taken = 0
+        while taken < env_steps:
+            obs, _ = self.env.reset(seed=self.ctx.episode_seed(self.episodes))
+            done = False
+            while not done:
+                with torch.no_grad():
+                    action = self.net(self._x(obs)) + 0.3 * torch.randn(4)  # global torch RNG
+                obs, _, term, trunc, _ = self.env.step(action.clamp(-1, 1).numpy())
+                self.buffer.append(self._x(obs).numpy())
+                taken += 1
+                self.ctx.count_steps()
+                done = term or trunc
+            self.episodes += 1
+            idx = np.random.randint(0, len(self.buffer), size=32)  # global NumPy RNG
+            batch = torch.as_tensor(np.stack([self.buffer[i] for i in idx]))
+            loss = (self.net(batch)[:, :3] - batch[:, 13:16] + batch[:, 10:13]).pow(2).mean()
+            self.opt.zero_grad()
+            loss.backward()
+            self.opt.step()
+            self.ctx.log("train/loss", loss.item())
+
+    def act(self, obs) -> np.ndarray:
+        with torch.no_grad():
+            return self.net(self._x(obs)).clamp(-1, 1).numpy()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"net": self.net.state_dict(), "opt": self.opt.state_dict(),
+                "buffer": list(self.buffer), "episodes": self.episodes}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.net.load_state_dict(state["net"])
+        self.opt.load_state_dict(state["opt"])
+        self.buffer = list(state["buffer"])
+        self.episodes = state["episodes"]
+
+
+@pytest.fixture
+def tiny_method():
+    """Registers the test learner as method 'tiny' for the duration of a test."""
+    METHODS._items["tiny"] = TinyLearner  # test-only registration, removed afterwards
+    yield "tiny"
+    METHODS._items.pop("tiny", None)

@@ -1,0 +1,81 @@
+from pathlib import Path
+
+import pytest
+
+from benchmark.config import PROFILE_DIR, RunConfig, build_config, load_profile, resolve
+from benchmark.errors import ConfigError, UnknownNameError
+
+
+@pytest.mark.parametrize("name", ["smoke", "quick", "paper"])
+def test_builtin_profiles_resolve_for_every_task_and_method(name):
+    from envs import TASKS
+    from methods import METHODS
+
+    profile = load_profile(name)
+    for task in TASKS:
+        for method in METHODS:
+            cfg = resolve(profile, task, method)
+            assert cfg.run.total_steps >= cfg.run.eval_every or cfg.run.total_steps == 0
+
+
+def test_task_section_overrides_the_profile_default():
+    cfg = resolve(load_profile("quick"), "reach", "random")
+    assert cfg.run.total_steps == 10_000
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "mine.toml"
+    path.write_text(text)
+    return path
+
+
+def test_unknown_key_names_the_key_the_file_and_the_closest(tmp_path):
+    path = _write(tmp_path, "[run]\ntotl_steps = 10\n")
+    with pytest.raises(ConfigError) as err:
+        load_profile(str(path))
+    msg = str(err.value)
+    assert "'totl_steps'" in msg and str(path) in msg and "did you mean 'total_steps'" in msg
+
+
+def test_wrong_type_is_an_error_not_a_cast(tmp_path):
+    path = _write(tmp_path, '[run]\ntotal_steps = "100"\n')
+    with pytest.raises(ConfigError, match="must be int, got str"):
+        load_profile(str(path))
+
+
+def test_unknown_method_and_task_sections(tmp_path):
+    with pytest.raises(ConfigError, match="did you mean 'random'"):
+        load_profile(str(_write(tmp_path, "[methods.randon]\naction_scale = 0.5\n")))
+    with pytest.raises(ConfigError, match="did you mean 'reach'"):
+        load_profile(str(_write(tmp_path, "[tasks.raech.run]\ntotal_steps = 5\n")))
+
+
+def test_malformed_toml_and_missing_profile(tmp_path):
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_profile(str(_write(tmp_path, "[run\n")))
+    with pytest.raises(UnknownNameError, match="did you mean 'smoke'"):
+        load_profile("smok")
+
+
+def test_overrides_are_typed_against_the_dataclass():
+    profile = load_profile("smoke")
+    cfg = resolve(profile, "reach", "random",
+                  ("run.total_steps=50", "method.action_scale=0.5", "random.action_scale=0.25"))
+    assert cfg.run.total_steps == 50
+    assert cfg.method.action_scale == 0.25  # the later override wins
+    assert isinstance(cfg.method.action_scale, float)
+    with pytest.raises(ConfigError, match="must be int"):
+        resolve(profile, "reach", "random", ("run.total_steps=1.5",))
+    with pytest.raises(ConfigError, match="section"):
+        resolve(profile, "reach", "random", ("nosuch.key=1",))
+    with pytest.raises(ConfigError, match="section.key=value"):
+        resolve(profile, "reach", "random", ("total_steps=1",))
+
+
+def test_values_are_validated():
+    with pytest.raises(ConfigError, match="eval_every must be > 0"):
+        build_config(RunConfig, {"eval_every": 0}, "[run]", "x.toml")
+
+
+def test_profiles_live_in_the_package():
+    assert {p.stem for p in PROFILE_DIR.glob("*.toml")} >= {"smoke", "quick", "paper"}

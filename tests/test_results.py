@@ -1,0 +1,31 @@
+import math
+
+from benchmark.results import COLUMNS, final_success, load_results, markdown_table
+from benchmark.runner import RunSpec, execute, plan
+
+
+def test_sweep_folders_load_into_one_tidy_table(tmp_path):
+    for seed in (0, 1):
+        execute(plan(RunSpec("smoke", "reach", "random", seed), tmp_path))
+    df = load_results(tmp_path)
+    assert list(df.columns) == COLUMNS
+    assert set(df["seed"]) == {0, 1}
+    assert {"eval/success_rate", "eval/return", "train/episode_return"} <= set(df["metric"])
+    evals = df[df["metric"] == "eval/success_rate"]
+    assert len(evals) == 2 * 3  # two seeds, evaluations at 0, 100, 200
+
+    table = final_success(df)
+    assert len(table) == 1 and table.iloc[0]["n"] == 2
+    last = evals[evals["step"] == 200]["value"]
+    assert math.isclose(table.iloc[0]["mean"], last.mean())
+    md = markdown_table(table)
+    assert md.splitlines()[2].startswith("| reach | random |")
+
+
+def test_unfinished_runs_are_left_out_unless_asked(tmp_path):
+    planned = plan(RunSpec("smoke", "reach", "random", 0), tmp_path)
+    execute(planned)
+    manifest = planned.run_dir / "manifest.json"
+    manifest.write_text(manifest.read_text().replace('"finished"', '"running"'))
+    assert load_results(tmp_path).empty
+    assert not load_results(tmp_path, include_unfinished=True).empty

@@ -1,0 +1,95 @@
+import json
+
+import pytest
+
+from benchmark.errors import RunError
+from benchmark.runner import CHECKPOINT, RunSpec, execute, plan
+
+
+def _files(run_dir):
+    return {n: (run_dir / n).read_bytes() for n in ("evals.csv", "train.csv")}
+
+
+def test_same_config_twice_gives_identical_evals(tmp_path):
+    spec = RunSpec("smoke", "reach", "random", 3)
+    a = plan(spec, tmp_path / "a")
+    b = plan(spec, tmp_path / "b")
+    assert a.run_id == b.run_id
+    execute(a)
+    execute(b)
+    assert _files(a.run_dir) == _files(b.run_dir)
+    rows = (a.run_dir / "evals.csv").read_text().splitlines()
+    assert rows[0] == "step,episodes,success_rate,return"
+    assert [r.split(",")[0] for r in rows[1:]] == ["0", "100", "200"]
+
+
+def test_manifest_records_config_versions_and_machine(tmp_path):
+    planned = plan(RunSpec("smoke", "reach", "random", 0), tmp_path)
+    manifest = execute(planned)
+    on_disk = json.loads((planned.run_dir / "manifest.json").read_text())
+    assert on_disk == json.loads(json.dumps(manifest, default=str))
+    assert on_disk["status"] == "finished"
+    assert on_disk["config"]["run"]["total_steps"] == 200
+    assert on_disk["config"]["method"] == {"action_scale": 1.0}
+    assert on_disk["versions"]["torch"].startswith("2.")
+    assert on_disk["machine"]["cores"] >= 1
+    assert "commit" in on_disk["git"]
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def test_resume_after_interruption_is_exact(tmp_path, tiny_method):
+    spec = RunSpec("smoke", "reach", tiny_method, 0,
+                   ("run.total_steps=600", "run.eval_every=150"))
+    whole = plan(spec, tmp_path / "whole")
+    execute(whole)
+
+    cut = plan(spec, tmp_path / "cut")
+    calls = []
+
+    def stop_after_two_checkpoints(state, step, total):
+        calls.append(step)
+        if len(calls) == 2:
+            raise _Interrupt
+
+    with pytest.raises(RunError):
+        execute(cut, stop_after_two_checkpoints)
+    manifest = json.loads((cut.run_dir / "manifest.json").read_text())
+    assert manifest["status"] == "failed"
+    assert (cut.run_dir / CHECKPOINT).exists()
+    # Leftovers after the checkpoint, like a half-written row from a SIGKILL, are rolled back.
+    with open(cut.run_dir / "evals.csv", "a") as f:
+        f.write("999,2,0.")
+    execute(cut)
+    assert _files(cut.run_dir) == _files(whole.run_dir)
+    events = (cut.run_dir / "events.jsonl").read_text().splitlines()
+    assert json.loads(events[-1])["kind"] == "resumed"
+
+
+def test_finished_run_is_skipped(tmp_path):
+    planned = plan(RunSpec("smoke", "reach", "random", 0), tmp_path)
+    execute(planned)
+    before = _files(planned.run_dir)
+    seen = []
+    execute(planned, lambda state, step, total: seen.append(state))
+    assert seen == ["skipped"]
+    assert _files(planned.run_dir) == before
+
+
+def test_folder_of_another_configuration_is_refused_and_kept(tmp_path):
+    execute(plan(RunSpec("smoke", "reach", "random", 0), tmp_path))
+    other = plan(RunSpec("smoke", "reach", "random", 0, ("run.total_steps=100",)), tmp_path)
+    before = _files(other.run_dir)
+    with pytest.raises(RunError, match="belongs to another configuration"):
+        execute(other)
+    assert _files(other.run_dir) == before
+
+
+def test_failing_run_is_marked_failed_with_its_reason(tmp_path):
+    planned = plan(RunSpec("smoke", "reach", "random", 0, ("run.device=nosuchdevice",)), tmp_path)
+    with pytest.raises(RunError, match="failed"):
+        execute(planned)
+    manifest = json.loads((planned.run_dir / "manifest.json").read_text())
+    assert manifest["status"] == "failed" and "nosuchdevice" in manifest["error"]

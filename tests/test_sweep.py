@@ -1,0 +1,99 @@
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from benchmark.errors import RsbenchError
+from benchmark.results import find_runs
+from benchmark.sweep import parse_names, parse_seeds
+
+RSBENCH = [sys.executable, "-m", "benchmark.cli"]
+SMOKE = ["--profile", "smoke", "--set", "run.total_steps=600", "--set", "run.eval_every=100"]
+
+
+def test_seed_syntax():
+    assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert parse_seeds("0,2,7") == [0, 2, 7]
+    assert parse_seeds("0-1,5") == [0, 1, 5]
+    with pytest.raises(RsbenchError, match="write it as 1-3"):
+        parse_seeds("3-1")
+    with pytest.raises(RsbenchError, match="cannot read seeds"):
+        parse_seeds("a-b")
+
+
+def test_names_are_checked():
+    assert parse_names("all", ["reach", "maze"], "task") == ["reach", "maze"]
+    with pytest.raises(RsbenchError, match="did you mean 'maze'"):
+        parse_names("maz", ["reach", "maze"], "task")
+
+
+def _sweep(root: Path, *extra: str, **kw) -> subprocess.Popen:
+    cmd = [*RSBENCH, "sweep", "--tasks", "reach", "--methods", "random", "--seeds", "0-2",
+           "--workers", "1", "--results", str(root), *SMOKE, *extra]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _contents(root: Path) -> dict[str, bytes]:
+    out = {}
+    for run in find_runs(root):
+        for name in ("evals.csv", "train.csv"):
+            out[f"{run.relative_to(root)}/{name}"] = (run / name).read_bytes()
+    return out
+
+
+def _pids_with_parent(pid: int) -> list[int]:
+    """Returns live processes whose RSBENCH_PARENT_PID is ``pid`` (the sweep's workers)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            env = (proc / "environ").read_bytes()
+        except OSError:
+            continue
+        if f"RSBENCH_PARENT_PID={pid}".encode() in env.split(b"\0"):
+            found.append(int(proc.name))
+    return found
+
+
+def test_sigkilled_sweep_resumes_to_the_same_results(tmp_path):
+    whole = _sweep(tmp_path / "whole")
+    out, err = whole.communicate(timeout=300)
+    assert whole.returncode == 0, err
+
+    cut_root = tmp_path / "cut"
+    cut = _sweep(cut_root)
+    second = cut_root / "smoke" / "reach" / "random" / "seed1"
+    deadline = time.monotonic() + 120
+    while not (second / "checkpoint.pt").exists():  # part-way: seed0 done, seed1 started
+        assert time.monotonic() < deadline and cut.poll() is None, "sweep ended too soon"
+        time.sleep(0.02)
+    os.kill(cut.pid, signal.SIGKILL)
+    cut.wait()
+    deadline = time.monotonic() + 10
+    while _pids_with_parent(cut.pid):  # workers die with the sweep (PR_SET_PDEATHSIG)
+        assert time.monotonic() < deadline, "a worker outlived the killed sweep"
+        time.sleep(0.05)
+    assert not (cut_root / "smoke" / "reach" / "random" / "seed2" / "manifest.json").exists()
+
+    again = _sweep(cut_root)
+    out, err = again.communicate(timeout=300)
+    assert again.returncode == 0, err
+    assert "1 already finished" in out
+    assert _contents(cut_root) == _contents(tmp_path / "whole")
+    assert len(find_runs(cut_root)) == 3
+    for name, data in _contents(cut_root).items():
+        steps = [line.split(",")[0] for line in data.decode().splitlines()[1:]]
+        if name.endswith("evals.csv"):
+            assert steps == [str(s) for s in range(0, 601, 100)], name  # none lost or doubled
+
+
+def test_failed_runs_are_listed_and_the_sweep_exits_nonzero(tmp_path):
+    proc = _sweep(tmp_path, "--set", "run.device=nosuchdevice")
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 1
+    assert "3 of 3 runs failed" in err and "nosuchdevice" in err

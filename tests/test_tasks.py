@@ -1,0 +1,43 @@
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from envs import TASKS
+
+
+@pytest.mark.parametrize("name", TASKS.names())
+def test_env_passes_gymnasium_check_env(name):
+    env = TASKS.get(name).make_env()
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+@pytest.mark.parametrize("name", TASKS.names())
+def test_goal_env_observations_and_success_every_step(name):
+    task = TASKS.get(name)
+    env = task.make_env()
+    obs, _ = env.reset(seed=0)
+    assert set(obs) == {"observation", "achieved_goal", "desired_goal"}
+    for _ in range(task.episode_steps):
+        obs, _, term, trunc, info = env.step(env.action_space.sample())
+        assert "is_success" in info
+        if term or trunc:
+            break
+    assert trunc or term, "episode must end within episode_steps"
+    env.close()
+
+
+@pytest.mark.parametrize("name", TASKS.names())
+def test_scripted_demo_solves_the_task(name):
+    from benchmark.evaluation import evaluate
+
+    task = TASKS.get(name)
+    result = evaluate(task, task.demo_policy, episodes=10)
+    assert result.success_rate >= 0.9
+
+
+def test_eval_seeds_are_fixed_and_distinct():
+    task = TASKS.get("reach")
+    assert task.eval_seeds(5) == task.eval_seeds(5)
+    assert len(set(task.eval_seeds(5))) == 5
+    assert np.all(np.array(task.eval_seeds(3)) >= 1_000_000)
