@@ -76,6 +76,37 @@ def load_results(paths: Iterable[Path | str] | Path | str,
     return pd.concat(frames, ignore_index=True)
 
 
+def describe_models(fm_models: dict[str, str]) -> str:
+    """Returns "coder=..., critic=..." for a run's FM models, marking offline stand-ins.
+
+    Stand-in model strings start with ``surrogate/``; they are named as stand-ins wherever
+    results appear (DESIGN.md section 4).
+    """
+    if not fm_models:
+        return "no foundation model"
+    parts = []
+    for role, model in sorted(fm_models.items()):
+        tag = " (offline stand-in)" if str(model).startswith("surrogate/") else ""
+        parts.append(f"{role}={model}{tag}")
+    return ", ".join(parts)
+
+
+def load_manifests(paths: Iterable[Path | str] | Path | str) -> pd.DataFrame:
+    """Returns one row per run folder: identity, status, FM models and final success."""
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    rows = []
+    for run_dir in (run for p in paths for run in find_runs(p)):
+        m = json.loads((run_dir / "manifest.json").read_text(encoding="utf-8"))
+        rows.append({
+            "profile": m["profile"], "task": m["task"], "method": m["method"], "seed": m["seed"],
+            "run_id": m["run_id"], "status": m.get("status"), "run_dir": str(run_dir),
+            "models": describe_models(m.get("fm_models", {})),
+            "final_success": m.get("final", {}).get("success_rate"),
+        })
+    return pd.DataFrame(rows)
+
+
 def final_success(df: pd.DataFrame) -> pd.DataFrame:
     """Returns final success per (task, method): mean, std over seeds, and n.
 
