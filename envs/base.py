@@ -31,6 +31,30 @@ class SubgoalSpace:
 
 
 @dataclass(frozen=True)
+class RewardSignature:
+    """The function a task's synthesized reward programs must define (DESIGN.md section 4).
+
+    Programs receive batches: every array argument has a leading dimension N, and the
+    program returns rewards of shape (N,). The last argument is the task's reward API object.
+    """
+
+    function: str = "compute_reward"
+    """Name of the function the program defines."""
+    args: tuple[str, ...] = ("achieved", "subgoal", "goal", "api")
+    """Positional argument names, in order; the last one is the reward API object."""
+    doc: str = (
+        "achieved: (N, D) achieved state after k steps; subgoal: (N, D) the proposed subgoal; "
+        "goal: (N, D) the episode's final goal; api: the task's reward API."
+    )
+    """What each argument holds, shown to the coder in prompts."""
+
+    @property
+    def array_args(self) -> tuple[str, ...]:
+        """Returns the argument names that carry arrays (all but the API object)."""
+        return self.args[:-1]
+
+
+@dataclass(frozen=True)
 class TaskSpec:
     """Everything a method and the harness need to know about one task."""
 
@@ -52,6 +76,11 @@ class TaskSpec:
     """Builds the object handed to synthesized reward code."""
     demo_policy: Callable[[dict[str, np.ndarray]], np.ndarray]
     """Scripted demonstration policy: observation dict -> action."""
+    sample_reward_inputs: Callable[[int, np.random.Generator], dict[str, np.ndarray]] | None = None
+    """Draws N realistic inputs for reward programs (keys: ``reward_signature.array_args``);
+    the sandbox probes programs on them when no recorded states are at hand."""
+    reward_signature: RewardSignature = field(default_factory=RewardSignature)
+    """The function synthesized high-level reward programs define."""
     camera: str = "external"
     """Camera name (or description) used for frames."""
     tags: tuple[str, ...] = field(default_factory=tuple)

@@ -50,6 +50,17 @@ class ReachRewardAPI:
         return np.asarray(achieved)[..., :3]
 
 
+# Workspace box (m) that FetchReach draws gripper positions and goals from.
+WORKSPACE_LOW = np.array([1.19, 0.59, 0.38])
+WORKSPACE_HIGH = np.array([1.49, 0.91, 0.68])
+
+
+def sample_reward_inputs(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Draws N (achieved, subgoal, goal) triples of gripper positions in the workspace."""
+    draw = lambda: rng.uniform(WORKSPACE_LOW, WORKSPACE_HIGH, size=(n, 3))  # noqa: E731
+    return {"achieved": draw(), "subgoal": draw(), "goal": draw()}
+
+
 def reach_demo(obs: dict[str, np.ndarray]) -> np.ndarray:
     """Scripted demonstration: a proportional controller on the gripper position."""
     delta = obs["desired_goal"] - obs["achieved_goal"]
@@ -72,6 +83,7 @@ TASK = register_task(
         ),
         reward_api=ReachRewardAPI,
         demo_policy=reach_demo,
+        sample_reward_inputs=sample_reward_inputs,
         camera="external",
         tags=("sanity",),
     )
