@@ -60,12 +60,14 @@ def _progress_printer(mode: str):
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from benchmark.fm.commands import cli_models
     from benchmark.runner import RunSpec, execute, plan
 
     _die_with_parent()
-    spec = RunSpec(args.profile, args.task, args.method, args.seed, tuple(args.set or ()))
+    spec = RunSpec(args.profile, args.task, args.method, args.seed, tuple(args.set or ()),
+                   tuple(sorted(cli_models(args).items())))
     planned = plan(spec, args.results, args.out)
-    manifest = execute(planned, _progress_printer(args.progress))
+    manifest = execute(planned, _progress_printer(args.progress), args.fm_mode)
     final = manifest.get("final", {})
     if args.progress != "jsonl":
         print(f"{planned.run_dir}: {manifest.get('status')}, final success "
@@ -85,8 +87,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     tasks = parse_names(args.tasks, TASKS.names(), "task")
     methods = parse_names(args.methods, METHODS.names(), "method")
     seeds = parse_seeds(args.seeds)
-    runs = plan_sweep(tasks, methods, seeds, args.profile, tuple(args.set or ()), args.results)
-    states = run_local(runs, args.workers, make_display(args.workers, args.plain))
+    from benchmark.fm.commands import cli_models
+
+    runs = plan_sweep(tasks, methods, seeds, args.profile, tuple(args.set or ()), args.results,
+                      tuple(sorted(cli_models(args).items())))
+    display = make_display(args.workers, args.plain)
+    states = run_local(runs, args.workers, display, args.fm_mode)
     failed = [s for s in states if s.state == "failed"]
     table = final_success(load_results([s.planned.run_dir for s in states]))
     print("\nfinal success per task and method (eval/success_rate at the last evaluation):")
@@ -133,10 +139,13 @@ def cmd_figures(args: argparse.Namespace) -> int:
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
+    from benchmark.fm.commands import add_fm_options
+
+    add_fm_options(p)
     p.add_argument("--profile", default="quick",
                    help="profile name (smoke, quick, paper) or path to a .toml (default: quick)")
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
-                   help="typed config override; SECTION is run, method, or a method's name; "
+                   help="typed config override; SECTION is run, fm, method, or a method's name; "
                         "VALUE is a TOML literal (repeatable), e.g. --set run.total_steps=500")
     p.add_argument("--results", type=Path, default=None,
                    help="results root (default: $RSBENCH_RESULTS or results/runs); runs go to "
@@ -179,6 +188,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="print a line per state change instead of the live table")
     _add_run_options(p)
     p.set_defaults(func=cmd_sweep)
+
+    from benchmark.fm.commands import add_parsers
+
+    add_parsers(sub)
 
     p = sub.add_parser("results", help="print final success of stored runs as Markdown")
     p.add_argument("roots", nargs="*", type=Path, help="run folders or roots holding them "

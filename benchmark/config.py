@@ -7,6 +7,7 @@ A profile file has this shape (every section optional)::
     [methods.<method>]         # that method's Config
     [tasks.<task>.run]         # RunConfig overrides for one task
     [tasks.<task>.methods.<method>]
+    [fm]                       # FMConfig: models of the FM roles, sampling, budget
 
 A run's config resolves as: dataclass defaults < [run] / [methods.M] < [tasks.T.*] < --set.
 Every key and value is checked against the dataclass it configures; mistakes name the key,
@@ -123,10 +124,12 @@ def _check_methods(data: dict[str, Any], where: str, path: Path) -> None:
 
 
 def _check_profile(data: dict[str, Any], path: Path) -> None:
+    from benchmark.fm.config import FMConfig
     from envs import TASKS
 
-    _check_keys(data, ["description", "run", "methods", "tasks"], "the top level", path)
+    _check_keys(data, ["description", "run", "methods", "tasks", "fm"], "the top level", path)
     build_config(RunConfig, _section(data, "run", "", path), "[run]", path)
+    build_config(FMConfig, _section(data, "fm", "", path), "[fm]", path)
     _check_methods(data, "", path)
     for task, values in _section(data, "tasks", "", path).items():
         if task not in TASKS:
@@ -221,7 +224,7 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     if "=" not in text or "." not in text.split("=", 1)[0]:
         raise ConfigError(
             f"override '{text}' must look like section.key=value "
-            "(sections: run, method, or a method's name)"
+            "(sections: run, fm, method, or a method's name)"
         )
     lhs, raw = text.split("=", 1)
     section, key = lhs.strip().rsplit(".", 1)
@@ -238,28 +241,50 @@ class ResolvedConfig:
 
     run: RunConfig
     method: Any
+    fm: Any = None
+    fm_roles: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
-        """Returns the config as plain data (saved in the manifest, hashed into the run id)."""
-        return {"run": dataclasses.asdict(self.run), "method": dataclasses.asdict(self.method)}
+        """Returns the whole resolved config as plain data (saved in the manifest)."""
+        out = {"run": dataclasses.asdict(self.run), "method": dataclasses.asdict(self.method)}
+        if self.fm is not None:
+            out["fm"] = dataclasses.asdict(self.fm)
+        return out
+
+    def identity(self) -> dict[str, Any]:
+        """Returns what defines the run's results (hashed into the run id).
+
+        FM settings count only for the roles the method uses, and only those that change
+        answers (models, sampling), not retries, budgets or the server address.
+        """
+        out = {"run": dataclasses.asdict(self.run), "method": dataclasses.asdict(self.method)}
+        if self.fm is not None and self.fm_roles:
+            out["fm"] = self.fm.identity(self.fm_roles)
+        return out
 
 
-def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...] = ()):
+def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...] = (),
+            fm_models: dict[str, str] | None = None) -> ResolvedConfig:
     """Resolves the run and method configs of (task, method) under ``profile``.
 
     Args:
         profile: a loaded profile.
         task: registered task name.
         method: registered method name.
-        overrides: ``section.key=value`` strings; section ``run``, ``method`` (the run's
-            method) or a method name (applied only when that method runs).
+        overrides: ``section.key=value`` strings; section ``run``, ``fm``, ``method`` (the
+            run's method) or a method name (applied only when that method runs).
+        fm_models: role -> model chosen on the command line (wins over the environment's
+            ``RSBENCH_<ROLE>_MODEL``, which wins over the profile).
     """
+    from benchmark.fm.config import FMConfig, with_model_overrides
     from envs import get_task
     from methods import METHODS, get_method
 
     get_task(task)
-    config_cls = get_method(method).Config
+    method_cls = get_method(method)
+    config_cls = method_cls.Config
     data = profile.data
+    fm_values = dict(data.get("fm", {}))
     task_data = data.get("tasks", {}).get(task, {})
     run_values = {**data.get("run", {}), **task_data.get("run", {})}
     method_values = {
@@ -271,6 +296,9 @@ def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...]
         if section == "run":
             build_config(RunConfig, {key: value}, "[run]", "--set")
             run_values[key] = value
+        elif section == "fm":
+            build_config(FMConfig, {key: value}, "[fm]", "--set")
+            fm_values[key] = value
         elif section in ("method", method):
             build_config(config_cls, {key: value}, f"[methods.{method}]", "--set")
             method_values[key] = value
@@ -279,8 +307,10 @@ def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...]
         else:
             raise ConfigError(
                 f"override '{text}': "
-                + unknown_name_message("section", section, ["run", "method", *METHODS])
+                + unknown_name_message("section", section, ["run", "fm", "method", *METHODS])
             )
     run_cfg = build_config(RunConfig, run_values, "[run]", profile.path)
     method_cfg = build_config(config_cls, method_values, f"[methods.{method}]", profile.path)
-    return ResolvedConfig(run_cfg, method_cfg)
+    fm_cfg = with_model_overrides(build_config(FMConfig, fm_values, "[fm]", profile.path),
+                                  fm_models or {})
+    return ResolvedConfig(run_cfg, method_cfg, fm_cfg, tuple(method_cls.fm_roles))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -20,15 +21,34 @@ class RunContext:
         device: the torch device the method should train on.
         run_dir: the run folder (a method may write artefacts such as reward versions here).
         env_steps: environment steps taken so far, advanced by ``count_steps``.
+        fm: the foundation-model gateway (opened on first use; every call is logged as an
+            ``fm_call`` event with its cache key).
     """
 
-    def __init__(self, seed: int, run_dir: Path, log: RunLog, device: str = "cpu") -> None:
+    def __init__(self, seed: int, run_dir: Path, log: RunLog, device: str = "cpu",
+                 fm_factory: Callable[[Callable[[dict], None]], Any] | None = None) -> None:
         self.seed = seed
         self.run_dir = Path(run_dir)
         self.device = torch.device(device)
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0]))
         self.env_steps = 0
         self._log = log
+        self._fm_factory = fm_factory
+        self._fm: Any = None
+        self._fm_state: dict[str, int] = {}
+
+    @property
+    def fm(self) -> Any:
+        """The run's FMGateway; calls are logged as events and count against the budget."""
+        if self._fm is None:
+            if self._fm_factory is None:
+                from benchmark.fm.gateway import FMGateway
+
+                self._fm = FMGateway(on_call=lambda d: self.event("fm_call", **d))
+            else:
+                self._fm = self._fm_factory(lambda d: self.event("fm_call", **d))
+            self._fm.load_state_dict(self._fm_state)
+        return self._fm
 
     def episode_seed(self, episode: int) -> int:
         """Returns the env seed of training episode ``episode``, derived from the run seed.
@@ -56,9 +76,13 @@ class RunContext:
 
     def state_dict(self) -> dict[str, Any]:
         """Returns the context's own resumable state."""
-        return {"env_steps": self.env_steps, "rng": self.rng.bit_generator.state}
+        fm_state = self._fm.state_dict() if self._fm is not None else self._fm_state
+        return {"env_steps": self.env_steps, "rng": self.rng.bit_generator.state, "fm": fm_state}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restores the state returned by ``state_dict``."""
         self.env_steps = int(state["env_steps"])
         self.rng.bit_generator.state = state["rng"]
+        self._fm_state = dict(state.get("fm", {}))
+        if self._fm is not None:
+            self._fm.load_state_dict(self._fm_state)

@@ -47,6 +47,8 @@ class RunSpec:
     method: str
     seed: int
     overrides: tuple[str, ...] = ()
+    fm_models: tuple[tuple[str, str], ...] = ()
+    """Role -> model pairs chosen on the command line."""
 
 
 @dataclass(frozen=True)
@@ -63,7 +65,7 @@ class PlannedRun:
 def run_id(profile: str, task: str, method: str, seed: int, config: ResolvedConfig) -> str:
     """Returns the hash of (profile, task, method, seed, resolved config) that names a run."""
     identity = {"profile": profile, "task": task, "method": method, "seed": seed,
-                "config": config.to_dict()}
+                "config": config.identity()}
     blob = json.dumps(identity, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -73,7 +75,7 @@ def plan(spec: RunSpec, results_root: Path | None = None, out: Path | None = Non
     if spec.seed < 0:
         raise RunError(f"seed must be >= 0, got {spec.seed}")
     profile = load_profile(spec.profile)
-    config = resolve(profile, spec.task, spec.method, spec.overrides)
+    config = resolve(profile, spec.task, spec.method, spec.overrides, dict(spec.fm_models))
     rid = run_id(profile.name, spec.task, spec.method, spec.seed, config)
     root = Path(results_root) if results_root is not None else DEFAULT_RESULTS
     run_dir = out or root / profile.name / spec.task / spec.method / f"seed{spec.seed}"
@@ -178,8 +180,9 @@ def _new_manifest(planned: PlannedRun, old: dict[str, Any] | None) -> dict[str, 
         "seed": spec.seed,
         "overrides": list(spec.overrides),
         "config": planned.config.to_dict(),
-        # Filled by methods that call foundation models (role -> model string).
-        "fm_models": (old or {}).get("fm_models", {}),
+        # Role -> model of every FM role the method uses; stand-ins are "surrogate/...".
+        "fm_models": {r: planned.config.fm.model_for(r) for r in planned.config.fm_roles},
+        "fm_mode": None,
         "versions": provenance.package_versions(),
         "git": provenance.git_commit(),
         "machine": provenance.machine(),
@@ -189,8 +192,15 @@ def _new_manifest(planned: PlannedRun, old: dict[str, Any] | None) -> dict[str, 
     }
 
 
-def execute(planned: PlannedRun, progress: Progress | None = None) -> dict[str, Any]:
+def execute(planned: PlannedRun, progress: Progress | None = None,
+            fm_mode: str | None = None) -> dict[str, Any]:
     """Runs (or resumes, or skips) one planned run and returns its final manifest.
+
+    Args:
+        planned: the run.
+        progress: called after every evaluation.
+        fm_mode: FM cache mode (default: ``RSBENCH_FM_MODE`` or auto); not part of the run id,
+            since replaying must give the results of the original run.
 
     Raises:
         RunError: the folder belongs to another configuration, is in use, or the run failed.
@@ -203,7 +213,10 @@ def execute(planned: PlannedRun, progress: Progress | None = None) -> dict[str, 
             if progress:
                 progress("skipped", total, total)
             return read_manifest(planned.run_dir) or {}
+        from benchmark.fm.config import fm_mode as resolve_mode
+
         manifest = _new_manifest(planned, read_manifest(planned.run_dir))
+        manifest["fm_mode"] = resolve_mode(fm_mode)
         write_manifest(planned.run_dir, manifest)
         try:
             final = _train(planned, manifest, progress)
@@ -233,7 +246,8 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
         raise RunError(f"checkpoint {ckpt_path} belongs to run {ckpt.get('run_id')}")
     log = RunLog(planned.run_dir)
     log.open(ckpt["log_sizes"] if ckpt else None)
-    ctx = RunContext(planned.spec.seed, planned.run_dir, log, run_cfg.device)
+    ctx = RunContext(planned.spec.seed, planned.run_dir, log, run_cfg.device,
+                     fm_factory=lambda on_call: _gateway(planned, manifest["fm_mode"], on_call))
     method = get_method(planned.spec.method)(task, planned.config.method, ctx)
     next_eval = 0
     if ckpt is not None:
@@ -262,6 +276,12 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
     if progress:
         progress("finished", ctx.env_steps, run_cfg.total_steps)
     return last
+
+
+def _gateway(planned: PlannedRun, mode: str, on_call):
+    from benchmark.fm.gateway import FMGateway
+
+    return FMGateway(planned.config.fm, mode, on_call=on_call)
 
 
 def _next_eval(step: int, every: int, total: int) -> int:

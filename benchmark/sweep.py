@@ -93,16 +93,17 @@ class RunState:
 
 
 def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], profile: str,
-               overrides: tuple[str, ...], results_root: Path | None) -> list[PlannedRun]:
+               overrides: tuple[str, ...], results_root: Path | None,
+               fm_models: tuple[tuple[str, str], ...] = ()) -> list[PlannedRun]:
     """Plans every run (validating every config before anything starts)."""
-    runs = [plan(RunSpec(profile, t, m, s, overrides), results_root)
+    runs = [plan(RunSpec(profile, t, m, s, overrides, fm_models), results_root)
             for t in tasks for m in methods for s in seeds]
     for run in runs:
         run_status(run)  # raises now if a folder belongs to another configuration
     return runs
 
 
-def _child_command(planned: PlannedRun) -> list[str]:
+def _child_command(planned: PlannedRun, fm_mode: str | None) -> list[str]:
     spec = planned.spec
     cmd = [sys.executable, "-m", "benchmark.cli", "run", "--task", spec.task,
            "--method", spec.method, "--seed", str(spec.seed),
@@ -110,16 +111,20 @@ def _child_command(planned: PlannedRun) -> list[str]:
            "--progress", "jsonl"]
     for text in spec.overrides:
         cmd += ["--set", text]
+    for role, model in spec.fm_models:
+        cmd += [f"--{role}-model", model]
+    if fm_mode:
+        cmd += ["--fm-mode", fm_mode]
     return cmd
 
 
-def _start(run: RunState) -> None:
+def _start(run: RunState, fm_mode: str | None) -> None:
     threads = str(run.planned.config.run.torch_threads)
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
            "RSBENCH_PARENT_PID": str(os.getpid())}
     run.planned.run_dir.mkdir(parents=True, exist_ok=True)
     with open(run.planned.run_dir / "run.log", "ab") as log:
-        run.proc = subprocess.Popen(_child_command(run.planned), stdout=subprocess.PIPE,
+        run.proc = subprocess.Popen(_child_command(run.planned, fm_mode), stdout=subprocess.PIPE,
                                     stderr=log, env=env, text=True)
     run.state, run.started = "running", time.monotonic()
     threading.Thread(target=_read_progress, args=(run,), daemon=True).start()
@@ -137,7 +142,8 @@ def _read_progress(run: RunState) -> None:
                 run.state = "skipped"
 
 
-def run_local(runs: list[PlannedRun], workers: int, display) -> list[RunState]:
+def run_local(runs: list[PlannedRun], workers: int, display,
+              fm_mode: str | None = None) -> list[RunState]:
     """Runs the planned runs on ``workers`` child processes; returns their final states."""
     states = [RunState(r, total=r.config.run.total_steps) for r in runs]
     for s in states:
@@ -150,7 +156,7 @@ def run_local(runs: list[PlannedRun], workers: int, display) -> list[RunState]:
         while pending or active:
             while pending and len(active) < workers:
                 run = pending.pop(0)
-                _start(run)
+                _start(run, fm_mode)
                 active.append(run)
             time.sleep(0.1)
             for run in list(active):

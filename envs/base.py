@@ -55,6 +55,42 @@ class RewardSignature:
 
 
 @dataclass(frozen=True)
+class DenseTerm:
+    """A reward term the offline stand-in coder can add when a diagnosis calls for it."""
+
+    name: str
+    """Identifier written into the program as ``# term: <name>`` (how refinements see it)."""
+    keywords: tuple[str, ...]
+    """Words of a critic diagnosis that call for this term (any one suffices)."""
+    expression: str
+    """A NumPy expression over the signature's arguments giving shape (N,)."""
+    weight: float
+    """Weight of the term in the reward sum."""
+    why: str
+    """One-line comment explaining the term, written above it."""
+
+
+@dataclass(frozen=True)
+class StandInKnowledge:
+    """What the offline stand-in models know about one task (kept next to the task).
+
+    The stand-ins are deterministic programs, not foundation models; results made with them
+    are labelled as such wherever they appear.
+    """
+
+    sparse_expression: str
+    """Expression of the first (version 1) reward: the sparse success signal."""
+    dense_terms: tuple[DenseTerm, ...]
+    """Terms refinements may add, in order of preference."""
+    diagnose: Callable[[dict[str, Any]], str]
+    """Critic: privileged episode summary -> one-or-two-sentence physical diagnosis."""
+    policy_action: Callable[[dict[str, Any]], list[float]] | None = None
+    """Code-as-policies stand-in: state summary -> action."""
+    next_waypoint: Callable[[dict[str, Any]], list[float]] | None = None
+    """Planner stand-in: state summary -> next waypoint (subgoal)."""
+
+
+@dataclass(frozen=True)
 class TaskSpec:
     """Everything a method and the harness need to know about one task."""
 
@@ -81,6 +117,10 @@ class TaskSpec:
     the sandbox probes programs on them when no recorded states are at hand."""
     reward_signature: RewardSignature = field(default_factory=RewardSignature)
     """The function synthesized high-level reward programs define."""
+    standin: StandInKnowledge | None = None
+    """Knowledge of the offline stand-in models for this task."""
+    episode_summary: Callable[[list[dict[str, Any]]], dict[str, Any]] | None = None
+    """Privileged summary of an episode (list of per-step records) for the stand-in critic."""
     camera: str = "external"
     """Camera name (or description) used for frames."""
     tags: tuple[str, ...] = field(default_factory=tuple)
@@ -106,3 +146,38 @@ def get_task(name: str) -> TaskSpec:
     import envs  # noqa: F401  (importing the package registers every task)
 
     return TASKS.get(name)
+
+
+@dataclass
+class EpisodeRecord:
+    """One played episode: per-step observations and info, and frames if rendered."""
+
+    records: list[dict[str, Any]]
+    frames: list[np.ndarray]
+    success: bool
+
+
+def record_episode(task: TaskSpec, policy: Callable[[dict[str, np.ndarray]], np.ndarray],
+                   seed: int, n_frames: int = 0, size: int = 256) -> EpisodeRecord:
+    """Plays one episode, keeping every step's observation and ``n_frames`` evenly spaced frames.
+
+    Frames are rendered off-screen (``MUJOCO_GL=egl`` on a machine without a screen).
+    """
+    render = "rgb_array" if n_frames else None
+    kwargs = {"width": size, "height": size} if n_frames else {}
+    env = gym.make(task.env_id, max_episode_steps=task.episode_steps, render_mode=render,
+                   **kwargs)
+    keep = set(np.linspace(0, task.episode_steps - 1, n_frames).round().astype(int).tolist())
+    records, frames, info = [], [], {}
+    try:
+        obs, info = env.reset(seed=seed)
+        for step in range(task.episode_steps):
+            if step in keep:
+                frames.append(np.asarray(env.render()))
+            obs, _, terminated, truncated, info = env.step(policy(obs))
+            records.append({k: np.asarray(v).tolist() for k, v in obs.items()})
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    return EpisodeRecord(records, frames, bool(info.get("is_success", False)))

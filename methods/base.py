@@ -31,6 +31,9 @@ class Method(abc.ABC):
     """The method's frozen config dataclass; profiles and ``--set`` are checked against it."""
     name: ClassVar[str]
     """Registered name, set by ``register_method``."""
+    fm_roles: ClassVar[tuple[str, ...]] = ()
+    """FM roles the method calls through ``ctx.fm`` (recorded in the manifest, and their
+    models are part of the run id)."""
 
     def __init__(self, task: TaskSpec, cfg: Any, ctx: RunContext) -> None:
         self.task = task

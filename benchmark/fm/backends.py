@@ -1,0 +1,89 @@
+"""Backends that answer a request: litellm for live models, the offline stand-ins otherwise."""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from benchmark.fm.config import FMConfig
+from benchmark.fm.errors import FMProviderError
+
+SURROGATE_PREFIX = "surrogate/"
+
+
+@dataclass(frozen=True)
+class Answer:
+    """What a backend returned."""
+
+    text: str
+    model: str
+    usage: dict[str, int]
+    latency_s: float
+    cost_usd: float | None
+
+
+def is_surrogate(model: str) -> bool:
+    """Returns whether ``model`` names an offline stand-in."""
+    return model.startswith(SURROGATE_PREFIX)
+
+
+def _litellm():
+    # litellm takes seconds to import and fetches a price table unless told not to; import
+    # it only for live calls, with the bundled table.
+    os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+    import litellm
+
+    litellm.suppress_debug_info = True
+    return litellm
+
+
+def call_litellm(model: str, messages: list[dict], cfg: FMConfig, sleep=time.sleep) -> Answer:
+    """Calls a live model through litellm with bounded retries on 429s and timeouts."""
+    litellm = _litellm()
+    provider = model.split("/", 1)[0]
+    kwargs: dict[str, Any] = {"temperature": cfg.temperature, "max_tokens": cfg.max_tokens,
+                              "timeout": cfg.timeout_s, "num_retries": 0, "max_retries": 0}
+    if cfg.api_base:
+        kwargs["api_base"] = cfg.api_base
+    retryable = (litellm.RateLimitError, litellm.Timeout, litellm.APIConnectionError)
+    for attempt in range(cfg.retries + 1):
+        start = time.perf_counter()
+        try:
+            response = litellm.completion(model=model, messages=messages, **kwargs)
+            latency = time.perf_counter() - start
+            text = response.choices[0].message.content
+            if not isinstance(text, str):
+                raise FMProviderError(provider, model, 200, "the answer has no text content")
+            break
+        except retryable as exc:
+            if attempt == cfg.retries:
+                raise FMProviderError(provider, model, getattr(exc, "status_code", None),
+                                      f"gave up after {attempt + 1} tries: {exc}") from None
+            sleep(cfg.backoff_s * 2**attempt)
+        except FMProviderError:
+            raise
+        except Exception as exc:  # every other provider failure becomes one error type
+            raise FMProviderError(provider, model, getattr(exc, "status_code", None),
+                                  str(exc).splitlines()[0][:300]) from None
+    usage = getattr(response, "usage", None)
+    tokens = {k: int(getattr(usage, k, 0) or 0)
+              for k in ("prompt_tokens", "completion_tokens", "total_tokens")}
+    try:
+        cost = float(litellm.completion_cost(completion_response=response))
+    except Exception:  # unknown price (local or self-hosted model): recorded as None
+        cost = None
+    return Answer(text, str(getattr(response, "model", model)), tokens, latency, cost)
+
+
+def call_surrogate(model: str, role: str, messages: list[dict], context: Any) -> Answer:
+    """Answers with an offline stand-in (deterministic, no network)."""
+    from benchmark.fm.surrogate import answer
+
+    start = time.perf_counter()
+    text = answer(model, role, messages, context)
+    words = sum(len(str(m.get("content", "")).split()) for m in messages)
+    usage = {"prompt_tokens": words, "completion_tokens": len(text.split()),
+             "total_tokens": words + len(text.split())}
+    return Answer(text, model, usage, time.perf_counter() - start, 0.0)

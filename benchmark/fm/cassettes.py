@@ -1,0 +1,113 @@
+"""Portable cassettes: export, import, verify and summarise cached FM answers.
+
+A cassette is a ``.jsonl`` file with one entry a line in canonical JSON, sorted by key, so
+exporting the same entries always gives the same bytes (clean git diffs) and an
+export -> import -> export round trip is byte-identical.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+from collections import Counter
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from benchmark.errors import RsbenchError
+from benchmark.fm.errors import FMDamagedEntry
+from benchmark.fm.request import canonical_json
+from benchmark.fm.store import CassetteLayer, DiskStore, check_entry, parse_line
+
+
+def run_keys(run_dir: Path) -> set[str]:
+    """Returns the cache keys a run used (its ``fm_call`` events)."""
+    path = Path(run_dir) / "events.jsonl"
+    if not path.exists():
+        raise RsbenchError(f"{run_dir} has no events.jsonl; is it a run folder?")
+    keys = set()
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            event = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if event.get("kind") == "fm_call":
+            keys.add(event["key"])
+    return keys
+
+
+def _valid_entries(store: DiskStore, layer: CassetteLayer | None) -> dict[str, dict[str, Any]]:
+    entries: dict[str, dict[str, Any]] = {}
+    sources = [(line, where) for _, line, where in layer.items()] if layer else []
+    sources += [(store.get_raw(k), f"local store {store.path}") for k in store.iter_keys()]
+    for text, where in sources:  # local entries come last and win
+        try:
+            entry = check_entry(parse_line(text, where), where)
+        except FMDamagedEntry:
+            continue
+        entries[entry["key"]] = entry
+    return entries
+
+
+def export(store: DiskStore, out: Path, task: str | None = None,
+           runs: Iterable[Path] = (), layer: CassetteLayer | None = None) -> int:
+    """Writes the valid entries (optionally of one task, or used by some runs) to ``out``."""
+    entries = _valid_entries(store, layer)
+    wanted = None
+    runs = list(runs)
+    if runs:
+        wanted = set().union(*(run_keys(r) for r in runs))
+    chosen = [e for k, e in sorted(entries.items())
+              if (wanted is None or k in wanted)
+              and (task is None or e.get("meta", {}).get("task") == task)]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("".join(canonical_json(e) + "\n" for e in chosen), encoding="utf-8")
+    return len(chosen)
+
+
+def import_cassette(store: DiskStore, path: Path) -> tuple[int, list[str]]:
+    """Imports a cassette's valid entries into the store; returns (count, problems)."""
+    imported, problems = 0, []
+    for n, line in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            entry = check_entry(parse_line(line, f"{path}:{n}"), f"{path}:{n}")
+        except FMDamagedEntry as exc:
+            problems.append(str(exc))
+            continue
+        store.put(entry)
+        imported += 1
+    return imported, problems
+
+
+def verify(store: DiskStore, layer: CassetteLayer | None) -> tuple[int, list[str]]:
+    """Checks every entry of the store and the cassettes; returns (checked, problems)."""
+    checked, problems = 0, []
+    sources = [(store.get_raw(k), f"local store {store.path}") for k in store.iter_keys()]
+    sources += [(line, where) for _, line, where in layer.items()] if layer else []
+    for text, where in sources:
+        checked += 1
+        try:
+            check_entry(parse_line(text, where), where)
+        except FMDamagedEntry as exc:
+            problems.append(str(exc))
+    return checked, problems
+
+
+def stats(store: DiskStore, layer: CassetteLayer | None) -> dict[str, Any]:
+    """Returns entries, hit/miss counters, models, recorded latencies and tokens."""
+    entries = _valid_entries(store, layer)
+    latencies = [e["response"]["latency_s"] for e in entries.values()]
+    tokens = [e["response"]["usage"].get("total_tokens", 0) for e in entries.values()]
+    costs = [e["response"].get("cost_usd") or 0.0 for e in entries.values()]
+    return {
+        "entries": len(entries),
+        "local_entries": sum(1 for _ in store.iter_keys()),
+        "hits": store.counter("hits"), "misses": store.counter("misses"),
+        "damaged_seen": store.counter("damaged"),
+        "models": dict(Counter(e["request"]["model"] for e in entries.values())),
+        "latency_s_median": statistics.median(latencies) if latencies else None,
+        "latency_s_max": max(latencies) if latencies else None,
+        "tokens_total": sum(tokens), "cost_usd_total": round(sum(costs), 6),
+    }

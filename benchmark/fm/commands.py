@@ -1,0 +1,240 @@
+"""``rsbench fm ask`` and ``rsbench cache ...``: the gateway from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmark.errors import RsbenchError
+from benchmark.fm.config import MODES, PAPER_MODELS, FMConfig, fm_mode, with_model_overrides
+from benchmark.fm.request import ROLES
+
+
+def add_fm_options(p: argparse.ArgumentParser) -> None:
+    """Adds the options that choose models and the cache mode (run, sweep, fm ask)."""
+    p.add_argument("--fm-mode", choices=MODES, default=None,
+                   help="FM cache mode: auto (hit, else call and store), replay (a miss is an "
+                        "error), record (always call), off (default: $RSBENCH_FM_MODE or auto)")
+    for role in ROLES:
+        p.add_argument(f"--{role}-model", default=None, metavar="MODEL",
+                       help=f"model of the {role} role, a litellm string such as "
+                            f"openai/gpt-4o-mini (default: profile [fm], "
+                            f"$RSBENCH_{role.upper()}_MODEL, else surrogate/{role})")
+    p.add_argument("--paper-models", action="store_true",
+                   help="use the paper's live models: " + ", ".join(
+                       f"{r}={m}" for r, m in PAPER_MODELS.items()))
+
+
+def cli_models(args: argparse.Namespace) -> dict[str, str | None]:
+    """Returns the role -> model choices given on the command line."""
+    chosen = dict(PAPER_MODELS) if getattr(args, "paper_models", False) else {}
+    for role in ROLES:
+        if getattr(args, f"{role}_model", None):
+            chosen[role] = getattr(args, f"{role}_model")
+    return chosen
+
+
+def _stage_context(task, stage: str, args: argparse.Namespace, gateway) -> tuple[dict, dict, list]:
+    """Returns (template values, stand-in context, images) for one stage of ``fm ask``."""
+    from benchmark.fm.prompts import render
+    from envs.base import record_episode
+
+    values: dict[str, Any] = {}
+    context: dict[str, Any] = {"task": task.name, "stage": stage}
+    images: list = []
+    needs_episode = stage in ("critic", "vlm_only", "refine", "policy", "planner")
+    if needs_episode:
+        rng = np.random.default_rng(0)
+        episode = record_episode(task, lambda o: rng.uniform(-1, 1, 4).astype(np.float32),
+                                 task.eval_seeds(1)[0], n_frames=args.frames)
+        summary = task.episode_summary(episode.records) if task.episode_summary else {}
+        values.update(n_frames=len(episode.frames))
+        if stage in ("critic", "vlm_only"):
+            images = episode.frames
+            context["summary"] = summary
+    if stage in ("refine", "vlm_only", "repair"):
+        program = Path(args.program).read_text() if args.program else _ask_initial(task, gateway)
+        values.update(program=program.strip(), version=args.version,
+                      next_version=args.version + 1, code=program.strip(),
+                      category="forbidden", error="(example) the checker's message")
+        context.update(program=program, version=args.version + 1, code=program)
+    if stage == "refine":
+        diagnosis = args.diagnosis or gateway.complete(
+            "critic", render(task, "critic", n_frames=len(episode.frames)), episode.frames,
+            {"task": task.name, "stage": "critic", "summary": summary}).text
+        values["diagnosis"] = diagnosis
+        context["diagnosis"] = diagnosis
+    if stage in ("policy", "planner"):
+        last = episode.records[-1]
+        state = {"gripper": last["achieved_goal"], "goal": last["desired_goal"]}
+        values["state"] = json.dumps(state)
+        context["state"] = state
+    return values, context, images
+
+
+def _ask_initial(task, gateway) -> str:
+    from benchmark.fm.prompts import render
+    from benchmark.reward_code_text import extract_code_text
+
+    answer = gateway.complete("coder", render(task, "initial"), (),
+                              {"task": task.name, "stage": "initial", "version": 1})
+    return extract_code_text(answer.text)
+
+
+def make_gateway(args: argparse.Namespace, cfg: FMConfig | None = None):
+    """Builds a gateway from the command line's models, mode and api base."""
+    from benchmark.fm.gateway import FMGateway
+
+    cfg = with_model_overrides(cfg or FMConfig(), cli_models(args))
+    if getattr(args, "api_base", None):
+        import dataclasses
+
+        cfg = dataclasses.replace(cfg, api_base=args.api_base)
+    return FMGateway(cfg, fm_mode(args.fm_mode))
+
+
+def cmd_ask(args: argparse.Namespace) -> int:
+    from benchmark.fm.prompts import STAGE_ROLE, render
+    from envs import get_task
+
+    task = get_task(args.task)
+    gateway = make_gateway(args)
+    role = STAGE_ROLE.get(args.stage, "coder")
+    values, context, images = _stage_context(task, args.stage, args, gateway)
+    messages = render(task, args.stage, **values)
+    response = gateway.complete(role, messages, images, context, sample=args.sample,
+                                meta={"task": task.name, "stage": args.stage})
+    for m in messages:
+        print(f"----- {m['role']} -----\n{m['content']}")
+    if images:
+        print(f"----- {len(images)} frames attached as PNG data URLs -----")
+    print(f"----- answer ({role}) -----\n{response.text.rstrip()}")
+    standin = " (offline stand-in)" if response.model.startswith("surrogate/") else ""
+    print(f"----- model: {response.model}{standin}; cached: {response.cached}; "
+          f"key: {response.key[:16]}; recorded latency: {response.latency_s:.3f} s; "
+          f"tokens: {response.usage.get('total_tokens', 0)}")
+    return 0
+
+
+def _store(args):
+    from benchmark.fm.store import DiskStore
+
+    return DiskStore(args.cache) if args.cache else DiskStore()
+
+
+def _layer(args):
+    from benchmark.fm.store import CassetteLayer
+
+    return CassetteLayer(args.cassettes) if args.cassettes else CassetteLayer()
+
+
+def cmd_cache(args: argparse.Namespace) -> int:
+    from benchmark.fm import cassettes
+
+    if args.cache_command == "bench":
+        return cache_bench(args.n)
+    store = _store(args)
+    if args.cache_command == "export":
+        n = cassettes.export(store, Path(args.file), args.task, args.run or (), _layer(args))
+        print(f"exported {n} entries to {args.file}")
+    elif args.cache_command == "import":
+        n, problems = cassettes.import_cassette(store, Path(args.file))
+        print(f"imported {n} entries from {args.file} into {store.path}")
+        for p in problems:
+            print(f"skipped: {p}")
+        return 1 if problems else 0
+    elif args.cache_command == "verify":
+        checked, problems = cassettes.verify(store, _layer(args))
+        print(f"checked {checked} entries: {len(problems)} damaged")
+        for p in problems:
+            print(f"- {p}")
+        return 1 if problems else 0
+    elif args.cache_command == "stats":
+        print(json.dumps(cassettes.stats(store, _layer(args)), indent=2))
+    return 0
+
+
+def cache_bench(n: int) -> int:
+    """Times cache-hit lookups through the full ``complete`` path; prints median and p99."""
+    from benchmark.fm.gateway import FMGateway
+
+    with tempfile.TemporaryDirectory() as tmp:
+        gateway = FMGateway(FMConfig(), "auto", store=Path(tmp) / "cache",
+                            cassettes=Path(tmp) / "none")
+        prompt = "Write a reward program for the task. " * 40  # ~1.5 kB, like a real prompt
+        frame = np.random.default_rng(0).integers(0, 255, (256, 256, 3), dtype=np.uint8)
+        from benchmark.fm.request import to_png
+
+        png = to_png(frame)
+        rows = []
+        for label, images in (("text only", ()), ("with one 256x256 PNG frame", (png,))):
+            ctxs = [{"task": "reach", "stage": "initial", "version": i} for i in range(n)]
+            msgs = [{"role": "user", "content": prompt}]
+            for c in ctxs:  # fill: one miss each
+                gateway.complete("coder", msgs, images, c)
+            times = []
+            for c in ctxs:
+                start = time.perf_counter()
+                r = gateway.complete("coder", msgs, images, c)
+                times.append(time.perf_counter() - start)
+                if not r.cached:
+                    raise RsbenchError("benchmark lookup was not a hit")
+            times.sort()
+            rows.append((label, statistics.median(times), times[int(0.99 * (len(times) - 1))]))
+        print(f"cache-hit lookup through FMGateway.complete, {n} keys, diskcache store:")
+        for label, med, p99 in rows:
+            print(f"  {label:<28} median {med * 1e3:.3f} ms   p99 {p99 * 1e3:.3f} ms")
+    return 0
+
+
+def add_parsers(sub) -> None:
+    """Registers ``fm`` and ``cache`` under the main parser's subcommands."""
+    from benchmark.fm.prompts import STAGES
+
+    fm = sub.add_parser("fm", help="talk to the foundation-model gateway")
+    fm_sub = fm.add_subparsers(dest="fm_command", required=True, metavar="COMMAND")
+    ask = fm_sub.add_parser("ask", help="render one stage's prompt, ask its model, print both")
+    ask.add_argument("--task", required=True, help="task whose prompts are used")
+    ask.add_argument("--stage", required=True, choices=STAGES, help="prompt stage")
+    ask.add_argument("--program", default=None,
+                     help="file with the current program (refine, vlm_only, repair; default: the "
+                          "coder's answer to the initial stage)")
+    ask.add_argument("--diagnosis", default=None,
+                     help="diagnosis for the refine stage (default: the critic's answer)")
+    ask.add_argument("--version", type=int, default=1, help="current program version")
+    ask.add_argument("--frames", type=int, default=4, help="frames of the sample failed episode")
+    ask.add_argument("--sample", type=int, default=0, help="sample index (part of the key)")
+    ask.add_argument("--api-base", default=None,
+                     help="base URL of an OpenAI-compatible server for openai/... models")
+    add_fm_options(ask)
+    ask.set_defaults(func=cmd_ask)
+
+    cache = sub.add_parser("cache", help="inspect, export and import cached FM answers")
+    cache_sub = cache.add_subparsers(dest="cache_command", required=True, metavar="COMMAND")
+    helps = {"export": "write entries to a cassette (.jsonl, sorted by key)",
+             "import": "add a cassette's entries to the local store",
+             "stats": "entries, hits, misses, models, recorded latencies and tokens",
+             "verify": "check every entry's checksum and key",
+             "bench": "time cache-hit lookups (median and p99)"}
+    for name, text in helps.items():
+        p = cache_sub.add_parser(name, help=text)
+        p.add_argument("--cache", default=None,
+                       help="local store folder (default: $RSBENCH_FM_CACHE or .rsbench/fm-cache)")
+        p.add_argument("--cassettes", default=None,
+                       help="cassette folder (default: results/cassettes)")
+        if name in ("export", "import"):
+            p.add_argument("file", help="cassette file (.jsonl)")
+        if name == "export":
+            p.add_argument("--task", default=None, help="only entries of this task")
+            p.add_argument("--run", action="append", type=Path,
+                           help="only entries this run folder used (repeatable)")
+        if name == "bench":
+            p.add_argument("--n", type=int, default=1000, help="number of keys")
+        p.set_defaults(func=cmd_cache)

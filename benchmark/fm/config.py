@@ -1,0 +1,89 @@
+"""FM configuration: the model of each role, sampling, retries and the per-run budget."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass
+from typing import Any
+
+from benchmark.errors import ConfigError
+from benchmark.fm.request import ROLES
+
+MODES = ("auto", "replay", "record", "off")
+
+# The paper's live models (VGRS, IROS 2026), used with --paper-models.
+PAPER_MODELS = {
+    "coder": "groq/llama-3.3-70b-versatile",
+    "critic": "groq/meta-llama/llama-4-scout-17b-16e-instruct",
+}
+
+
+@dataclass(frozen=True)
+class FMConfig:
+    """Foundation-model settings of a run (profile section ``[fm]``)."""
+
+    coder_model: str = "surrogate/coder"
+    """Model that writes reward programs (litellm model string or an offline stand-in)."""
+    critic_model: str = "surrogate/critic"
+    """VLM that diagnoses failed episodes from their frames."""
+    policy_model: str = "surrogate/policy"
+    """Model queried at every step by code-as-policies."""
+    planner_model: str = "surrogate/planner"
+    """VLM that proposes waypoints (direct VLM planner)."""
+    temperature: float = 0.0
+    """Sampling temperature sent to live models (part of the cache key)."""
+    max_tokens: int = 1024
+    """Answer length limit sent to live models (part of the cache key)."""
+    api_base: str = ""
+    """Base URL of an OpenAI-compatible server; empty: litellm's provider default/env vars."""
+    timeout_s: float = 60.0
+    """Timeout of one live request."""
+    retries: int = 3
+    """Retries after a rate limit (429) or a timeout, with exponential backoff."""
+    backoff_s: float = 1.0
+    """First backoff delay; doubled after each retry."""
+    max_calls: int = 500
+    """Live (uncached, non-stand-in) calls a run may make before it stops."""
+    max_tokens_total: int = 2_000_000
+    """Tokens (prompt + completion) of live calls a run may spend before it stops."""
+
+    def __post_init__(self) -> None:
+        for role in ROLES:
+            if not getattr(self, f"{role}_model"):
+                raise ValueError(f"{role}_model must not be empty")
+        if self.retries < 0 or self.max_calls < 0 or self.max_tokens_total < 0:
+            raise ValueError("retries, max_calls and max_tokens_total must be >= 0")
+
+    def model_for(self, role: str) -> str:
+        """Returns the model string of ``role``."""
+        if role not in ROLES:
+            raise ConfigError(f"unknown FM role '{role}'; roles: {', '.join(ROLES)}")
+        return getattr(self, f"{role}_model")
+
+    def identity(self, roles: tuple[str, ...]) -> dict[str, Any]:
+        """Returns what changes the answers of ``roles`` (hashed into a run id)."""
+        if not roles:
+            return {}
+        return {"models": {r: self.model_for(r) for r in roles},
+                "temperature": self.temperature, "max_tokens": self.max_tokens}
+
+
+def with_model_overrides(cfg: FMConfig, cli: dict[str, str | None]) -> FMConfig:
+    """Applies ``RSBENCH_<ROLE>_MODEL`` and then command-line models (which win)."""
+    changes = {}
+    for role in ROLES:
+        env = os.environ.get(f"RSBENCH_{role.upper()}_MODEL")
+        if env:
+            changes[f"{role}_model"] = env
+        if cli.get(role):
+            changes[f"{role}_model"] = cli[role]
+    return dataclasses.replace(cfg, **changes)
+
+
+def fm_mode(cli: str | None = None) -> str:
+    """Returns the cache mode: ``--fm-mode``, else ``RSBENCH_FM_MODE``, else ``auto``."""
+    mode = cli or os.environ.get("RSBENCH_FM_MODE") or "auto"
+    if mode not in MODES:
+        raise ConfigError(f"unknown FM mode '{mode}'; modes: {', '.join(MODES)}")
+    return mode

@@ -1,0 +1,175 @@
+"""The one client every foundation-model call goes through (DESIGN.md section 4).
+
+``complete(role, messages, images=(), context=None)`` keys the request, answers from the
+local store or a cassette when it can, and otherwise calls the role's model (litellm, or an
+offline stand-in) and stores the answer. Modes: ``auto`` (hit, else call and store),
+``replay`` (a miss is an error naming the nearest recorded request and what differs),
+``record`` (always call, overwrite), ``off`` (no cache at all).
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmark.fm.backends import Answer, call_litellm, call_surrogate, is_surrogate
+from benchmark.fm.config import FMConfig
+from benchmark.fm.diff import describe_nearest
+from benchmark.fm.errors import FMBudgetExceeded, FMDamagedEntry, FMReplayMiss
+from benchmark.fm.request import attach_images, cache_key, key_request, to_png
+from benchmark.fm.store import CassetteLayer, DiskStore, check_entry, make_entry, parse_line
+
+
+@dataclass(frozen=True)
+class FMResponse:
+    """One answer: text, provider model id, usage, the original call's latency, and whether
+    it came from the cache (its key identifies it in cassettes and events)."""
+
+    text: str
+    model: str
+    usage: dict[str, int]
+    latency_s: float
+    cached: bool
+    key: str
+    cost_usd: float | None = None
+
+
+class FMGateway:
+    """The foundation-model client of one process (or one run).
+
+    Args:
+        cfg: models, sampling, retries and budget.
+        mode: ``auto``, ``replay``, ``record`` or ``off``.
+        store: the local store (default: ``RSBENCH_FM_CACHE`` or ``.rsbench/fm-cache``).
+        cassettes: read-only layers (default: ``results/cassettes``).
+        on_call: called with a dict for every completed call (the runner logs it as an event).
+    """
+
+    def __init__(self, cfg: FMConfig | None = None, mode: str = "auto",
+                 store: DiskStore | Path | str | None = None,
+                 cassettes: CassetteLayer | Path | str | None = None,
+                 on_call: Callable[[dict[str, Any]], None] | None = None) -> None:
+        self.cfg = cfg or FMConfig()
+        self.mode = mode
+        self._store_arg = store
+        self._store: DiskStore | None = store if isinstance(store, DiskStore) else None
+        self.cassettes = cassettes if isinstance(cassettes, CassetteLayer) else CassetteLayer(
+            cassettes)
+        self.on_call = on_call
+        self.live_calls = 0
+        self.live_tokens = 0
+
+    @property
+    def store(self) -> DiskStore:
+        """The local store, opened on first use."""
+        if self._store is None:
+            self._store = DiskStore(self._store_arg)  # type: ignore[arg-type]
+        return self._store
+
+    def complete(self, role: str, messages: Sequence[dict[str, Any]],
+                 images: Sequence[bytes | np.ndarray] = (), context: Any = None,
+                 sample: int = 0, meta: dict[str, Any] | None = None) -> FMResponse:
+        """Answers one request for ``role`` (coder, critic, policy, planner).
+
+        Args:
+            role: which model answers.
+            messages: OpenAI-shaped chat messages.
+            images: frames (PNG bytes or uint8 arrays) attached to the last user message.
+            context: privileged data only offline stand-ins read (hashed into the key).
+            sample: index of the sample, for several answers to one prompt.
+            meta: labels stored with the entry (task, stage) for filtering exports.
+        """
+        model = self.cfg.model_for(role)
+        full = attach_images(messages, [to_png(i) for i in images])
+        params = {"temperature": self.cfg.temperature, "max_tokens": self.cfg.max_tokens}
+        request = key_request(model, full, params, sample, context)
+        key = cache_key(request)
+        if self.mode == "off":
+            return self._respond(role, key, self._call(model, role, full, context), False)
+        if self.mode in ("auto", "replay"):
+            hit = self._lookup(key)
+            if hit is not None:
+                self.store.incr("hits")
+                return self._respond(role, key, hit, True)
+            self.store.incr("misses")
+            if self.mode == "replay":
+                raise FMReplayMiss(describe_nearest(request, self._all_requests()))
+        with self.store.single_flight(key):
+            # Another worker may have answered this key while we waited for the lock.
+            hit = self._lookup(key) if self.mode == "auto" else None
+            if hit is not None:
+                return self._respond(role, key, hit, True)
+            answer = self._call(model, role, full, context)
+            response = {"text": answer.text, "model": answer.model, "usage": answer.usage,
+                        "latency_s": answer.latency_s, "cost_usd": answer.cost_usd}
+            self.store.put(make_entry(key, request, response, {"role": role, **(meta or {})}))
+        return self._respond(role, key, response, False)
+
+    def _lookup(self, key: str) -> dict[str, Any] | None:
+        """Returns the stored response of ``key`` (local store, then cassettes), or None."""
+        raw = self.store.get_raw(key)
+        sources = [(raw, f"local store {self.store.path}")] if raw is not None else []
+        layer = self.cassettes.get_raw(key)
+        if layer is not None:
+            sources.append(layer)
+        for text, where in sources:
+            try:
+                return check_entry(parse_line(text, where), where)["response"]
+            except FMDamagedEntry as exc:
+                self.store.incr("damaged")
+                if self.mode == "replay":
+                    raise
+                warnings.warn(str(exc), stacklevel=3)
+        return None
+
+    def _all_requests(self) -> list[dict[str, Any]]:
+        requests = []
+        texts = [self.store.get_raw(k) for k in self.store.iter_keys()]
+        texts += [line for _, line, _ in self.cassettes.items()]
+        for text in texts:
+            try:
+                requests.append(json.loads(text)["request"])
+            except (TypeError, KeyError, json.JSONDecodeError):
+                continue
+        return requests
+
+    def _call(self, model: str, role: str, messages: list[dict], context: Any) -> Answer:
+        if is_surrogate(model):
+            return call_surrogate(model, role, messages, context)
+        cfg = self.cfg
+        if self.live_calls >= cfg.max_calls or self.live_tokens >= cfg.max_tokens_total:
+            raise FMBudgetExceeded(
+                f"FM budget spent: {self.live_calls} live calls (max_calls={cfg.max_calls}), "
+                f"{self.live_tokens} tokens (max_tokens_total={cfg.max_tokens_total}); the run "
+                "stops here. Raise the budget with --set fm.max_calls=... if this is intended.")
+        answer = call_litellm(model, messages, cfg)
+        self.live_calls += 1
+        self.live_tokens += answer.usage.get("total_tokens", 0)
+        return answer
+
+    def _respond(self, role: str, key: str, response: dict[str, Any] | Answer,
+                 cached: bool) -> FMResponse:
+        if isinstance(response, Answer):
+            response = {"text": response.text, "model": response.model, "usage": response.usage,
+                        "latency_s": response.latency_s, "cost_usd": response.cost_usd}
+        out = FMResponse(response["text"], response["model"], dict(response["usage"]),
+                         float(response["latency_s"]), cached, key, response.get("cost_usd"))
+        if self.on_call:
+            self.on_call({"role": role, "model": out.model, "key": key, "cached": cached,
+                          "latency_s": out.latency_s, "tokens": out.usage.get("total_tokens", 0),
+                          "cost_usd": out.cost_usd})
+        return out
+
+    def state_dict(self) -> dict[str, int]:
+        """Returns the budget counters (saved in checkpoints so a resume keeps its budget)."""
+        return {"live_calls": self.live_calls, "live_tokens": self.live_tokens}
+
+    def load_state_dict(self, state: dict[str, int]) -> None:
+        self.live_calls = int(state.get("live_calls", 0))
+        self.live_tokens = int(state.get("live_tokens", 0))

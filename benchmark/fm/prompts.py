@@ -1,0 +1,81 @@
+"""Prompt templates: ``prompts/<task>/<stage>.md``, one file per stage, rendered to messages.
+
+A template has a ``# system`` and a ``# user`` section and ``$name`` placeholders
+(``string.Template``). A missing placeholder value is an error; any change to a template
+changes the rendered text and so the cache key, so a stale answer is never replayed.
+"""
+
+from __future__ import annotations
+
+import inspect
+import re
+import string
+from pathlib import Path
+from typing import Any
+
+from benchmark.errors import RsbenchError, UnknownNameError, unknown_name_message
+
+PROMPT_DIR = Path(__file__).resolve().parents[2] / "prompts"
+STAGES = ("initial", "critic", "refine", "vlm_only", "repair", "policy", "planner")
+STAGE_ROLE = {"initial": "coder", "critic": "critic", "refine": "coder", "vlm_only": "critic",
+              "repair": "coder", "policy": "policy", "planner": "planner"}
+
+
+def describe_api(api: Any) -> str:
+    """Returns one line per public member of a reward API: signature and first doc line."""
+    lines = []
+    for name in sorted(n for n in dir(api) if not n.startswith("_")):
+        value = getattr(api, name)
+        if callable(value):
+            doc = (inspect.getdoc(value) or "").splitlines()
+            sig = str(inspect.signature(value)) if not inspect.isclass(value) else "(...)"
+            lines.append(f"- api.{name}{sig}: {doc[0] if doc else ''}")
+        else:
+            lines.append(f"- api.{name} = {value!r}")
+    return "\n".join(lines)
+
+
+def base_vars(task) -> dict[str, str]:
+    """Returns the placeholders every template of ``task`` may use."""
+    sig = task.reward_signature
+    space = task.subgoal_space
+    bounds = ", ".join(f"entry {i} in [{lo:.2f}, {hi:.2f}]"
+                       for i, lo, hi in zip(space.indices, space.low, space.high))
+    return {
+        "instruction": task.instruction,
+        "signature": f"def {sig.function}({', '.join(sig.args)}):",
+        "arg_doc": sig.doc,
+        "reward_api": describe_api(task.reward_api()),
+        "coordinates": f"positions are in metres in the robot's world frame; subgoals set {bounds}",
+        "episode_steps": str(task.episode_steps),
+    }
+
+
+def template_path(task_name: str, stage: str) -> Path:
+    """Returns the template file of (task, stage), raising a clear error when missing."""
+    if stage not in STAGES:
+        raise UnknownNameError(unknown_name_message("prompt stage", stage, STAGES))
+    path = PROMPT_DIR / task_name / f"{stage}.md"
+    if not path.is_file():
+        raise RsbenchError(f"task '{task_name}' has no prompt for stage '{stage}' ({path})")
+    return path
+
+
+def render(task, stage: str, **values: Any) -> list[dict[str, str]]:
+    """Renders ``prompts/<task>/<stage>.md`` into chat messages (system, user)."""
+    path = template_path(task.name, stage)
+    text = path.read_text(encoding="utf-8")
+    sections = dict(re.findall(r"^# (system|user)\n(.*?)(?=^# (?:system|user)\n|\Z)", text,
+                               flags=re.S | re.M))
+    if "user" not in sections:
+        raise RsbenchError(f"prompt {path} has no '# user' section")
+    mapping = {**base_vars(task), **{k: str(v) for k, v in values.items()}}
+    messages = []
+    for role in ("system", "user"):
+        if role in sections:
+            try:
+                content = string.Template(sections[role]).substitute(mapping).strip()
+            except KeyError as exc:
+                raise RsbenchError(f"prompt {path} needs a value for ${exc.args[0]}") from None
+            messages.append({"role": role, "content": content})
+    return messages

@@ -1,0 +1,95 @@
+"""Requests to foundation models and their cache keys (DESIGN.md section 4).
+
+Key = SHA-256 of the canonical JSON of {model, messages with every image replaced by the
+SHA-256 of its PNG bytes, sampling params, sample index, context hash}. Canonical JSON sorts
+keys and uses fixed separators, so the same request always hashes the same.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import io
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+ROLES = ("coder", "critic", "policy", "planner")
+
+
+def canonical_json(obj: Any) -> str:
+    """Returns the canonical JSON text of ``obj`` (sorted keys, no spaces, UTF-8)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+
+
+def sha256_hex(data: bytes | str) -> str:
+    """Returns the SHA-256 of ``data`` as hex."""
+    return hashlib.sha256(data.encode() if isinstance(data, str) else data).hexdigest()
+
+
+def to_png(image: bytes | np.ndarray) -> bytes:
+    """Returns PNG bytes for a frame given as PNG bytes or an (H, W, 3) uint8 array."""
+    if isinstance(image, (bytes, bytearray)):
+        if not bytes(image[:8]) == b"\x89PNG\r\n\x1a\n":
+            raise ValueError("image bytes are not a PNG")
+        return bytes(image)
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.asarray(image, dtype=np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def attach_images(messages: Sequence[dict[str, Any]], images: Sequence[bytes]) -> list[dict]:
+    """Returns the messages with PNG images appended to the last user message as data URLs.
+
+    OpenAI-shaped content parts (``{"type": "image_url", "image_url": {"url": ...}}``),
+    which litellm passes to every vision provider.
+    """
+    out = [dict(m) for m in messages]
+    if not images:
+        return out
+    last_user = max((i for i, m in enumerate(out) if m.get("role") == "user"), default=None)
+    if last_user is None:
+        raise ValueError("images need a user message to attach to")
+    content = out[last_user]["content"]
+    parts = [{"type": "text", "text": content}] if isinstance(content, str) else list(content)
+    for png in images:
+        url = "data:image/png;base64," + base64.b64encode(png).decode()
+        parts.append({"type": "image_url", "image_url": {"url": url}})
+    out[last_user]["content"] = parts
+    return out
+
+
+def _keyed_content(content: Any) -> Any:
+    """Replaces every image part of a message's content with the hash of its PNG bytes."""
+    if isinstance(content, str):
+        return content
+    parts = []
+    for part in content:
+        if part.get("type") == "image_url":
+            url = part["image_url"]["url"]
+            png = base64.b64decode(url.split(",", 1)[1]) if url.startswith("data:") else url
+            parts.append({"type": "image", "sha256": sha256_hex(png)})
+        else:
+            parts.append(part)
+    return parts
+
+
+def key_request(model: str, messages: Sequence[dict[str, Any]], params: dict[str, Any],
+                sample: int = 0, context: Any = None) -> dict[str, Any]:
+    """Returns the request as it is hashed: images and context reduced to hashes."""
+    return {
+        "model": model,
+        "messages": [{**m, "content": _keyed_content(m["content"])} for m in messages],
+        "params": dict(sorted(params.items())),
+        "sample": int(sample),
+        "context": None if context is None else sha256_hex(canonical_json(context)),
+    }
+
+
+def cache_key(request: dict[str, Any]) -> str:
+    """Returns the cache key of a keyed request."""
+    return sha256_hex(canonical_json(request))

@@ -1,0 +1,156 @@
+"""Where FM answers are kept: a local diskcache store and read-only cassette layers.
+
+An entry is a JSON object ``{key, request, response, meta, created, checksum}``; the checksum
+is the SHA-256 of the canonical JSON of the entry without it, so a damaged entry (bit rot, a
+hand edit, a truncated line) is detected and never used. Cassettes under
+``results/cassettes/*.jsonl`` hold one entry a line, sorted by key, and are consulted after
+the local store so a fresh clone replays committed runs with no import step.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from benchmark.fm.errors import FMDamagedEntry
+from benchmark.fm.request import cache_key, canonical_json, sha256_hex
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_CACHE = Path(os.environ.get("RSBENCH_FM_CACHE", ".rsbench/fm-cache"))
+DEFAULT_CASSETTES = Path(os.environ.get("RSBENCH_CASSETTES", REPO_ROOT / "results" / "cassettes"))
+ENTRY_PREFIX = "entry:"
+STAT_PREFIX = "stat:"
+
+
+def make_entry(key: str, request: dict, response: dict, meta: dict) -> dict[str, Any]:
+    """Returns a new entry with its checksum."""
+    entry = {"key": key, "request": request, "response": response, "meta": meta,
+             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    entry["checksum"] = entry_checksum(entry)
+    return entry
+
+
+def entry_checksum(entry: dict[str, Any]) -> str:
+    """Returns the checksum of an entry's content (everything but the checksum)."""
+    return sha256_hex(canonical_json({k: v for k, v in entry.items() if k != "checksum"}))
+
+
+def check_entry(entry: dict[str, Any], where: str) -> dict[str, Any]:
+    """Returns the entry if its checksum and key match its content, else raises."""
+    if entry.get("checksum") != entry_checksum(entry):
+        raise FMDamagedEntry(f"damaged cache entry {entry.get('key', '?')[:16]} in {where}: "
+                             "checksum mismatch; it will not be used (re-record it or delete it)")
+    if entry.get("key") != cache_key(entry.get("request", {})):
+        raise FMDamagedEntry(f"cache entry {entry['key'][:16]} in {where}: its key is not the "
+                             "hash of its request; it will not be used")
+    return entry
+
+
+def parse_line(line: str, where: str) -> dict[str, Any]:
+    """Parses one stored entry, raising FMDamagedEntry when it is not valid JSON."""
+    try:
+        entry = json.loads(line)
+    except json.JSONDecodeError as exc:
+        raise FMDamagedEntry(f"damaged cache entry in {where}: not JSON ({exc})") from None
+    if not isinstance(entry, dict):
+        raise FMDamagedEntry(f"damaged cache entry in {where}: not a JSON object")
+    return entry
+
+
+class DiskStore:
+    """The local, writable store: diskcache (SQLite) under a git-ignored folder.
+
+    diskcache is safe for concurrent processes; ``single_flight`` adds a per-key file lock
+    so two workers asking the same new key make one live call between them.
+    """
+
+    def __init__(self, path: Path | str | None = None) -> None:
+        import diskcache
+
+        self.path = Path(path or DEFAULT_CACHE)
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._cache = diskcache.Cache(str(self.path))
+
+    def get_raw(self, key: str) -> str | None:
+        """Returns the stored JSON text of ``key``, or None."""
+        return self._cache.get(ENTRY_PREFIX + key)
+
+    def put(self, entry: dict[str, Any]) -> None:
+        """Stores (or overwrites) an entry."""
+        self._cache.set(ENTRY_PREFIX + entry["key"], canonical_json(entry))
+
+    def put_raw(self, key: str, text: str) -> None:
+        """Stores an entry's JSON text as it is (for tests of damage detection and imports)."""
+        self._cache.set(ENTRY_PREFIX + key, text)
+
+    def delete(self, key: str) -> None:
+        """Removes an entry."""
+        self._cache.delete(ENTRY_PREFIX + key)
+
+    def iter_keys(self) -> Iterator[str]:
+        """Yields every entry key."""
+        for k in self._cache.iterkeys():
+            if isinstance(k, str) and k.startswith(ENTRY_PREFIX):
+                yield k[len(ENTRY_PREFIX):]
+
+    def incr(self, name: str, amount: int = 1) -> None:
+        """Adds to a persistent counter (atomic across processes)."""
+        self._cache.incr(STAT_PREFIX + name, amount, default=0)
+
+    def counter(self, name: str) -> int:
+        """Returns a persistent counter."""
+        return int(self._cache.get(STAT_PREFIX + name, 0))
+
+    @contextmanager
+    def single_flight(self, key: str) -> Iterator[None]:
+        """Holds an exclusive lock on ``key`` across processes while its answer is fetched."""
+        lock_dir = self.path / "locks"
+        lock_dir.mkdir(exist_ok=True)
+        fd = os.open(lock_dir / f"{key}.lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            yield
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+
+    def close(self) -> None:
+        self._cache.close()
+
+
+class CassetteLayer:
+    """Read-only entries from ``*.jsonl`` cassettes, loaded once per process."""
+
+    def __init__(self, folder: Path | str | None = None) -> None:
+        self.folder = Path(folder or DEFAULT_CASSETTES)
+        self._lines: dict[str, tuple[str, str]] | None = None
+
+    def _load(self) -> dict[str, tuple[str, str]]:
+        if self._lines is None:
+            self._lines = {}
+            for path in sorted(self.folder.glob("*.jsonl")) if self.folder.is_dir() else []:
+                for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+                    if not line.strip():
+                        continue
+                    where = f"{path}:{n}"
+                    try:
+                        key = json.loads(line).get("key", f"?{where}")
+                    except (json.JSONDecodeError, AttributeError):
+                        key = f"?{where}"  # reported by verify; never matches a real key
+                    self._lines.setdefault(key, (line, where))
+        return self._lines
+
+    def get_raw(self, key: str) -> tuple[str, str] | None:
+        """Returns (JSON text, "file:line") of ``key``, or None."""
+        return self._load().get(key)
+
+    def items(self) -> Iterator[tuple[str, str, str]]:
+        """Yields (key, JSON text, where) for every cassette line."""
+        for key, (line, where) in self._load().items():
+            yield key, line, where
