@@ -90,3 +90,48 @@ def tiny_method():
     METHODS._items["tiny"] = TinyLearner  # test-only registration, removed afterwards
     yield "tiny"
     METHODS._items.pop("tiny", None)
+
+
+@dataclass(frozen=True)
+class AskerConfig:
+    """Config of the test FM user."""
+
+    prompt: str = "reward please"
+    """Prompt prefix."""
+
+
+class Asker(Method):
+    """A test method that asks the coder once per chunk through ``ctx.fm``."""
+
+    Config = AskerConfig
+    name = "asker"
+    fm_roles = ("coder",)
+
+    def __init__(self, task, cfg, ctx) -> None:
+        super().__init__(task, cfg, ctx)
+        self.chunks = 0
+
+    def learn(self, env_steps: int) -> None:
+        self.chunks += 1
+        answer = self.ctx.fm.complete(
+            "coder", [{"role": "user", "content": f"{self.cfg.prompt} {self.chunks}"}],
+            context={"task": self.task.name, "stage": "initial", "version": self.chunks})
+        self.ctx.log("train/answer_chars", len(answer.text))
+        self.ctx.count_steps(env_steps)
+
+    def act(self, obs) -> np.ndarray:
+        return self.task.demo_policy(obs)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"chunks": self.chunks}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.chunks = state["chunks"]
+
+
+@pytest.fixture
+def asker_method():
+    """Registers the FM-using test method as 'asker' for the duration of a test."""
+    METHODS._items["asker"] = Asker
+    yield "asker"
+    METHODS._items.pop("asker", None)

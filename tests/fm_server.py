@@ -20,6 +20,7 @@ class FakeOpenAI:
         self.answer = answer
         self.requests: list[dict] = []
         self.script: list[object] = []
+        self.delay_s = 0.0  # per answer, to make concurrent callers overlap
         self._lock = threading.Lock()
         server = self
 
@@ -33,6 +34,10 @@ class FakeOpenAI:
                 with server._lock:
                     server.requests.append(body)
                     step = server.script.pop(0) if server.script else "ok"
+                if server.delay_s:
+                    import time
+
+                    time.sleep(server.delay_s)
                 if isinstance(step, int):
                     self._send(step, {"error": {"message": f"scripted {step}",
                                                 "type": "server_error", "code": step}})
