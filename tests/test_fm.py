@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fm_server import FakeOpenAI
 
 from benchmark.fm import (
     FMBudgetExceeded,
@@ -22,7 +23,6 @@ from benchmark.fm import (
 )
 from benchmark.fm.cassettes import export, import_cassette, verify
 from benchmark.fm.store import DiskStore
-from fm_server import FakeOpenAI
 
 MSG = [{"role": "user", "content": "Write a reward for reaching the goal."}]
 

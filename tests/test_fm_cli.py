@@ -5,7 +5,6 @@ import subprocess
 import sys
 
 import pytest
-
 from fm_server import FakeOpenAI
 
 RSBENCH = [sys.executable, "-m", "benchmark.cli"]

@@ -22,7 +22,7 @@ from benchmark.fm.backends import Answer, call_litellm, call_surrogate, is_surro
 from benchmark.fm.config import FMConfig
 from benchmark.fm.diff import describe_nearest
 from benchmark.fm.errors import FMBudgetExceeded, FMDamagedEntry, FMReplayMiss
-from benchmark.fm.request import attach_images, cache_key, key_request, to_png
+from benchmark.fm.request import attach_images, cache_key, key_request, sha256_hex, to_png
 from benchmark.fm.store import CassetteLayer, DiskStore, check_entry, make_entry, parse_line
 
 
@@ -86,11 +86,13 @@ class FMGateway:
             meta: labels stored with the entry (task, stage) for filtering exports.
         """
         model = self.cfg.model_for(role)
-        full = attach_images(messages, [to_png(i) for i in images])
+        pngs = [to_png(i) for i in images]
         params = {"temperature": self.cfg.temperature, "max_tokens": self.cfg.max_tokens}
-        request = key_request(model, full, params, sample, context)
+        request = key_request(model, messages, params, sample, context,
+                              [sha256_hex(p) for p in pngs])
         key = cache_key(request)
         if self.mode == "off":
+            full = attach_images(messages, pngs)
             return self._respond(role, key, self._call(model, role, full, context), False)
         if self.mode in ("auto", "replay"):
             hit = self._lookup(key)
@@ -105,7 +107,7 @@ class FMGateway:
             hit = self._lookup(key) if self.mode == "auto" else None
             if hit is not None:
                 return self._respond(role, key, hit, True)
-            answer = self._call(model, role, full, context)
+            answer = self._call(model, role, attach_images(messages, pngs), context)
             response = {"text": answer.text, "model": answer.model, "usage": answer.usage,
                         "latency_s": answer.latency_s, "cost_usd": answer.cost_usd}
             self.store.put(make_entry(key, request, response, {"role": role, **(meta or {})}))

@@ -79,11 +79,25 @@ def _keyed_content(content: Any) -> Any:
 
 
 def key_request(model: str, messages: Sequence[dict[str, Any]], params: dict[str, Any],
-                sample: int = 0, context: Any = None) -> dict[str, Any]:
-    """Returns the request as it is hashed: images and context reduced to hashes."""
+                sample: int = 0, context: Any = None,
+                image_hashes: Sequence[str] = ()) -> dict[str, Any]:
+    """Returns the request as it is hashed: images and context reduced to hashes.
+
+    ``image_hashes`` are the SHA-256 of PNG frames that ``attach_images`` will add to the
+    last user message; keying them directly avoids base64-encoding frames on a cache hit.
+    """
+    keyed = [{**m, "content": _keyed_content(m["content"])} for m in messages]
+    if image_hashes:
+        last_user = max((i for i, m in enumerate(keyed) if m.get("role") == "user"), default=None)
+        if last_user is None:
+            raise ValueError("images need a user message to attach to")
+        content = keyed[last_user]["content"]
+        parts = [{"type": "text", "text": content}] if isinstance(content, str) else content
+        keyed[last_user]["content"] = parts + [{"type": "image", "sha256": h}
+                                               for h in image_hashes]
     return {
         "model": model,
-        "messages": [{**m, "content": _keyed_content(m["content"])} for m in messages],
+        "messages": keyed,
         "params": dict(sorted(params.items())),
         "sample": int(sample),
         "context": None if context is None else sha256_hex(canonical_json(context)),
