@@ -88,6 +88,8 @@ class StandInKnowledge:
     """Code-as-policies stand-in: state summary -> action."""
     next_waypoint: Callable[[dict[str, Any]], list[float]] | None = None
     """Planner stand-in: state summary -> next waypoint (subgoal)."""
+    version: int = 1
+    """Bump when the stand-ins' answers on this task change (it is part of their cache key)."""
 
 
 @dataclass(frozen=True)

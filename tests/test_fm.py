@@ -195,3 +195,31 @@ def test_standins_answer_offline_and_replay_identically(tmp_path):
     assert again.complete("coder", MSG, context=ctx).text == first.text
     with pytest.raises(FMReplayMiss, match="context hash"):
         again.complete("coder", MSG, context={**ctx, "version": 2})
+
+
+def test_a_template_change_changes_the_key(tmp_path, monkeypatch):
+    import shutil
+
+    from benchmark.fm import prompts
+    from envs import get_task
+
+    task = get_task("reach")
+    gw = FMGateway(FMConfig(), "auto", store=tmp_path / "c", cassettes=tmp_path / "none")
+    ctx = {"task": "reach", "stage": "initial", "version": 1}
+    before = gw.complete("coder", prompts.render(task, "initial"), context=ctx).key
+    copy = tmp_path / "prompts"
+    shutil.copytree(prompts.PROMPT_DIR, copy)
+    path = copy / "reach" / "initial.md"
+    path.write_text(path.read_text().replace("Start simple", "Begin simply"))
+    monkeypatch.setattr(prompts, "PROMPT_DIR", copy)
+    after = gw.complete("coder", prompts.render(task, "initial"), context=ctx)
+    assert after.key != before and not after.cached
+
+
+def test_every_task_has_every_prompt_stage():
+    from benchmark.fm.prompts import STAGES, template_path
+    from envs import TASKS
+
+    for name in TASKS:
+        for stage in STAGES:
+            assert template_path(name, stage).is_file()

@@ -81,11 +81,12 @@ def _stage_context(task, stage: str, args: argparse.Namespace, gateway) -> tuple
 
 def _ask_initial(task, gateway) -> str:
     from benchmark.fm.prompts import render
-    from benchmark.reward_code_text import extract_code_text
+    from benchmark.reward_code.extract import extract_code
 
     answer = gateway.complete("coder", render(task, "initial"), (),
-                              {"task": task.name, "stage": "initial", "version": 1})
-    return extract_code_text(answer.text)
+                              {"task": task.name, "stage": "initial", "version": 1},
+                              meta={"task": task.name, "stage": "initial"})
+    return extract_code(answer.text, task.reward_signature.function)
 
 
 def make_gateway(args: argparse.Namespace, cfg: FMConfig | None = None):

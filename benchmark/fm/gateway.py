@@ -24,6 +24,7 @@ from benchmark.fm.diff import describe_nearest
 from benchmark.fm.errors import FMBudgetExceeded, FMDamagedEntry, FMReplayMiss
 from benchmark.fm.request import attach_images, cache_key, key_request, sha256_hex, to_png
 from benchmark.fm.store import CassetteLayer, DiskStore, check_entry, make_entry, parse_line
+from benchmark.fm.surrogate import standin_version
 
 
 @dataclass(frozen=True)
@@ -87,7 +88,10 @@ class FMGateway:
         """
         model = self.cfg.model_for(role)
         pngs = [to_png(i) for i in images]
-        params = {"temperature": self.cfg.temperature, "max_tokens": self.cfg.max_tokens}
+        params: dict[str, Any] = {"temperature": self.cfg.temperature,
+                                  "max_tokens": self.cfg.max_tokens}
+        if is_surrogate(model) and isinstance(context, dict) and "task" in context:
+            params["standin_version"] = standin_version(context["task"])
         request = key_request(model, messages, params, sample, context,
                               [sha256_hex(p) for p in pngs])
         key = cache_key(request)

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import json
 import re
+import textwrap
 from typing import Any
 
 from benchmark.fm.errors import FMError
 
+SURROGATE_VERSION = 1
 TERM_MARK = re.compile(r"#\s*term:\s*(\w+)")
 
 
@@ -38,18 +40,32 @@ def compose_program(task, terms: list[str], version: int, notes: str = "") -> st
     by_name = {t.name: t for t in task.standin.dense_terms}
     lines = ["import numpy as np", "", "",
              f"def {sig.function}({', '.join(sig.args)}):",
-             f'    """Reward program version {version} for \'{task.name}\' (offline stand-in '
-             'coder); inputs are batches, the result has shape (N,)."""',
-             "    # Sparse success signal: 0 once the goal is reached, -1 before.",
-             f"    reward = {task.standin.sparse_expression}"]
+             f'    """Reward program version {version} for \'{task.name}\' (offline stand-in).',
+             "",
+             "    Inputs are batches with a leading dimension N; the result has shape (N,).",
+             '    """']
     if notes:
-        lines.insert(5, f"    # Refined after: {notes}")
+        lines += [f"    # {line}" for line in textwrap.wrap(f"Refined after: {notes}", 88)]
+    lines += ["    # Sparse success signal: 0 once the goal is reached, -1 before.",
+              f"    reward = {task.standin.sparse_expression}"]
     for name in terms:
         term = by_name[name]
         lines += [f"    # term: {term.name} -- {term.why}",
                   f"    reward = reward + {term.weight!r} * ({term.expression})"]
     lines.append("    return reward")
     return "\n".join(lines) + "\n"
+
+
+def standin_version(task_name: str) -> str:
+    """Returns the version of the stand-ins' behaviour on a task (part of their cache keys).
+
+    Bump ``SURROGATE_VERSION`` (or a task's ``StandInKnowledge.version``) whenever what a
+    stand-in answers changes, so caches and cassettes never replay a stale stand-in answer.
+    """
+    from envs import get_task
+
+    task = get_task(task_name)
+    return f"{SURROGATE_VERSION}.{task.standin.version if task.standin else 0}"
 
 
 def _pick_term(task, used: list[str], diagnosis: str) -> str | None:
@@ -85,13 +101,13 @@ def _coder(model: str, context: dict) -> str:
     terms = used + ([term] if term else [])
     why = f"added term '{term}'" if term else "no further terms to add; program kept"
     lead = (f"Diagnosis: {diagnosis}\n" if stage == "vlm_only" else "") + f"Stand-in coder: {why}."
-    return _code_answer(lead, compose_program(task, terms, version, notes=diagnosis[:120]))
+    return _code_answer(lead, compose_program(task, terms, version, notes=diagnosis))
 
 
 def answer(model: str, role: str, messages: list[dict], context: Any) -> str:
     """Returns the stand-in's answer text for ``role``."""
     task, knowledge = _knowledge(model, context)
-    if role == "coder":
+    if role == "coder" or context.get("stage") == "vlm_only":  # the single VLM writes code too
         return _coder(model, context)
     if role == "critic":
         return knowledge.diagnose(context["summary"])
