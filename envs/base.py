@@ -85,9 +85,9 @@ class StandInKnowledge:
     diagnose: Callable[[dict[str, Any]], str]
     """Critic: privileged episode summary -> one-or-two-sentence physical diagnosis."""
     policy_action: Callable[[dict[str, Any]], list[float]] | None = None
-    """Code-as-policies stand-in: state summary -> action."""
+    """Code-as-policies stand-in: observation (dict of lists) -> action."""
     next_waypoint: Callable[[dict[str, Any]], list[float]] | None = None
-    """Planner stand-in: state summary -> next waypoint (subgoal)."""
+    """Planner stand-in: observation (dict of lists) -> next waypoint (a subgoal)."""
     version: int = 1
     """Bump when the stand-ins' answers on this task change (it is part of their cache key)."""
 
@@ -159,11 +159,17 @@ class EpisodeRecord:
     success: bool
 
 
-def record_episode(task: TaskSpec, policy: Callable[[dict[str, np.ndarray]], np.ndarray],
+def record_episode(task: TaskSpec,
+                   policy: Callable[[dict[str, np.ndarray]], np.ndarray] | None,
                    seed: int, n_frames: int = 0, size: int = 256) -> EpisodeRecord:
-    """Plays one episode, keeping every step's observation and ``n_frames`` evenly spaced frames.
+    """Plays one episode, keeping every step's observation and info and ``n_frames`` frames.
 
-    Frames are rendered off-screen (``MUJOCO_GL=egl`` on a machine without a screen).
+    Args:
+        task: the task.
+        policy: observation dict -> action; None plays uniform random actions seeded by ``seed``.
+        seed: the env seed of the episode.
+        n_frames: evenly spaced frames to render off-screen (``MUJOCO_GL=egl`` without a screen).
+        size: frame width and height in pixels.
     """
     render = "rgb_array" if n_frames else None
     kwargs = {"width": size, "height": size} if n_frames else {}
@@ -171,13 +177,20 @@ def record_episode(task: TaskSpec, policy: Callable[[dict[str, np.ndarray]], np.
                    **kwargs)
     keep = set(np.linspace(0, task.episode_steps - 1, n_frames).round().astype(int).tolist())
     records, frames, info = [], [], {}
+    if policy is None:
+        rng = np.random.default_rng(seed)
+        space = env.action_space
+        policy = lambda obs: rng.uniform(space.low, space.high).astype(space.dtype)  # noqa: E731
     try:
         obs, info = env.reset(seed=seed)
         for step in range(task.episode_steps):
             if step in keep:
                 frames.append(np.asarray(env.render()))
             obs, _, terminated, truncated, info = env.step(policy(obs))
-            records.append({k: np.asarray(v).tolist() for k, v in obs.items()})
+            record = {k: np.asarray(v).tolist() for k, v in obs.items()}
+            record["info"] = {k: np.asarray(v).tolist() for k, v in info.items()
+                              if isinstance(v, (bool, int, float, np.ndarray, np.generic))}
+            records.append(record)
             if terminated or truncated:
                 break
     finally:

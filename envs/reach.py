@@ -110,10 +110,8 @@ STANDIN = StandInKnowledge(
                   0.5, "reward reaching the proposed subgoal, so the gripper stays on course"),
     ),
     diagnose=diagnose,
-    policy_action=lambda state: reach_demo(
-        {"achieved_goal": np.asarray(state["gripper"]),
-         "desired_goal": np.asarray(state["goal"])}).tolist(),
-    next_waypoint=lambda state: list(state["goal"]),
+    policy_action=lambda obs: reach_demo({k: np.asarray(v) for k, v in obs.items()}).tolist(),
+    next_waypoint=lambda obs: list(obs["desired_goal"]),
 )
 
 

@@ -51,9 +51,8 @@ def _stage_context(task, stage: str, args: argparse.Namespace, gateway) -> tuple
     images: list = []
     needs_episode = stage in ("critic", "vlm_only", "refine", "policy", "planner")
     if needs_episode:
-        rng = np.random.default_rng(0)
-        episode = record_episode(task, lambda o: rng.uniform(-1, 1, 4).astype(np.float32),
-                                 task.eval_seeds(1)[0], n_frames=args.frames)
+        # A sample failed episode: random actions from the first eval start state.
+        episode = record_episode(task, None, task.eval_seeds(1)[0], n_frames=args.frames)
         summary = task.episode_summary(episode.records) if task.episode_summary else {}
         values.update(n_frames=len(episode.frames))
         if stage in ("critic", "vlm_only"):
@@ -73,7 +72,7 @@ def _stage_context(task, stage: str, args: argparse.Namespace, gateway) -> tuple
         context["diagnosis"] = diagnosis
     if stage in ("policy", "planner"):
         last = episode.records[-1]
-        state = {"gripper": last["achieved_goal"], "goal": last["desired_goal"]}
+        state = {k: v for k, v in last.items() if k != "info"}
         values["state"] = json.dumps(state)
         context["state"] = state
     return values, context, images
