@@ -77,7 +77,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from benchmark.progress import make_display
-    from benchmark.results import final_success, load_results, markdown_table
+    from benchmark.results import final_success, load_manifests, load_results, markdown_table
     from benchmark.sweep import log_tail, parse_names, parse_seeds, plan_sweep, run_local
     from envs import TASKS
     from methods import METHODS
@@ -94,7 +94,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     display = make_display(args.workers, args.plain)
     states = run_local(runs, args.workers, display, args.fm_mode)
     failed = [s for s in states if s.state == "failed"]
-    table = final_success(load_results([s.planned.run_dir for s in states]))
+    dirs = [s.planned.run_dir for s in states]
+    table = final_success(load_results(dirs), load_manifests(dirs))
     print("\nfinal success per task and method (eval/success_rate at the last evaluation):")
     print(markdown_table(table))
     if failed:
@@ -108,7 +109,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_results(args: argparse.Namespace) -> int:
-    from benchmark.results import final_success, load_results, markdown_table
+    from benchmark.results import final_success, load_manifests, load_results, markdown_table
     from benchmark.runner import DEFAULT_RESULTS
 
     roots = args.roots or [DEFAULT_RESULTS]
@@ -118,7 +119,7 @@ def cmd_results(args: argparse.Namespace) -> int:
     if args.csv:
         df.to_csv(args.csv, index=False)
         print(f"wrote {len(df)} rows to {args.csv}")
-    print(markdown_table(final_success(df)))
+    print(markdown_table(final_success(df, load_manifests(roots))))
     return 0
 
 

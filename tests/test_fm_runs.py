@@ -72,3 +72,11 @@ def test_budget_overrun_stops_the_run_with_a_clear_message(tmp_path, monkeypatch
     manifest = json.loads((planned.run_dir / "manifest.json").read_text())
     assert manifest["status"] == "failed" and "max_calls=1" in manifest["error"]
     assert len(server.requests) == 1
+
+
+def test_tables_name_standins_as_such(tmp_path, asker_method):
+    from benchmark.results import final_success, load_manifests, load_results, markdown_table
+
+    execute(plan(RunSpec("smoke", "reach", asker_method, 0), tmp_path))
+    table = markdown_table(final_success(load_results(tmp_path), load_manifests(tmp_path)))
+    assert "coder=surrogate/coder (offline stand-in)" in table
