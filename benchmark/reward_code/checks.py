@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import ast
 import inspect
+import types
 from typing import Any
 
 import numpy as np
@@ -38,37 +39,42 @@ from benchmark.reward_code.extract import RewardCodeError
 from benchmark.reward_code.facade import LINALG, MATH, NUMPY
 from envs.base import RewardSignature
 
-FORBIDDEN_NAMES: frozenset[str] = frozenset(
+
+def _words(text: str) -> frozenset[str]:
+    """Returns the whitespace-separated words of ``text`` (long name lists read as prose)."""
+    return frozenset(text.split())
+
+
+FORBIDDEN_NAMES: frozenset[str] = _words(
     """
     exec eval compile open getattr setattr delattr hasattr globals locals vars input breakpoint
     help dir type object super memoryview classmethod staticmethod property id hash iter next
     exit quit copyright credits license reload bytearray bytes str repr format ascii chr ord
     callable issubclass set frozenset BaseException Exception
     os sys subprocess socket ctypes importlib builtins shutil pathlib signal threading
-    multiprocessing pickle marshal io time resource gc inspect code codeop types ast weakref
-    operator functools itertools posix nt pty select mmap tempfile glob fcntl
-    """.split()
+    multiprocessing pickle marshal resource gc inspect weakref posix pty mmap tempfile fcntl
+    """
 )
 """Names a program may not use at all: no builtin reaches them (the restricted builtins lack
 them), but refusing them up front gives the model a clear message instead of a NameError."""
 
-SAFE_ARRAY_ATTRIBUTES: frozenset[str] = frozenset(
+SAFE_ARRAY_ATTRIBUTES: frozenset[str] = _words(
     """
     shape ndim size T dtype real imag itemsize nbytes sum mean max min clip reshape astype
     copy any all argmax argmin argsort sort dot flatten ravel squeeze std var prod cumsum
     cumprod round transpose swapaxes nonzero repeat take trace diagonal conj item tolist
-    """.split()
+    """
 )
 """ndarray (and numpy scalar) attributes and methods that only compute. Left out on purpose:
 ``tofile``, ``dump``, ``dumps`` (write files/pickles), ``ctypes``, ``data``, ``base``, ``view``,
 ``flags``, ``setflags``, ``resize``, ``tobytes`` (raw memory and buffers)."""
 
-CONTAINER_METHODS: frozenset[str] = frozenset(
-    "append extend insert pop index count keys values items get update".split()
+CONTAINER_METHODS: frozenset[str] = _words(
+    "append extend insert pop index count keys values items get update"
 )
 """list/dict methods (no ``remove``/``clear``, which are also names of file operations)."""
 
-NEVER_ATTRIBUTES: frozenset[str] = frozenset(
+NEVER_ATTRIBUTES: frozenset[str] = _words(
     """
     tofile dump dumps tobytes tostring ctypes data base view flags setflags resize getfield
     setfield byteswap newbyteorder format format_map mro gi_frame gi_code gi_yieldfrom cr_frame
@@ -76,7 +82,7 @@ NEVER_ATTRIBUTES: frozenset[str] = frozenset(
     func_code im_func im_self with_traceback load loads save savez savetxt loadtxt fromfile
     frombuffer memmap system popen spawn fork remove unlink rmdir rename write read encode
     decode lib testing random ctypeslib f2py distutils ma char rec
-    """.split()
+    """
 )
 """Attribute names refused even when a task's reward API happens to expose one."""
 
@@ -111,6 +117,11 @@ _REFUSED_CONSTRUCTS: dict[str, str] = {
     "Set": "sets are not allowed (their order is not reproducible); use a list or tuple",
     "SetComp": "set comprehensions are not allowed; use a list comprehension",
 }
+# Nodes that only occur inside a refused construct (with, try, match): not reported again.
+_PARTS_OF_REFUSED = frozenset(
+    {"withitem", "ExceptHandler", "match_case", "MatchValue", "MatchSingleton",
+     "MatchSequence", "MatchMapping", "MatchClass", "MatchStar", "MatchAs", "MatchOr"}
+)
 _MAX_VIOLATIONS = 6  # enough for the model to fix several at once, short enough to read
 
 
@@ -143,20 +154,23 @@ def parse_program(code: str, max_chars: int = 20_000) -> ast.Module:
 def api_attribute_names(api: Any) -> frozenset[str]:
     """Returns the public attributes of a reward API object that programs may read.
 
-    Only data (numbers, strings, tuples, lists, arrays) and functions/methods count. Modules,
-    classes and other objects are left out: the attribute allowlist is flat, so a name taken
-    from the API is allowed on every object, and a module's members must never become
+    Only data (numbers, strings, tuples, lists, dicts, arrays) and functions count. Modules,
+    classes and other objects are left out, and so are names on ``NEVER_ATTRIBUTES``: the
+    attribute allowlist is flat, so a name taken from the API is allowed on every object, and
+    no module or class (whose members include file and system functions) may become
     reachable through it.
     """
+    plain = (int, float, bool, str, tuple, list, dict, np.ndarray, np.generic)
     names = set()
     for name in dir(api):
         if name.startswith("_") or name in NEVER_ATTRIBUTES or name in FORBIDDEN_NAMES:
             continue
-        value = inspect.getattr_static(api, name)
-        if isinstance(value, staticmethod | classmethod):
-            value = value.__func__
-        plain = (int, float, bool, str, tuple, list, np.ndarray, np.generic)
-        if isinstance(value, plain) or inspect.isfunction(value) or inspect.ismethod(value):
+        # getattr runs the API's own (trusted) properties, so a property counts by its value.
+        value = getattr(api, name)
+        callable_ok = inspect.isfunction(value) or inspect.ismethod(value) or isinstance(
+            value, types.BuiltinFunctionType | np.ufunc
+        )
+        if isinstance(value, plain) or callable_ok:
             names.add(name)
     return frozenset(names)
 
@@ -170,8 +184,9 @@ def attribute_allowlist(api: Any) -> frozenset[str]:
 class _Checker:
     """Walks one tree and collects violations as (line, text)."""
 
-    def __init__(self, allowed_attributes: frozenset[str]) -> None:
+    def __init__(self, allowed_attributes: frozenset[str], api_names: frozenset[str]) -> None:
         self.allowed = allowed_attributes
+        self.api_hint = ", ".join(sorted(api_names)) or "nothing"
         self.violations: list[tuple[int, str]] = []
         # Aliases bound by imports, only to word messages ("np.save is not available").
         self.aliases: dict[str, str] = {"np": "numpy", "numpy": "numpy", "math": "math"}
@@ -189,6 +204,8 @@ class _Checker:
 
     def visit(self, node: ast.AST) -> None:
         kind = type(node).__name__
+        if kind in _PARTS_OF_REFUSED:
+            return  # its construct is refused already; one message per construct
         if not isinstance(node, _ALLOWED_NODES):
             self.refuse(node, _REFUSED_CONSTRUCTS.get(kind, f"`{kind}` is not allowed"))
             return
@@ -231,15 +248,13 @@ class _Checker:
             self.refuse(node, f"`{label}`: private and double-underscore attributes are not "
                               "allowed")
         elif owner in self.aliases:
-            module = self.aliases[owner]
-            members = (NUMPY if module == "numpy" else _IMPORTABLE[module]).names()
-            if attr not in members:
+            if attr not in _IMPORTABLE[self.aliases[owner]].names():
                 self.refuse(node, f"`{label}` is not available to reward programs (only "
-                                  f"numerical functions are; no file, system or random access)")
+                                  "numerical functions are; no file, system or random access)")
         elif attr in NEVER_ATTRIBUTES or attr in FORBIDDEN_NAMES or attr not in self.allowed:
             self.refuse(node, f"attribute `{label}` is not allowed (reward programs may use "
                               "numpy functions, array attributes such as .shape/.sum/.clip, "
-                              "and the reward API's attributes)")
+                              f"and the reward API's attributes: {self.api_hint})")
 
     def visit_Import(self, node: ast.Import) -> None:
         for alias in node.names:
@@ -269,13 +284,18 @@ class _Checker:
                 self.aliases[alias.asname or alias.name] = "numpy.linalg"
 
 
-def check_program(tree: ast.Module, allowed_attributes: frozenset[str], code: str) -> None:
+def check_program(tree: ast.Module, code: str, api: Any) -> None:
     """Applies the static rules (module docstring) to a parsed program.
+
+    Args:
+        tree: the parsed program.
+        code: its source (quoted in messages).
+        api: the task's reward API object (its attributes join the allowlist).
 
     Raises:
         RewardCodeError: ``forbidden``, listing each refused line and why.
     """
-    checker = _Checker(allowed_attributes)
+    checker = _Checker(attribute_allowlist(api), api_attribute_names(api))
     # ast.walk is breadth-first and iterative, so deep trees cannot overflow our stack. Nodes
     # under a refused construct are still visited: the message should list everything.
     for node in ast.walk(tree):

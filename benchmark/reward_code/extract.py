@@ -10,8 +10,9 @@ Extraction rule (what a coder model's answer usually looks like, and what we tak
    untagged blocks are; blocks in any other language (``json``, ``bash``) are never code.
 2. Among the candidates, the **last block that defines the required function** is taken
    (models often show a draft and then "the improved version"), preceded by every earlier
-   candidate block that holds only imports, assignments and function definitions (helpers
-   the model split out). Later blocks are dropped: they are usage examples or tests.
+   candidate block that holds only imports, assignments and definitions of *other* functions
+   (helpers the model split out; earlier drafts of the function are not helpers). Later
+   blocks are dropped: they are usage examples or tests.
    When no block defines the function, all candidates are joined in order, so the signature
    check can say what is missing.
 3. No fences: the answer is bare code, possibly wrapped in prose. It is taken from the
@@ -104,7 +105,10 @@ def _from_blocks(blocks: list[str], function: str) -> str:
     chosen = max((i for i, body in enumerate(blocks) if _defines(body, function)), default=None)
     if chosen is None:
         return "\n\n".join(blocks)
-    helpers = [body for body in blocks[:chosen] if _is_helper_block(body)]
+    helpers = [
+        body for body in blocks[:chosen]
+        if _is_helper_block(body) and not _defines(body, function)  # drafts are not helpers
+    ]
     return "\n\n".join([*helpers, blocks[chosen]])
 
 

@@ -1,4 +1,8 @@
-"""What reward programs can reach: a numpy facade, a math facade and restricted builtins.
+"""What reward programs can reach (numpy/math facades, restricted builtins) and how they run.
+
+The second half of this module holds the calling conventions shared by the probe child and
+the in-process guard: loading a program, calling it batched or row by row (and finding out
+which of the two a program needs), and describing its exceptions for the model.
 
 Generated code never sees the real ``numpy`` or ``math`` modules. It sees frozen facade
 objects that hold only numerical functions and constants, so nothing that touches files,
@@ -22,14 +26,29 @@ attribute the allowlist let through could only reach the members listed here.
 from __future__ import annotations
 
 import builtins
+import importlib
 import math
+import traceback
 import types
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-NUMPY_NAMES: tuple[str, ...] = tuple(
+# np.median imports numpy.ma on first use; the probe child cannot open files, so the lazy import
+# must already have happened in the parent (a scan of every facade function found no other).
+import numpy.ma  # noqa: F401
+
+from benchmark.reward_code.extract import RewardCodeError
+from envs.base import RewardSignature
+
+
+def _words(text: str) -> tuple[str, ...]:
+    """Returns the whitespace-separated words of ``text`` (long name lists read as prose)."""
+    return tuple(text.split())
+
+
+NUMPY_NAMES: tuple[str, ...] = _words(
     """
     array asarray zeros ones full zeros_like ones_like full_like arange linspace eye identity
     stack concatenate hstack vstack column_stack expand_dims squeeze reshape ravel broadcast_to
@@ -44,19 +63,19 @@ NUMPY_NAMES: tuple[str, ...] = tuple(
     all argmin argmax cumsum cumprod count_nonzero ptp percentile quantile nansum nanmean
     nanmin nanmax dot vdot matmul einsum inner outer cross interp shape ndim size
     pi e inf nan newaxis float32 float64 int32 int64 bool_
-    """.split()
+    """
 )
 """Members of ``np`` (besides ``linalg``): numerical functions, constants and scalar types."""
 
 LINALG_NAMES: tuple[str, ...] = ("norm",)
 """Members of ``np.linalg``: only the norm; reward programs need distances, not solvers."""
 
-MATH_NAMES: tuple[str, ...] = tuple(
+MATH_NAMES: tuple[str, ...] = _words(
     """
     acos acosh asin asinh atan atan2 atanh ceil copysign cos cosh degrees dist e erf erfc exp
     expm1 fabs floor fmod fsum hypot inf isclose isfinite isinf isnan log log10 log1p log2
     nan pi pow prod radians remainder sin sinh sqrt tan tanh tau trunc
-    """.split()
+    """
 )
 """Members of ``math``: pure float functions. ``factorial``/``comb``/``perm``/``isqrt`` work on
 unbounded integers (a CPU bomb in one call) and are left out."""
@@ -117,13 +136,22 @@ def safe_import(
     _locals: Mapping[str, Any] | None = None,
     fromlist: tuple[str, ...] | None = (),
     level: int = 0,
-) -> Facade:
+) -> Any:
     """Stands in for ``__import__``: resolves ``numpy``, ``numpy.linalg`` and ``math`` only.
 
     The interpreter passes (name, globals, locals, fromlist, level) positionally. The static
     checks already refuse every other import; this refusal is the fallback.
     ``import numpy.linalg`` (no ``fromlist``) binds the top package, as CPython does.
+
+    numpy's C code imports its own helpers lazily (``ndarray.sum`` fetches
+    ``numpy._core._methods``) through ``PyImport_Import``, which calls the ``__import__`` of
+    the *calling Python frame's* builtins, i.e. this function when a program calls the
+    method. ``PyImport_Import`` passes a fromlist *list* and then reads the module from
+    ``sys.modules`` (CPython Python/import.c); import statements always pass a tuple or None.
+    Those calls, for numpy's own modules, go to the real import.
     """
+    if level == 0 and isinstance(fromlist, list) and name.startswith("numpy."):
+        return importlib.import_module(name)
     if level != 0 or name not in MODULES:
         raise ImportError(f"reward programs can import only numpy and math, not {name!r}")
     if not fromlist and "." in name:
@@ -163,3 +191,144 @@ def program_globals() -> dict[str, Any]:
         "numpy": NUMPY,
         "math": MATH,
     }
+
+
+# ------------------------------------------------ loading and calling programs
+
+FILENAME = "<reward>"
+"""File name reward code is compiled under; traceback frames with it are the program's."""
+
+_MAX_EXCEPTION_TEXT = 300  # characters of an exception message quoted back to the model
+
+
+def compile_program(tree: Any, code: str) -> types.CodeType:
+    """Compiles a checked AST under ``FILENAME`` (raises ``syntax`` if the compiler refuses)."""
+    try:
+        return compile(tree, FILENAME, "exec", dont_inherit=True)
+    except (SyntaxError, ValueError, RecursionError, MemoryError) as exc:
+        raise RewardCodeError("syntax", f"the code cannot be compiled: {exc}", code=code) from None
+
+
+def load_function(code_obj: types.CodeType, signature: RewardSignature) -> Callable[..., Any]:
+    """Runs the program's module body in fresh sandbox globals and returns its function.
+
+    Exceptions from the module body propagate (callers classify them).
+    """
+    namespace = program_globals()
+    exec(code_obj, namespace)  # the code passed checks.check_program; globals are sandboxed
+    fn = namespace.get(signature.function)
+    if not isinstance(fn, types.FunctionType):
+        raise RewardCodeError(
+            "signature", f"after running, `{signature.function}` is not a function ({fn!r:.60})"
+        )
+    return fn
+
+
+def describe_exception(exc: BaseException, code: str) -> str:
+    """Formats an exception for the model: type, message, and the program line it came from.
+
+    Line numbers come from the traceback frames compiled under ``FILENAME`` (the innermost
+    one); no source files are read, so this also works in the confined child.
+    """
+    lineno = None
+    for frame, line in traceback.walk_tb(exc.__traceback__):
+        if frame.f_code.co_filename == FILENAME:
+            lineno = line
+    lines = code.splitlines()
+    if lineno and 0 < lineno <= len(lines):
+        where = f"line {lineno} (`{lines[lineno - 1].strip()}`)"
+    else:
+        where = "at the program's top level or inside a library call"
+    text = str(exc)
+    if len(text) > _MAX_EXCEPTION_TEXT:
+        text = text[:_MAX_EXCEPTION_TEXT] + "..."
+    return f"{where}: {type(exc).__name__}: {text}"
+
+
+def as_rewards(value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """Converts a program's output to a fresh float64 array of ``shape`` (else ``shape``)."""
+    if value is None or isinstance(value, str | bytes) or np.iscomplexobj(value):
+        raise RewardCodeError("shape", f"{what} returned {type(value).__name__}; it must return "
+                                       "float rewards")
+    # The shape is checked before anything is copied, so an enormous output costs nothing.
+    found = np.shape(value)
+    if found != shape and not (shape == () and found == (1,)):
+        wanted = "shape (N,)" if shape else "one float"
+        raise RewardCodeError("shape", f"{what} returned shape {found}; it must return {wanted}")
+    try:
+        return np.array(value, dtype=np.float64).reshape(shape)  # a copy: the guard edits it
+    except (TypeError, ValueError) as exc:
+        raise RewardCodeError("shape", f"{what} returned {type(value).__name__}, which is not "
+                                       f"a float array ({exc})") from None
+
+
+def call_per_row(fn: Callable[..., Any], arrays: Sequence[np.ndarray], api: Any) -> np.ndarray:
+    """Calls a per-sample program on each row and stacks the scalar rewards into shape (N,)."""
+    n = len(arrays[0])
+    out = np.empty(n, dtype=np.float64)
+    for i in range(n):
+        out[i] = as_rewards(fn(*(a[i] for a in arrays), api), (), f"on sample {i} the program")
+    return out
+
+
+def evaluate(
+    fn: Callable[..., Any], arrays: Sequence[np.ndarray], api: Any, batched: bool
+) -> np.ndarray:
+    """Returns the rewards of one batch, shape (N,), calling the program as ``batched`` says.
+
+    Inputs are copied first, so a program that edits its arguments in place cannot touch the
+    caller's arrays (in training: the replay buffer). Program exceptions propagate.
+    """
+    copies = [np.array(a, copy=True) for a in arrays]
+    n = len(copies[0])
+    if not batched:
+        return call_per_row(fn, copies, api)
+    return as_rewards(fn(*copies, api), (n,), f"called on a batch of N={n} the program")
+
+
+def program_failure(exc: BaseException, code: str, context: str) -> RewardCodeError:
+    """Classifies an exception the program raised: ``memory`` or ``runtime``, with its line."""
+    category = "memory" if isinstance(exc, MemoryError) else "runtime"
+    hint = " (the memory budget is exceeded)" if category == "memory" else ""
+    return RewardCodeError(category, f"{context}, {describe_exception(exc, code)}{hint}", code=code)
+
+
+def detect_mode(
+    fn: Callable[..., Any], arrays: list[np.ndarray], api: Any, code: str
+) -> tuple[bool, np.ndarray]:
+    """Returns ``(batched, rewards)``: calls the program on the batch and, when that raises or
+    gives no shape-(N,) output, on one sample and then row by row (a per-sample program).
+
+    Raises:
+        RewardCodeError: both ways fail; the message describes both.
+    """
+    n = len(arrays[0])
+    batch_error: BaseException | None = None
+    try:
+        return True, evaluate(fn, arrays, api, batched=True)
+    except RewardCodeError as exc:
+        batch_problem = exc.message
+    except Exception as exc:
+        if isinstance(exc, MemoryError):
+            raise program_failure(exc, code, f"called on a batch of N={n}") from None
+        batch_error = exc
+        batch_problem = f"called on a batch of N={n}, {describe_exception(exc, code)}"
+    try:
+        as_rewards(fn(*(np.array(a[0]) for a in arrays), api), (), "on one sample it")
+    except RewardCodeError as exc:
+        # The batch error is the more useful one when the batch call raised.
+        category = "runtime" if batch_error is not None else exc.category
+        raise RewardCodeError(
+            category,
+            f"{batch_problem}; {exc.message}. Rewards must have shape (N,) for inputs with N rows "
+            "(or be one float when the program handles one sample).",
+            code=code,
+        ) from None
+    except Exception as exc:
+        raise program_failure(exc, code, f"{batch_problem}; called on one sample") from None
+    try:
+        return False, evaluate(fn, arrays, api, batched=False)
+    except RewardCodeError:
+        raise
+    except Exception as exc:
+        raise program_failure(exc, code, "called one sample at a time") from None

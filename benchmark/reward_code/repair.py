@@ -1,0 +1,164 @@
+"""The repair loop: compile a model's answer, send failures back, keep the previous version.
+
+DESIGN.md section 4: a failed program's message goes back to the coder for a bounded number
+of repairs; if none is accepted, the previous reward version stays. Every attempt, accepted
+or not, is stored with the run:
+
+- ``save_dir/v{version}_attempt{k}.py``: the extracted code (or, when nothing could be
+  extracted, the answer as comments) under a header comment with the outcome;
+- ``save_dir/attempts.jsonl``: one JSON line per attempt (version, attempt, category,
+  message, accepted, file, answer text, probe timings), appended in order.
+
+``ask_repair`` errors (e.g. a replay-cache miss in the FM gateway) propagate: a repair that
+could not be asked is not a failed attempt, and hiding it would make runs irreproducible.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmark.reward_code.extract import RewardCodeError
+from benchmark.reward_code.probe import Limits
+from benchmark.reward_code.program import RewardProgram, compile_reward
+from envs.base import TaskSpec
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """One answer from the coder and what became of it."""
+
+    index: int
+    """0 for the initial answer, k for the k-th repair."""
+    text: str
+    """The model's answer."""
+    code: str | None
+    """The extracted code (None when extraction failed)."""
+    category: str | None
+    """Failure category, None when accepted."""
+    message: str
+    """The failure message sent back to the model, or a summary of the accepted program."""
+    accepted: bool
+    """Whether this attempt produced the program in use."""
+    timings: dict[str, float] = field(default_factory=dict)
+    """Probe timings of an accepted attempt (``probe_s``, ``median_ms``)."""
+
+
+@dataclass(frozen=True)
+class SynthesisResult:
+    """The outcome of one synthesis: the program to use and every attempt."""
+
+    program: RewardProgram | None
+    """The accepted program, or ``previous`` when every attempt failed."""
+    attempts: list[Attempt]
+    """Every attempt, in order."""
+
+    @property
+    def accepted(self) -> bool:
+        """True when one of the attempts was accepted (so ``program`` is new)."""
+        return any(a.accepted for a in self.attempts)
+
+
+def _header(version: int, attempt: Attempt) -> str:
+    outcome = "accepted" if attempt.accepted else f"refused [{attempt.category}]"
+    lines = [f"# reward program v{version}, attempt {attempt.index}: {outcome}"]
+    lines += [f"#   {line}" for line in attempt.message.splitlines()]
+    return "\n".join(lines) + "\n\n"
+
+
+def _save(save_dir: Path, version: int, attempt: Attempt) -> Path:
+    save_dir.mkdir(parents=True, exist_ok=True)
+    path = save_dir / f"v{version}_attempt{attempt.index}.py"
+    if attempt.code is not None:
+        body = attempt.code
+    else:  # nothing extractable: keep the answer, commented so the file stays valid Python
+        body = "".join(f"# {line}\n" for line in attempt.text.splitlines())
+    path.write_text(_header(version, attempt) + body, encoding="utf-8")
+    record = {"version": version, "file": path.name, **asdict(attempt)}
+    with open(save_dir / "attempts.jsonl", "a", encoding="utf-8") as f:
+        f.write(json.dumps(record, sort_keys=True) + "\n")
+    return path
+
+
+def _attempt(index: int, text: str, task: TaskSpec, states: dict[str, np.ndarray] | None,
+             limits: Limits | None) -> tuple[Attempt, RewardProgram | None, RewardCodeError | None]:
+    try:
+        program = compile_reward(text, task, states=states, limits=limits)
+    except RewardCodeError as exc:
+        return Attempt(index, text, exc.code, exc.category, exc.message, False), None, exc
+    mode = "batched" if program.batched else "per-sample"
+    timings = {"probe_s": program.probe.probe_s, "median_ms": program.probe.median_ms}
+    summary = f"accepted ({mode}); {program.probe.median_ms:.2f} ms per batch"
+    return Attempt(index, text, program.source, None, summary, True, timings), program, None
+
+
+def synthesize(
+    initial: str | Callable[[], str],
+    task: TaskSpec,
+    ask_repair: Callable[[str, RewardCodeError], str],
+    *,
+    max_repairs: int = 2,
+    previous: RewardProgram | None = None,
+    version: int = 1,
+    save_dir: Path | None = None,
+    log_event: Callable[..., Any] | None = None,
+    states: dict[str, np.ndarray] | None = None,
+    limits: Limits | None = None,
+) -> SynthesisResult:
+    """Compiles the coder's answer, asking for up to ``max_repairs`` repairs on failure.
+
+    Args:
+        initial: the coder's first answer, or a callable that asks for it.
+        task: the task the reward program is for.
+        ask_repair: called with the failing code (the answer itself when no code could be
+            extracted) and the error; returns the coder's next answer.
+        max_repairs: repairs asked for at most, after the initial answer.
+        previous: the program in use so far, kept when every attempt fails.
+        version: the reward version being synthesized (names the saved files).
+        save_dir: where attempts are stored (module docstring); None stores nothing.
+        log_event: called as ``log_event("reward_attempt", **fields)`` for each attempt
+            (e.g. ``RunContext.event``).
+        states: recorded probe states (see ``compile_reward``).
+        limits: probe and guard limits.
+    """
+    text = initial() if callable(initial) else initial
+    attempts: list[Attempt] = []
+    for index in range(max_repairs + 1):
+        attempt, program, error = _attempt(index, text, task, states, limits)
+        attempts.append(attempt)
+        saved = _save(Path(save_dir), version, attempt) if save_dir is not None else None
+        if log_event is not None:
+            log_event("reward_attempt", version=version, attempt=index,
+                      category=attempt.category, message=attempt.message,
+                      accepted=attempt.accepted, file=saved.name if saved else None)
+        if program is not None:
+            return SynthesisResult(program, attempts)
+        if index == max_repairs:
+            break
+        assert error is not None  # a failed attempt always carries its error
+        text = ask_repair(error.code if error.code is not None else text, error)
+    return SynthesisResult(previous, attempts)
+
+
+def gateway_repairer(fm: Any, task: TaskSpec,
+                     version: int) -> Callable[[str, RewardCodeError], str]:
+    """Returns an ``ask_repair`` that sends the checker's message to the coder via the gateway.
+
+    The request is the task's ``repair`` prompt; the offline stand-in coder reads the failing
+    code from ``context`` (live models see it in the prompt).
+    """
+    from benchmark.fm.prompts import render
+
+    def ask(code: str, error: RewardCodeError) -> str:
+        messages = render(task, "repair", code=code, category=error.category, error=error.message)
+        context = {"task": task.name, "stage": "repair", "code": code, "version": version,
+                   "category": error.category}
+        return fm.complete("coder", messages, context=context,
+                           meta={"task": task.name, "stage": "repair"}).text
+
+    return ask

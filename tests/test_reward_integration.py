@@ -1,0 +1,80 @@
+"""The sandbox with the rest of the suite: stand-in answers, the gateway repair, the CLI."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from benchmark.fm import FMConfig, FMGateway
+from benchmark.fm.prompts import render
+from benchmark.reward_code import compile_reward, synthesize
+from benchmark.reward_code.repair import gateway_repairer
+from envs import TASKS
+
+CORPUS = Path(__file__).parent / "reward_corpus"
+RSBENCH = [sys.executable, "-m", "benchmark.cli"]
+
+
+@pytest.fixture
+def gateway(tmp_path):
+    return FMGateway(FMConfig(), "auto", store=tmp_path / "c", cassettes=tmp_path / "none")
+
+
+@pytest.mark.parametrize("task_name", [t for t in TASKS.names() if TASKS.get(t).standin])
+def test_standin_programs_of_every_version_pass_the_sandbox(task_name, gateway):
+    task = TASKS.get(task_name)
+    ctx = {"task": task_name, "stage": "initial", "version": 1}
+    program = compile_reward(gateway.complete("coder", [], context=ctx).text, task)
+    for version in range(2, 2 + len(task.standin.dense_terms) + 1):
+        ctx = {"task": task_name, "stage": "refine", "version": version,
+               "program": program.source, "diagnosis": "no keyword in particular"}
+        program = compile_reward(gateway.complete("coder", [], context=ctx).text, task)
+        assert program.batched
+    assert program.source.count("# term:") == len(task.standin.dense_terms)
+
+
+def test_a_refused_program_is_repaired_through_the_gateway(tmp_path, gateway):
+    task = TASKS.get("reach")
+    broken = ("import os\n\ndef compute_reward(achieved, subgoal, goal, api):\n"
+              "    # term: goal_distance -- dense progress\n"
+              "    return -api.goal_distance(achieved, goal)\n")
+    events = []
+    result = synthesize(broken, task, gateway_repairer(gateway, task, 1), version=1,
+                        save_dir=tmp_path / "rv", log_event=lambda k, **d: events.append(d))
+    assert result.accepted and [a.accepted for a in result.attempts] == [False, True]
+    assert result.attempts[0].category == "forbidden"
+    assert "# term: goal_distance" in result.program.source
+    assert sorted(p.name for p in (tmp_path / "rv").iterdir()) == [
+        "attempts.jsonl", "v1_attempt0.py", "v1_attempt1.py"]
+    assert [e["accepted"] for e in events] == [False, True]
+    repair_prompt = render(task, "repair", code=broken, category="forbidden", error="x")
+    assert "import os" in repair_prompt[-1]["content"]
+
+
+def test_reward_check_cli_accepts_and_refuses(tmp_path):
+    ok = subprocess.run([*RSBENCH, "reward", "check", "--task", "reach",
+                         str(CORPUS / "good_per_sample_distance.py")], capture_output=True,
+                        text=True)
+    assert ok.returncode == 0 and "accepted: per-sample" in ok.stdout
+    bad = subprocess.run([*RSBENCH, "reward", "check", "--task", "reach",
+                          str(CORPUS / "bad_non_finite_log.py")], capture_output=True, text=True)
+    assert bad.returncode == 1 and "refused [non_finite]" in bad.stdout
+
+
+def test_reward_show_lists_versions_with_diffs(tmp_path, gateway):
+    task = TASKS.get("reach")
+    run = tmp_path / "run"
+    first = gateway.complete("coder", [], context={"task": "reach", "stage": "initial",
+                                                   "version": 1}).text
+    v1 = synthesize(first, task, gateway_repairer(gateway, task, 1), version=1,
+                    save_dir=run / "reward_versions")
+    ctx = {"task": "reach", "stage": "refine", "version": 2, "program": v1.program.source,
+           "diagnosis": "The gripper ended 0.2 m from the goal."}
+    synthesize(gateway.complete("coder", [], context=ctx).text, task,
+               gateway_repairer(gateway, task, 2), version=2, previous=v1.program,
+               save_dir=run / "reward_versions")
+    out = subprocess.run([*RSBENCH, "reward", "show", str(run)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "v1 attempt 0: accepted" in out.stdout and "v2 attempt 0: accepted" in out.stdout
+    assert "+    # term: goal_distance" in out.stdout
