@@ -1,0 +1,130 @@
+"""Soft actor-critic (Haarnoja et al. 2018) with twin critics, target networks and a fixed
+or learned temperature. The update reads top to bottom: critic, actor, temperature, targets.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from methods.core.nets import SquashedGaussianActor, TwinQ
+
+
+@dataclass(frozen=True)
+class SACParams:
+    """Hyperparameters of one SAC learner (filled from a method's config)."""
+
+    hidden: int = 256
+    layers: int = 3
+    activation: str = "relu"
+    lr: float = 1e-3
+    gamma: float = 0.98
+    tau: float = 0.05
+    alpha: float = 0.05
+    learn_alpha: bool = False
+    target_clip: tuple[float, float] | None = None
+
+
+def polyak_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
+    """target <- (1 - tau) * target + tau * source, in place."""
+    with torch.no_grad():
+        for t, s in zip(target.parameters(), source.parameters()):
+            t.mul_(1.0 - tau).add_(s, alpha=tau)
+
+
+class SACAgent:
+    """An actor, twin critics with their targets, and their optimisers.
+
+    Args:
+        in_dim: size of the (normalised) input vector, e.g. [observation, goal].
+        act_dim: action size; actions live in [-1, 1].
+        params: hyperparameters.
+        device: torch device.
+    """
+
+    def __init__(self, in_dim: int, act_dim: int, params: SACParams,
+                 device: torch.device | str = "cpu") -> None:
+        self.p, self.device = params, torch.device(device)
+        self.actor = SquashedGaussianActor(in_dim, act_dim, params.hidden, params.layers,
+                                           params.activation).to(self.device)
+        self.critic = TwinQ(in_dim + act_dim, params.hidden, params.layers,
+                            params.activation).to(self.device)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=params.lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=params.lr)
+        self.log_alpha = torch.tensor(float(np.log(params.alpha)), device=self.device,
+                                      requires_grad=True)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=params.lr)
+        self.target_entropy = -float(act_dim)
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.detach().exp()
+
+    @torch.no_grad()
+    def act(self, x: np.ndarray, deterministic: bool) -> np.ndarray:
+        """Returns actions for inputs (B, in_dim) or (in_dim,)."""
+        t = torch.as_tensor(x, dtype=torch.float32, device=self.device)
+        action, _ = self.actor(t, deterministic=deterministic, with_log_prob=False)
+        return action.cpu().numpy()
+
+    def update(self, x: np.ndarray, action: np.ndarray, reward: np.ndarray,
+               next_x: np.ndarray, done: np.ndarray | None = None) -> dict[str, float]:
+        """One gradient step on a batch; returns the losses."""
+        p = self.p
+        x, a, next_x = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
+                        for v in (x, action, next_x))
+        r = torch.as_tensor(reward, dtype=torch.float32, device=self.device)
+        not_done = 1.0 - torch.as_tensor(done if done is not None else np.zeros(len(r)),
+                                         dtype=torch.float32, device=self.device)
+        # Critic: soft Bellman target from the target critics' minimum.
+        with torch.no_grad():
+            next_a, next_logp = self.actor(next_x)
+            next_q = self.critic_target(torch.cat([next_x, next_a], -1)).min(0).values
+            target = r + p.gamma * not_done * (next_q - self.alpha * next_logp)
+            if p.target_clip is not None:  # HER: returns of -1/0 rewards lie in [-1/(1-g), 0]
+                target = target.clamp(*p.target_clip)
+        q = self.critic(torch.cat([x, a], -1))
+        critic_loss = (q - target.unsqueeze(0)).pow(2).mean(1).sum()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        # Actor: maximise the critics' minimum plus entropy; critics are not updated here.
+        pi_a, logp = self.actor(x)
+        self.critic.requires_grad_(False)
+        pi_q = self.critic(torch.cat([x, pi_a], -1)).min(0).values
+        self.critic.requires_grad_(True)
+        actor_loss = (self.alpha * logp - pi_q).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+        out = {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
+        if p.learn_alpha:
+            alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+            self.alpha_opt.zero_grad(set_to_none=True)
+            alpha_loss.backward()
+            self.alpha_opt.step()
+            out["alpha"] = self.alpha.item()
+        polyak_update(self.critic_target, self.critic, p.tau)
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                "critic_target": self.critic_target.state_dict(),
+                "actor_opt": self.actor_opt.state_dict(),
+                "critic_opt": self.critic_opt.state_dict(),
+                "alpha_opt": self.alpha_opt.state_dict(), "log_alpha": self.log_alpha.detach()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.alpha_opt.load_state_dict(state["alpha_opt"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])

@@ -1,0 +1,160 @@
+"""``sac``: flat SAC with hindsight experience replay on the sparse task reward.
+
+Reference: Haarnoja et al., "Soft Actor-Critic Algorithms and Applications", 2018, with HER
+(Andrychowicz et al., "Hindsight Experience Replay", NeurIPS 2017, "future" strategy). The
+sanity baseline of the suite: one goal-conditioned policy, no hierarchy, no reward synthesis.
+Deviations: exploration mixes SAC's own sampling with the HER baselines' random_eps and
+noise_eps (as the VGRS paper's table lists them); gradient steps are taken after each episode
+(``update_ratio`` per environment step) rather than after every step, which gives the same
+update count with fewer switches between acting and learning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from benchmark.context import RunContext
+from envs.base import TaskSpec
+from methods.base import Method, register_method
+from methods.core.buffers import EpisodeBuffer
+from methods.core.normalizer import Normalizer
+from methods.core.sac import SACAgent, SACParams
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Config of flat SAC+HER."""
+
+    hidden: int = 256
+    """Units per hidden layer (paper: 512)."""
+    layers: int = 3
+    """Hidden layers of actor and critics (paper: 3)."""
+    activation: str = "relu"
+    """Hidden activation: relu, tanh or elu (paper: tanh)."""
+    lr: float = 1e-3
+    """Adam learning rate of actor, critics and temperature (paper: 1e-3)."""
+    batch_size: int = 256
+    """Transitions per gradient step (paper: 1024)."""
+    gamma: float = 0.98
+    """Discount factor."""
+    tau: float = 0.05
+    """Polyak rate of the target critics."""
+    alpha: float = 0.05
+    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
+    learn_alpha: bool = False
+    """Learn the temperature toward entropy -|A|."""
+    future_p: float = 0.8
+    """Fraction of sampled transitions relabelled with a future achieved goal (HER k=4)."""
+    random_eps: float = 0.2
+    """Probability of a uniformly random action while training (paper: 0.2)."""
+    noise_eps: float = 0.05
+    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
+    update_ratio: float = 1.0
+    """Gradient steps per environment step."""
+    buffer_episodes: int = 10_000
+    """Replay capacity in episodes."""
+    warmup_episodes: int = 2
+    """Episodes of random actions before learning starts."""
+
+    def __post_init__(self) -> None:
+        if self.activation not in ("relu", "tanh", "elu"):
+            raise ValueError(f"activation must be relu, tanh or elu, got '{self.activation}'")
+        if not 0.0 <= self.future_p <= 1.0:
+            raise ValueError(f"future_p must be in [0, 1], got {self.future_p}")
+
+
+@register_method("sac")
+class SAC(Method):
+    """Flat SAC+HER on the sparse task reward; the sanity baseline."""
+
+    Config = SACConfig
+
+    def __init__(self, task: TaskSpec, cfg: SACConfig, ctx: RunContext) -> None:
+        super().__init__(task, cfg, ctx)
+        self.env = task.make_env()
+        space = self.env.observation_space
+        obs_dim, goal_dim = space["observation"].shape[0], space["desired_goal"].shape[0]
+        self.act_dim = self.env.action_space.shape[0]
+        self.obs_norm, self.goal_norm = Normalizer(obs_dim), Normalizer(goal_dim)
+        self.buffer = EpisodeBuffer(cfg.buffer_episodes, task.episode_steps, obs_dim,
+                                    goal_dim, self.act_dim)
+        params = SACParams(cfg.hidden, cfg.layers, cfg.activation, cfg.lr, cfg.gamma, cfg.tau,
+                           cfg.alpha, cfg.learn_alpha, (-1.0 / (1.0 - cfg.gamma), 0.0))
+        self.agent = SACAgent(obs_dim + goal_dim, self.act_dim, params, ctx.device)
+        self.rng = ctx.child_rng(0)
+        self.episodes = 0
+        self.update_debt = 0.0
+
+    def _input(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.obs_norm(obs), self.goal_norm(goal)], -1).astype(np.float32)
+
+    def _explore(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self.episodes < self.cfg.warmup_episodes or self.rng.random() < self.cfg.random_eps:
+            return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+        action = self.agent.act(self._input(obs["observation"], obs["desired_goal"]), False)
+        action = action + self.cfg.noise_eps * self.rng.standard_normal(self.act_dim)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def _rollout(self) -> tuple[int, float]:
+        obs, _ = self.env.reset(seed=self.ctx.episode_seed(self.episodes))
+        o, ag, g, a = [obs["observation"]], [obs["achieved_goal"]], [], []
+        done, info = False, {}
+        while not done:
+            action = self._explore(obs)
+            g.append(obs["desired_goal"])
+            obs, _, terminated, truncated, info = self.env.step(action)
+            o.append(obs["observation"])
+            ag.append(obs["achieved_goal"])
+            a.append(action)
+            self.ctx.count_steps()
+            done = terminated or truncated
+        self.buffer.add_episode(np.array(o), np.array(ag), np.array(g), np.array(a))
+        self.obs_norm.update(np.array(o))
+        self.goal_norm.update(np.concatenate([np.array(g), np.array(ag)]))
+        self.episodes += 1
+        return len(a), float(bool(info.get("is_success", False)))
+
+    def _train(self, steps: int) -> list[dict[str, float]]:
+        self.update_debt += steps * self.cfg.update_ratio
+        losses = []
+        while self.update_debt >= 1.0 and self.episodes >= self.cfg.warmup_episodes:
+            self.update_debt -= 1.0
+            b = self.buffer.sample(self.cfg.batch_size, self.rng, self.cfg.future_p)
+            reward = self.task.goal_reward(b.next_achieved, b.goal)
+            losses.append(self.agent.update(self._input(b.obs, b.goal), b.action, reward,
+                                            self._input(b.next_obs, b.goal)))
+        return losses
+
+    def learn(self, env_steps: int) -> None:
+        """Plays whole episodes, updating after each, until ``env_steps`` steps are taken."""
+        taken, successes, losses = 0, [], []
+        while taken < env_steps:
+            steps, success = self._rollout()
+            taken += steps
+            successes.append(success)
+            losses += self._train(steps)
+        self.ctx.log("train/success_rate", float(np.mean(successes)))
+        if losses:
+            self.ctx.log("train/critic_loss", float(np.mean([x["critic_loss"] for x in losses])))
+            self.ctx.log("train/actor_loss", float(np.mean([x["actor_loss"] for x in losses])))
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Returns the deterministic policy's action (tanh of the Gaussian mean)."""
+        return self.agent.act(self._input(obs["observation"], obs["desired_goal"]), True)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(),
+                "obs_norm": self.obs_norm.state_dict(), "goal_norm": self.goal_norm.state_dict(),
+                "rng": self.rng.bit_generator.state, "episodes": self.episodes,
+                "update_debt": self.update_debt}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.agent.load_state_dict(state["agent"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.obs_norm.load_state_dict(state["obs_norm"])
+        self.goal_norm.load_state_dict(state["goal_norm"])
+        self.rng.bit_generator.state = state["rng"]
+        self.episodes, self.update_debt = state["episodes"], state["update_debt"]

@@ -1,0 +1,94 @@
+"""Unit tests of the shared RL pieces in methods/core/."""
+
+import numpy as np
+import torch
+
+from methods.core.buffers import EpisodeBuffer
+from methods.core.nets import SquashedGaussianActor, TwinQ
+from methods.core.normalizer import Normalizer
+from methods.core.sac import SACAgent, SACParams, polyak_update
+
+
+def _filled_buffer(episodes=5, horizon=10):
+    buf = EpisodeBuffer(episodes, horizon, obs_dim=2, goal_dim=2, act_dim=1)
+    for e in range(episodes):
+        achieved = np.stack([np.full(horizon + 1, e), np.arange(horizon + 1)], 1)
+        buf.add_episode(achieved.astype(np.float32), achieved, np.full((horizon, 2), -1.0),
+                        np.zeros((horizon, 1)))
+    return buf
+
+
+def test_future_relabelling_uses_a_later_state_of_the_same_episode():
+    buf = _filled_buffer()
+    batch = buf.sample(4096, np.random.default_rng(0), future_p=0.8)
+    assert 0.75 < batch.relabelled.mean() < 0.85
+    relabelled = batch.relabelled
+    episode, step = batch.obs[:, 0], batch.obs[:, 1]
+    assert np.all(batch.goal[relabelled, 0] == episode[relabelled])  # same episode
+    assert np.all(batch.goal[relabelled, 1] > step[relabelled])  # strictly later in it
+    assert np.all(batch.goal[~relabelled] == -1.0)  # the others keep the episode's goal
+    assert np.all(batch.next_achieved[:, 1] == step + 1)
+
+
+def test_buffer_is_a_ring_and_round_trips():
+    buf = _filled_buffer(episodes=3)
+    buf.add_episode(np.zeros((11, 2)), np.zeros((11, 2)), np.zeros((10, 2)), np.zeros((10, 1)))
+    assert buf.size == 3 and buf.next_slot == 1 and buf.obs[0].sum() == 0
+    copy = EpisodeBuffer(3, 10, 2, 2, 1)
+    copy.load_state_dict(buf.state_dict())
+    a = buf.sample(64, np.random.default_rng(1), 0.5)
+    b = copy.sample(64, np.random.default_rng(1), 0.5)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+def test_normalizer_clips_and_standardises():
+    norm = Normalizer(2, obs_clip=200.0, norm_clip=5.0, eps=0.01)
+    data = np.random.default_rng(0).normal([3.0, -1.0], [2.0, 0.5], size=(10_000, 2))
+    norm.update(data)
+    assert np.allclose(norm.mean, [3.0, -1.0], atol=0.05)
+    assert np.allclose(norm.std, [2.0, 0.5], atol=0.05)
+    assert norm(np.array([1e6, -1e6])).tolist() == [5.0, -5.0]
+
+
+def test_twin_q_members_are_independent_networks():
+    q = TwinQ(in_dim=4, hidden=8, layers=2, activation="relu")
+    x = torch.randn(5, 4)
+    out = q(x)
+    assert out.shape == (2, 5)
+    assert not torch.allclose(out[0], out[1])
+    out[0].sum().backward()  # the first critic's loss leaves the second's weights untouched
+    first_layer = q.net[0].weight.grad
+    assert first_layer[0].abs().sum() > 0 and first_layer[1].abs().sum() == 0
+
+
+def test_squashed_actor_log_prob_matches_a_numerical_density():
+    torch.manual_seed(0)
+    actor = SquashedGaussianActor(3, 1, 16, 1, "tanh")
+    x = torch.randn(1, 3).expand(200_000, 3)
+    with torch.no_grad():
+        action, logp = actor(x)
+    hist, edges = np.histogram(action.numpy().ravel(), bins=50, range=(-0.98, 0.98))
+    centres = torch.tensor((edges[:-1] + edges[1:]) / 2, dtype=torch.float32)
+    # Density implied by the log-probs at the sampled points, binned, vs the histogram.
+    density = hist / (len(action) * (edges[1] - edges[0]))
+    order = torch.argsort(action.ravel())
+    implied = np.interp(centres.numpy(), action.ravel()[order].numpy(),
+                        logp.detach()[order].exp().numpy())
+    mask = density > 0.2
+    assert np.allclose(implied[mask], density[mask], rtol=0.1)
+
+
+def test_sac_update_reduces_the_critic_error_and_polyak_moves_targets():
+    torch.manual_seed(0)
+    agent = SACAgent(4, 2, SACParams(hidden=32, layers=2, tau=0.5))
+    rng = np.random.default_rng(0)
+    x, a = rng.normal(size=(256, 4)), rng.uniform(-1, 1, (256, 2))
+    reward = -np.ones(256)
+    before = [p.clone() for p in agent.critic_target.parameters()]
+    losses = [agent.update(x, a, reward, x, done=np.ones(256))["critic_loss"] for _ in range(200)]
+    assert losses[-1] < 0.05 * losses[0]  # done=1: the target is the reward itself
+    assert any(not torch.equal(b, p) for b, p in zip(before, agent.critic_target.parameters()))
+    target, source = torch.nn.Linear(2, 2), torch.nn.Linear(2, 2)
+    expected = 0.75 * target.weight.detach() + 0.25 * source.weight.detach()
+    polyak_update(target, source, 0.25)
+    assert torch.allclose(target.weight, expected)
