@@ -78,3 +78,40 @@ def test_reward_show_lists_versions_with_diffs(tmp_path, gateway):
     assert out.returncode == 0, out.stderr
     assert "v1 attempt 0: accepted" in out.stdout and "v2 attempt 0: accepted" in out.stdout
     assert "+    # term: goal_distance" in out.stdout
+
+
+# One program per refusal category, written against any task's signature ({fn}, {args});
+# they use only the array arguments, so they mean the same on every task.
+_BODY = {
+    "extract": "I would reward the robot for getting close to the goal.",
+    "syntax": "```python\ndef {fn}({args}):\n    return ((\n```",
+    "forbidden": "import os\n\ndef {fn}({args}):\n    return os.getpid() + 0.0 * {a}[:, 0]",
+    "signature": "def not_the_reward({args}):\n    return 0.0 * {a}[:, 0]",
+    "runtime": "def {fn}({args}):\n    return {a}[:, 10_000]",
+    "non_finite": "import numpy as np\n\ndef {fn}({args}):\n    return np.log(0.0 * {a}[:, 0])",
+    "shape": "def {fn}({args}):\n    return {a}[:, :1] * 0.0",
+    "timeout": "def {fn}({args}):\n    while True:\n        pass",
+    "memory": "import numpy as np\n\ndef {fn}({args}):\n"
+              "    big = np.ones((200_000, 1_000))\n    return 0.0 * {a}[:, 0] + big[0, 0]",
+    "too_slow": "def {fn}({args}):\n    total = 0.0\n    for _ in range(3_000_000):\n"
+                "        total = total + 1.0\n    return 0.0 * {a}[:, 0] + 0.0 * total",
+    "nondeterministic": "import numpy as np\n\ndef {fn}({args}):\n"
+                        "    d = np.abs({a}[:, 0]) + 1.0\n    return d / d.max()",
+}
+
+
+@pytest.mark.parametrize("task_name", TASKS.names())
+def test_reward_check_refuses_each_category_on_every_task(task_name, tmp_path):
+    from benchmark.reward_code.probe import Limits
+    from benchmark.reward_code.program import check_file
+
+    task = TASKS.get(task_name)
+    sig = task.reward_signature
+    fields = {"fn": sig.function, "args": ", ".join(sig.args), "a": sig.args[0]}
+    limits = Limits(wall_time_s=1.0, memory_mb=512)
+    for category, body in _BODY.items():
+        path = tmp_path / f"{category}.txt"
+        path.write_text(body.format(**fields))
+        ok, got, message = check_file(path, task, limits)
+        assert (ok, got) == (False, category), f"{task_name} {category}: {got}: {message}"
+        assert message

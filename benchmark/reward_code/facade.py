@@ -325,7 +325,12 @@ def detect_mode(
             code=code,
         ) from None
     except Exception as exc:
-        raise program_failure(exc, code, f"{batch_problem}; called on one sample") from None
+        failure = program_failure(exc, code, f"{batch_problem}; called on one sample")
+        if batch_error is None and failure.category == "runtime":
+            # The batch call returned, with the wrong shape: that is the program's answer,
+            # and the per-sample call failing only confirms it is not a per-sample program.
+            failure = RewardCodeError("shape", failure.message, code=code)
+        raise failure from None
     try:
         return False, evaluate(fn, arrays, api, batched=False)
     except RewardCodeError:
