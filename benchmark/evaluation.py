@@ -30,6 +30,7 @@ def evaluate(
     act: Callable[[dict[str, np.ndarray]], np.ndarray],
     episodes: int,
     env: gym.Env | None = None,
+    reset: Callable[[], None] | None = None,
 ) -> EvalResult:
     """Plays ``episodes`` episodes on the task's fixed eval seeds and scores them.
 
@@ -38,6 +39,7 @@ def evaluate(
         act: the deployment policy (observation dict -> action).
         episodes: number of episodes (seeds ``task.eval_seeds(episodes)``).
         env: an env of the task to reuse; one is created (and closed) when None.
+        reset: called before each episode (``Method.reset_episode``).
     """
     own_env = env is None
     env = env or task.make_env()
@@ -45,6 +47,8 @@ def evaluate(
     try:
         for seed in task.eval_seeds(episodes):
             obs, info = env.reset(seed=seed)
+            if reset is not None:
+                reset()
             total, done = 0.0, False
             while not done:
                 obs, reward, terminated, truncated, info = env.step(act(obs))

@@ -262,7 +262,8 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
         while next_eval <= run_cfg.total_steps:
             if ctx.env_steps < next_eval:
                 method.learn(next_eval - ctx.env_steps)
-            result = evaluate(task, method.act, run_cfg.eval_episodes, env=eval_env)
+            result = evaluate(task, method.act, run_cfg.eval_episodes, env=eval_env,
+                              reset=method.reset_episode)
             log.eval_row(ctx.env_steps, result.episodes, result.success_rate, result.mean_return)
             last = {"step": ctx.env_steps, "success_rate": result.success_rate,
                     "return": result.mean_return}

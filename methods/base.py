@@ -48,6 +48,10 @@ class Method(abc.ABC):
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Returns the deployment action for one observation (no exploration noise)."""
 
+    def reset_episode(self) -> None:  # noqa: B027 (an optional hook, not abstract)
+        """Called by the evaluation before each episode; methods with memory (a hierarchical
+        policy's current subgoal) clear it here. The default does nothing."""
+
     @abc.abstractmethod
     def state_dict(self) -> dict[str, Any]:
         """Returns everything needed to resume training exactly."""

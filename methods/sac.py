@@ -21,7 +21,7 @@ from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.buffers import EpisodeBuffer
 from methods.core.normalizer import Normalizer
-from methods.core.sac import SACAgent, SACParams
+from methods.core.sac import SACAgent, SACParams, explore
 
 
 @dataclass(frozen=True)
@@ -92,11 +92,9 @@ class SAC(Method):
         return np.concatenate([self.obs_norm(obs), self.goal_norm(goal)], -1).astype(np.float32)
 
     def _explore(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        if self.episodes < self.cfg.warmup_episodes or self.rng.random() < self.cfg.random_eps:
-            return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
-        action = self.agent.act(self._input(obs["observation"], obs["desired_goal"]), False)
-        action = action + self.cfg.noise_eps * self.rng.standard_normal(self.act_dim)
-        return np.clip(action, -1.0, 1.0).astype(np.float32)
+        x = self._input(obs["observation"], obs["desired_goal"])
+        return explore(self.agent, x, self.rng, self.cfg.random_eps, self.cfg.noise_eps,
+                       self.act_dim, warmup=self.episodes < self.cfg.warmup_episodes)
 
     def _rollout(self) -> tuple[int, float]:
         obs, _ = self.env.reset(seed=self.ctx.episode_seed(self.episodes))

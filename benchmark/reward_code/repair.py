@@ -93,7 +93,7 @@ def _attempt(index: int, text: str, task: TaskSpec, states: dict[str, np.ndarray
         return Attempt(index, text, exc.code, exc.category, exc.message, False), None, exc
     mode = "batched" if program.batched else "per-sample"
     timings = {"probe_s": program.probe.probe_s, "median_ms": program.probe.median_ms}
-    summary = f"accepted ({mode}); {program.probe.median_ms:.2f} ms per batch"
+    summary = f"accepted ({mode}); {program.probe.median_ms:.3f} ms per batch"
     return Attempt(index, text, program.source, None, summary, True, timings), program, None
 
 

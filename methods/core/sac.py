@@ -29,6 +29,16 @@ class SACParams:
     target_clip: tuple[float, float] | None = None
 
 
+def explore(agent: SACAgent, x: np.ndarray, rng: np.random.Generator, random_eps: float,
+            noise_eps: float, act_dim: int, warmup: bool = False) -> np.ndarray:
+    """Returns a training action: uniform with probability ``random_eps`` (or while warming
+    up), else a policy sample plus Gaussian noise of std ``noise_eps``, clipped to [-1, 1]."""
+    if warmup or rng.random() < random_eps:
+        return rng.uniform(-1.0, 1.0, act_dim).astype(np.float32)
+    action = agent.act(x, False) + noise_eps * rng.standard_normal(act_dim)
+    return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+
 def polyak_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
     """target <- (1 - tau) * target + tau * source, in place."""
     with torch.no_grad():
@@ -73,8 +83,16 @@ class SACAgent:
         return action.cpu().numpy()
 
     def update(self, x: np.ndarray, action: np.ndarray, reward: np.ndarray,
-               next_x: np.ndarray, done: np.ndarray | None = None) -> dict[str, float]:
-        """One gradient step on a batch; returns the losses."""
+               next_x: np.ndarray, done: np.ndarray | None = None,
+               bc: tuple[np.ndarray, np.ndarray] | None = None,
+               bc_weight: float = 0.0) -> dict[str, float]:
+        """One gradient step on a batch; returns the losses.
+
+        Args:
+            x, action, reward, next_x, done: the batch (inputs already normalised).
+            bc: optional demonstration (inputs, actions) for a behaviour-cloning term on the
+                actor (Nair et al. 2018), weighted by ``bc_weight``.
+        """
         p = self.p
         x, a, next_x = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
                         for v in (x, action, next_x))
@@ -99,6 +117,11 @@ class SACAgent:
         pi_q = self.critic(torch.cat([x, pi_a], -1)).min(0).values
         self.critic.requires_grad_(True)
         actor_loss = (self.alpha * logp - pi_q).mean()
+        if bc is not None and bc_weight > 0:
+            demo_x, demo_a = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
+                              for v in bc)
+            mean_a, _ = self.actor(demo_x, deterministic=True)
+            actor_loss = actor_loss + bc_weight * (mean_a - demo_a).pow(2).sum(-1).mean()
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()

@@ -1,0 +1,130 @@
+"""The high level's synthesized reward program: asked for, checked, versioned, refined.
+
+Every model call goes through the run's FM gateway (``ctx.fm``) and every program through
+the sandbox (benchmark/reward_code), with up to ``max_repairs`` repairs; each attempt is saved
+under the run's ``reward_versions/``. Shared by the methods that synthesize high-level
+rewards (vgrs, llm_static, and the VLM-only coder).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from benchmark.errors import RunError
+from envs.base import TaskSpec, record_episode
+from methods.core.hierarchy import EpisodeLog, HierConfig
+
+
+@dataclass(frozen=True)
+class SynthesisConfig(HierConfig):
+    """A two-level method whose high-level reward is a synthesized program."""
+
+    max_repairs: int = 2
+    """Repairs asked for after a refused program before the previous version stays."""
+
+
+class RewardSynthesizer:
+    """The current reward program and its versions (1, 2, ...)."""
+
+    def __init__(self, task: TaskSpec, ctx: Any, max_repairs: int) -> None:
+        self.task, self.ctx, self.max_repairs = task, ctx, max_repairs
+        self.program: Any = None
+        self.version = 0
+        self.sources: list[str] = []
+
+    def _synthesize(self, text: str, version: int):
+        from benchmark.reward_code import synthesize
+        from benchmark.reward_code.repair import gateway_repairer
+
+        return synthesize(text, self.task, gateway_repairer(self.ctx.fm, self.task, version),
+                          max_repairs=self.max_repairs, previous=self.program, version=version,
+                          save_dir=self.ctx.run_dir / "reward_versions",
+                          log_event=self.ctx.event)
+
+    def _accept(self, program: Any, reason: str) -> None:
+        self.program, self.version = program, self.version + 1
+        self.sources.append(program.source)
+        self.ctx.event("reward_version", version=self.version, reason=reason,
+                       batched=program.batched)
+
+    def initial(self) -> None:
+        """Asks the coder for version 1 from the instruction and the reward API."""
+        from benchmark.fm.prompts import render
+
+        context = {"task": self.task.name, "stage": "initial", "version": 1}
+        answer = self.ctx.fm.complete("coder", render(self.task, "initial"), context=context,
+                                      meta={"task": self.task.name, "stage": "initial"})
+        result = self._synthesize(answer.text, 1)
+        if result.program is None:
+            raise RunError(f"no initial reward program was accepted after {self.max_repairs} "
+                           f"repairs; see {self.ctx.run_dir / 'reward_versions'}")
+        self._accept(result.program, "initial")
+
+    def refine(self, diagnosis: str, frames: Sequence[np.ndarray] = (),
+               summary: dict[str, Any] | None = None, stage: str = "refine") -> bool:
+        """Asks for version m+1 answering ``diagnosis``; returns whether it was accepted.
+
+        ``stage="vlm_only"`` sends the frames to the critic model, which diagnoses and writes
+        the program in one answer (the single-VLM variant); ``diagnosis`` is then unused.
+        """
+        from benchmark.fm.prompts import render
+
+        current, nxt = self.sources[-1], self.version + 1
+        messages = render(self.task, stage, program=current.strip(), version=self.version,
+                          next_version=nxt, diagnosis=diagnosis, n_frames=len(frames))
+        context = {"task": self.task.name, "stage": stage, "version": nxt, "program": current,
+                   "diagnosis": diagnosis}
+        if summary is not None:
+            context["summary"] = summary
+        role = "critic" if stage == "vlm_only" else "coder"
+        answer = self.ctx.fm.complete(role, messages, frames if stage == "vlm_only" else (),
+                                      context=context, meta={"task": self.task.name,
+                                                             "stage": stage})
+        result = self._synthesize(answer.text, nxt)
+        if result.accepted:
+            self._accept(result.program, stage)
+        return result.accepted
+
+    def __call__(self, next_achieved: np.ndarray, subgoal: np.ndarray, goal: np.ndarray,
+                 env_return: np.ndarray) -> np.ndarray:
+        """High-level rewards of a batch under the current version (runtime-guarded)."""
+        return np.asarray(self.program(next_achieved, subgoal, goal), dtype=np.float32)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"sources": list(self.sources)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Recompiles the version in force (compilation and probing are deterministic)."""
+        from benchmark.reward_code import compile_reward
+
+        self.sources = list(state["sources"])
+        self.version = len(self.sources)
+        self.program = compile_reward(self.sources[-1], self.task) if self.sources else None
+
+
+def failure_evidence(task: TaskSpec, episode: EpisodeLog,
+                     n_frames: int) -> tuple[list[np.ndarray], dict[str, Any]]:
+    """Replays a training episode (same seed, same actions) with rendering, for the critic.
+
+    Rendering only the episodes the critic sees keeps training free of rendering cost.
+    Returns the frames and the privileged summary that only offline stand-ins read.
+    """
+    actions = iter(episode.actions)
+    replay = record_episode(task, lambda obs: next(actions), episode.seed, n_frames=n_frames)
+    summary = task.episode_summary(replay.records) if task.episode_summary else {}
+    return replay.frames, summary
+
+
+def critic_diagnosis(task: TaskSpec, ctx: Any, frames: Sequence[np.ndarray],
+                     summary: dict[str, Any]) -> str:
+    """Asks the critic (a VLM, or the stand-in) why the episode in the frames failed."""
+    from benchmark.fm.prompts import render
+
+    messages = render(task, "critic", n_frames=len(frames))
+    context = {"task": task.name, "stage": "critic", "summary": summary}
+    return ctx.fm.complete("critic", messages, frames, context=context,
+                           meta={"task": task.name, "stage": "critic"}).text.strip()
