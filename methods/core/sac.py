@@ -42,8 +42,8 @@ def explore(agent: SACAgent, x: np.ndarray, rng: np.random.Generator, random_eps
 def polyak_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
     """target <- (1 - tau) * target + tau * source, in place."""
     with torch.no_grad():
-        for t, s in zip(target.parameters(), source.parameters()):
-            t.mul_(1.0 - tau).add_(s, alpha=tau)
+        # One fused call over all tensors instead of two kernels per parameter.
+        torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
 
 
 class SACAgent:
@@ -64,8 +64,10 @@ class SACAgent:
         self.critic = TwinQ(in_dim + act_dim, params.hidden, params.layers,
                             params.activation).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=params.lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=params.lr)
+        # fused Adam: one kernel per step for all parameters (the per-tensor loop was a
+        # fifth of an update's time on a CPU).
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=params.lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=params.lr, fused=True)
         self.log_alpha = torch.tensor(float(np.log(params.alpha)), device=self.device,
                                       requires_grad=True)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=params.lr)
