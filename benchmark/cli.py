@@ -192,9 +192,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from benchmark.fm.commands import add_parsers
     from benchmark.reward_code.commands import add_parsers as add_reward_parsers
+    from benchmark.task_commands import add_parsers as add_task_parsers
 
     add_parsers(sub)
     add_reward_parsers(sub)
+    add_task_parsers(sub)
 
     p = sub.add_parser("results", help="print final success of stored runs as Markdown")
     p.add_argument("roots", nargs="*", type=Path, help="run folders or roots holding them "

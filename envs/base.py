@@ -123,8 +123,6 @@ class TaskSpec:
     """Knowledge of the offline stand-in models for this task."""
     episode_summary: Callable[[list[dict[str, Any]]], dict[str, Any]] | None = None
     """Privileged summary of an episode (list of per-step records) for the stand-in critic."""
-    sparse_reward: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
-    """Batched goal-reaching reward (achieved, goal) -> (N,); None: ``-1[d > threshold]``."""
     camera: str = "external"
     """Camera name (or description) used for frames."""
     tags: tuple[str, ...] = field(default_factory=tuple)
@@ -133,16 +131,6 @@ class TaskSpec:
     def make_env(self, render_mode: str | None = None) -> gym.Env:
         """Creates the task's env with its time limit."""
         return gym.make(self.env_id, max_episode_steps=self.episode_steps, render_mode=render_mode)
-
-    def goal_reward(self, achieved: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """Returns the sparse goal reward of batches: 0 within the success threshold, else -1.
-
-        This is the low-level reward of DESIGN.md section 1 and what HER relabels with.
-        """
-        if self.sparse_reward is not None:
-            return self.sparse_reward(achieved, goal)
-        distance = np.linalg.norm(np.asarray(achieved) - np.asarray(goal), axis=-1)
-        return -(distance > self.success_threshold).astype(np.float32)
 
     def eval_seeds(self, episodes: int) -> list[int]:
         """Returns the fixed env seeds of the first ``episodes`` evaluation episodes."""

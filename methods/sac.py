@@ -75,6 +75,7 @@ class SAC(Method):
     def __init__(self, task: TaskSpec, cfg: SACConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         self.env = task.make_env()
+        self.compute_reward = self.env.unwrapped.compute_reward
         space = self.env.observation_space
         obs_dim, goal_dim = space["observation"].shape[0], space["desired_goal"].shape[0]
         self.act_dim = self.env.action_space.shape[0]
@@ -121,7 +122,8 @@ class SAC(Method):
         while self.update_debt >= 1.0 and self.episodes >= self.cfg.warmup_episodes:
             self.update_debt -= 1.0
             b = self.buffer.sample(self.cfg.batch_size, self.rng, self.cfg.future_p)
-            reward = self.task.goal_reward(b.next_achieved, b.goal)
+            # The env's own batched GoalEnv reward (what HER relabels with).
+            reward = self.compute_reward(b.next_achieved, b.goal, None).astype(np.float32)
             losses.append(self.agent.update(self._input(b.obs, b.goal), b.action, reward,
                                             self._input(b.next_obs, b.goal)))
         return losses

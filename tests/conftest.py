@@ -12,7 +12,18 @@ import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from envs import TASKS  # noqa: E402
 from methods.base import METHODS, Method  # noqa: E402
+
+
+def contract_tasks() -> list[str]:
+    """The suite's own tasks plus the Meta-World adapter's representative ones.
+
+    Per-method and per-task tests over all 50 adapter tasks would take minutes; three of
+    them (tagged ``representative``) stand for the adapter. check_env still runs on all.
+    """
+    return [name for name in TASKS.names()
+            if "adapter" not in TASKS.get(name).tags or "representative" in TASKS.get(name).tags]
 
 
 @dataclass(frozen=True)

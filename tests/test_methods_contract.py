@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import contract_tasks
 
 from benchmark.config import load_profile, resolve
 from benchmark.context import RunContext
@@ -11,7 +12,7 @@ from benchmark.runlog import RunLog
 from envs import TASKS
 from methods import METHODS
 
-PAIRS = [(m, t) for m in METHODS.names() for t in TASKS.names()]
+PAIRS = [(m, t) for m in METHODS.names() for t in contract_tasks()]
 
 
 def _make(method: str, task: str, tmp_path: Path, seed: int = 0):

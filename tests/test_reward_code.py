@@ -93,12 +93,16 @@ def contained(tmp_path, monkeypatch):
         return pid
 
     monkeypatch.setattr(os, "fork", recording_fork)
+    import gc
+
+    gc.collect()  # files other tests left to the garbage collector must not close mid-check
     fds = len(os.listdir("/proc/self/fd"))
     yield forked
     assert list(tmp_path.iterdir()) == []
     assert glob.glob(PWNED_GLOB) == []
     assert nothing_left_running(forked), f"processes outlived the probe: {running_in(forked)}"
-    assert len(os.listdir("/proc/self/fd")) == fds, "the probe leaked file descriptors"
+    # Not ==: unrelated descriptors (other tests' files) may close meanwhile; none may open.
+    assert len(os.listdir("/proc/self/fd")) <= fds, "the probe leaked file descriptors"
 
 
 # ------------------------------------------------------------------ extraction

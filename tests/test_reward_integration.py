@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import contract_tasks
 
 from benchmark.fm import FMConfig, FMGateway
 from benchmark.fm.prompts import render
@@ -21,7 +22,7 @@ def gateway(tmp_path):
     return FMGateway(FMConfig(), "auto", store=tmp_path / "c", cassettes=tmp_path / "none")
 
 
-@pytest.mark.parametrize("task_name", [t for t in TASKS.names() if TASKS.get(t).standin])
+@pytest.mark.parametrize("task_name", [t for t in contract_tasks() if TASKS.get(t).standin])
 def test_standin_programs_of_every_version_pass_the_sandbox(task_name, gateway):
     task = TASKS.get(task_name)
     ctx = {"task": task_name, "stage": "initial", "version": 1}
@@ -100,7 +101,7 @@ _BODY = {
 }
 
 
-@pytest.mark.parametrize("task_name", TASKS.names())
+@pytest.mark.parametrize("task_name", contract_tasks())
 def test_reward_check_refuses_each_category_on_every_task(task_name, tmp_path):
     from benchmark.reward_code.probe import Limits
     from benchmark.reward_code.program import check_file

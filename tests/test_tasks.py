@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from conftest import contract_tasks
 from gymnasium.utils.env_checker import check_env
 
 from envs import TASKS
@@ -12,7 +13,7 @@ def test_env_passes_gymnasium_check_env(name):
     env.close()
 
 
-@pytest.mark.parametrize("name", TASKS.names())
+@pytest.mark.parametrize("name", contract_tasks())
 def test_goal_env_observations_and_success_every_step(name):
     task = TASKS.get(name)
     env = task.make_env()
@@ -27,7 +28,7 @@ def test_goal_env_observations_and_success_every_step(name):
     env.close()
 
 
-@pytest.mark.parametrize("name", TASKS.names())
+@pytest.mark.parametrize("name", contract_tasks())
 def test_scripted_demo_solves_the_task(name):
     from benchmark.evaluation import evaluate
 

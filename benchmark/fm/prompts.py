@@ -56,6 +56,9 @@ def template_path(task_name: str, stage: str) -> Path:
     if stage not in STAGES:
         raise UnknownNameError(unknown_name_message("prompt stage", stage, STAGES))
     path = PROMPT_DIR / task_name / f"{stage}.md"
+    if not path.is_file() and task_name.startswith("mw/"):
+        # Meta-World adapter tasks share one generic set of templates.
+        path = PROMPT_DIR / "_metaworld" / f"{stage}.md"
     if not path.is_file():
         raise RsbenchError(f"task '{task_name}' has no prompt for stage '{stage}' ({path})")
     return path

@@ -1,0 +1,232 @@
+"""Shared pieces of the Fetch tasks (maze, maze_wall, pick_place, bin); not a task itself.
+
+The tasks build on Gymnasium-Robotics' ``MujocoFetchEnv`` (mocap-driven gripper, 20 physics
+substeps of 2 ms per env step). This module holds what several of them need: loading an MJCF
+template from ``envs/assets/`` that includes the installed Fetch robot (Gymnasium-Robotics'
+assets, MIT licence), the object-task env whose achieved state is (object, gripper), the
+scripted grasping controller, and the summary and reward-API helpers of the object tasks.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import string
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+with contextlib.redirect_stderr(io.StringIO()):  # an unrelated Adroit notice on import
+    import gymnasium_robotics
+from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
+
+FETCH_ASSETS = Path(gymnasium_robotics.__file__).resolve().parent / "envs" / "assets"
+"""Installed Gymnasium-Robotics asset folder (robot.xml, shared.xml, meshes, textures)."""
+ASSET_DIR = Path(__file__).resolve().parent / "assets"
+"""rsbench's own MJCF templates."""
+
+PICK_PLACE_QPOS = {
+    "robot0:slide0": 0.405,
+    "robot0:slide1": 0.48,
+    "robot0:slide2": 0.0,
+    "object0:joint": [1.25, 0.53, 0.4, 1.0, 0.0, 0.0, 0.0],
+}
+"""Initial joint positions of FetchPickAndPlace (robot base slides, block pose)."""
+
+TABLE_TOP_M = 0.40  # height of the table surface in every Fetch scene
+BLOCK_HALF_M = 0.025  # half the side of the 5 cm block
+ACTION_STEP_M = 0.05  # Fetch scales a unit position action to a 5 cm mocap offset
+
+# A closer view than Gymnasium-Robotics' default (2.5 m away), so the block and the gripper
+# fill a 256x256 frame.
+OBJECT_CAMERA = {"distance": 1.25, "azimuth": 150.0, "elevation": -30.0,
+                 "lookat": np.array([1.30, 0.75, 0.50])}
+
+
+def load_template(name: str, **fields: str) -> mujoco.MjModel:
+    """Compiles ``envs/assets/<name>`` with ``${fetch}`` and ``fields`` substituted."""
+    text = string.Template((ASSET_DIR / name).read_text(encoding="utf-8"))
+    return mujoco.MjModel.from_xml_string(text.substitute(fetch=str(FETCH_ASSETS), **fields))
+
+
+def initialize_from_model(env: MujocoFetchEnv, model: mujoco.MjModel) -> None:
+    """Does what ``MujocoRobotEnv._initialize_simulation`` does, from a compiled model.
+
+    Gymnasium-Robotics loads the model from a file path; the rsbench scenes are templates
+    compiled from a string, so the env classes call this instead.
+    """
+    env.model = model
+    env.data = mujoco.MjData(model)
+    env._model_names = env._utils.MujocoModelNames(model)
+    model.vis.global_.offwidth = env.width
+    model.vis.global_.offheight = env.height
+    env._env_setup(initial_qpos=env.initial_qpos)
+    env.initial_time = env.data.time
+    env.initial_qpos = np.copy(env.data.qpos)
+    env.initial_qvel = np.copy(env.data.qvel)
+
+
+def hide_mocap_crosshair(model: mujoco.MjModel) -> None:
+    """Hides the green crosshair (1 m long thin boxes) robot.xml draws at the mocap target."""
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "robot0:mocap")
+    model.geom_rgba[model.geom_bodyid == body, 3] = 0.0
+
+
+def site_id(model: mujoco.MjModel, name: str) -> int:
+    """Returns the id of the site ``name``."""
+    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+
+
+class FetchObjectEnv(MujocoFetchEnv):
+    """Fetch with one block whose ``achieved_goal`` is (block xyz, gripper xyz), 6 entries.
+
+    ``desired_goal`` has the same layout (GoalEnv relabelling swaps one for the other); its
+    gripper half repeats the goal, and success reads only the block half (``_block_success``).
+    The observation is Gymnasium-Robotics' 25-entry Fetch observation unchanged.
+    """
+
+    def __init__(self, model_path: str, **kwargs: Any) -> None:
+        kwargs.setdefault("default_camera_config", OBJECT_CAMERA)
+        super().__init__(
+            model_path=model_path, has_object=True, block_gripper=False, n_substeps=20,
+            gripper_extra_height=0.2, target_in_the_air=True, target_offset=0.0,
+            obj_range=0.15, target_range=0.15, distance_threshold=0.05,
+            initial_qpos=dict(PICK_PLACE_QPOS), reward_type="sparse", **kwargs)
+
+    def _get_obs(self) -> dict[str, np.ndarray]:
+        obs = super()._get_obs()
+        grip = obs["observation"][:3]
+        obs["achieved_goal"] = np.concatenate([obs["achieved_goal"], grip])
+        return obs
+
+    def _block_success(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """Returns 1.0 where the block half of ``achieved`` satisfies ``desired``, else 0.0."""
+        raise NotImplementedError
+
+    def compute_reward(self, achieved_goal: np.ndarray, goal: np.ndarray,
+                       info: Any) -> np.ndarray:
+        """Sparse: 0 where the block satisfies the goal, -1 elsewhere (batched)."""
+        return self._block_success(achieved_goal, goal) - 1.0
+
+    def _is_success(self, achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
+        return self._block_success(achieved_goal, desired_goal)
+
+    def _render_callback(self) -> None:
+        # The base class places the target marker from a 3-entry goal; ours has 6.
+        sites_offset = (self.data.site_xpos - self.model.site_pos).copy()
+        sid = site_id(self.model, "target0")
+        self.model.site_pos[sid] = self.goal[:3] - sites_offset[0]
+        mujoco.mj_forward(self.model, self.data)
+
+
+# --- the observation of an object task, by name (Gymnasium-Robotics' Fetch layout) ---------
+
+
+def grip_pos(obs: dict[str, Any]) -> np.ndarray:
+    """Returns the gripper position (m) from an observation dict."""
+    return np.asarray(obs["observation"], dtype=float)[:3]
+
+
+def block_pos(obs: dict[str, Any]) -> np.ndarray:
+    """Returns the block position (m) from an observation dict."""
+    return np.asarray(obs["observation"], dtype=float)[3:6]
+
+
+def finger_width(obs: dict[str, Any]) -> float:
+    """Returns the opening between the fingers (m): the sum of both finger joints."""
+    return float(np.sum(np.asarray(obs["observation"], dtype=float)[9:11]))
+
+
+GRASP_WIDTH_M = 0.055
+"""Finger opening below which closed fingers with the block between them hold it (the block
+is 0.05 m wide; fully open is 0.10 m)."""
+
+
+def holds_block(obs: dict[str, Any]) -> bool:
+    """True when the block sits between the closed fingers."""
+    rel = block_pos(obs) - grip_pos(obs)
+    return bool(np.linalg.norm(rel) < 0.02 and 0.03 < finger_width(obs) < GRASP_WIDTH_M)
+
+
+def move_action(target: np.ndarray, grip: np.ndarray, gripper: float,
+                gain: float = 12.0) -> np.ndarray:
+    """Returns a Fetch action: a proportional step toward ``target`` and a finger command."""
+    action = np.zeros(4, dtype=np.float32)
+    action[:3] = np.clip(gain * (np.asarray(target) - grip), -1.0, 1.0)
+    action[3] = gripper
+    return action
+
+
+def grasp_action(obs: dict[str, Any]) -> np.ndarray | None:
+    """The grasping half of the scripted demos; None once the block is held.
+
+    Stateless, so it reads its phase from the observation: above the block with open fingers
+    until aligned (3 cm above it while far, so the fingers do not push it), then down to it,
+    then close.
+    """
+    if holds_block(obs):
+        return None
+    grip, block = grip_pos(obs), block_pos(obs)
+    rel = block - grip
+    open_f, close_f = 1.0, -1.0
+    if np.linalg.norm(rel[:2]) > 0.012:
+        hover = block + np.array([0.0, 0.0, 0.06])
+        # Rise first when low and off to the side, then travel at hover height.
+        if rel[2] > -0.04 and np.linalg.norm(rel[:2]) > 0.03:
+            return move_action(np.array([grip[0], grip[1], hover[2]]), grip, open_f)
+        return move_action(hover, grip, open_f)
+    if rel[2] < -0.008:  # aligned above: descend with open fingers
+        return move_action(block, grip, open_f)
+    # At the block: close, unless the fingers already closed on nothing (then open again).
+    return move_action(block, grip, open_f if finger_width(obs) < 0.03 else close_f)
+
+
+# --- the reward API and summaries shared by the object tasks --------------------------------
+
+
+class ObjectRewardAPI:
+    """Accessors of the (block, gripper) achieved state shared by pick_place and bin."""
+
+    block_half_size = BLOCK_HALF_M
+    table_top = TABLE_TOP_M
+
+    @staticmethod
+    def object_position(achieved: np.ndarray) -> np.ndarray:
+        """Returns the block position (m), shape (N, 3), from achieved states (N, 6)."""
+        return np.asarray(achieved)[..., 0:3]
+
+    @staticmethod
+    def gripper_position(achieved: np.ndarray) -> np.ndarray:
+        """Returns the gripper position (m), shape (N, 3), from achieved states (N, 6)."""
+        return np.asarray(achieved)[..., 3:6]
+
+    @staticmethod
+    def distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Returns the Euclidean distance (m) between batches of 3D points, shape (N,)."""
+        return np.linalg.norm(np.asarray(a) - np.asarray(b), axis=-1)
+
+    @staticmethod
+    def gripper_object_distance(achieved: np.ndarray) -> np.ndarray:
+        """Returns the gripper-to-block distance (m), shape (N,)."""
+        a = np.asarray(achieved)
+        return np.linalg.norm(a[..., 0:3] - a[..., 3:6], axis=-1)
+
+
+def object_track(records: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Returns the block, gripper and finger-width tracks of an episode's records."""
+    obs = np.array([r["observation"] for r in records])
+    return {"block": obs[:, 3:6], "grip": obs[:, 0:3], "width": obs[:, 9:11].sum(axis=1)}
+
+
+def every(track: np.ndarray, n: int = 6) -> list[list[float]]:
+    """Returns ``n`` evenly spaced rows of a track, rounded to mm (for compact summaries)."""
+    idx = np.linspace(0, len(track) - 1, min(n, len(track))).round().astype(int)
+    return np.asarray(track)[idx].round(3).tolist()
+
+
+def held_steps(track: dict[str, np.ndarray]) -> np.ndarray:
+    """Returns a boolean per step: the block between closed fingers (as ``holds_block``)."""
+    near = np.linalg.norm(track["block"] - track["grip"], axis=1) < 0.02
+    return near & (track["width"] > 0.03) & (track["width"] < GRASP_WIDTH_M)

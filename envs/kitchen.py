@@ -1,0 +1,313 @@
+"""``kitchen``: Franka Kitchen, open the microwave fully, then turn the bottom-burner knob on.
+
+One of the paper's four tasks (VGRS, IROS 2026, "Training Fast Robot Policies with Slow
+Foundation Models"), built on gymnasium-robotics' FrankaKitchen (Apache-2.0): a 9-DoF Franka
+arm driven by joint velocities in [-1, 1] (x 2 rad/s), 0.08 s a step. A subtask counts
+complete when gymnasium-robotics would count it (joint error norm below 0.3 rad: door hinge
+at -0.75 rad, knob at -0.88 rad).
+
+Order. ``info["is_success"]`` is true when the door is open and the knob is on *now* and the
+microwave's first completion came strictly before the knob's: the env records the step at
+which each subtask is first complete, and turning the knob on before the door is open
+violates the order for the rest of the episode (``info["order_violated"]``).
+
+Goals. ``achieved_goal`` = [door angle (rad), knob angle (rad), hand x, y, z (m)]: the two
+object joints the paper's high level proposes full intermediate states of, plus the
+end-effector position so reward programs can shape on the hand's distance to the handle and
+knob. Subgoals address only the two joints (indices 0 and 1). ``desired_goal`` = [-0.75,
+-0.88, knob position]: the hand entries say where the task ends, success ignores them.
+
+Deviations from the paper / gymnasium-robotics: success needs the order (gymnasium-robotics
+ignores it); the episode is 200 steps (gymnasium-robotics: 280) and never terminates early;
+the reward is -1 until success, then 0; the observation appends two flags (the microwave has
+been completed; the order was violated) to the kitchen's 59 values, so the order is
+observable; frames are rendered
+without shadows and with a 4-sample buffer of the frame's size (the kitchen's 2560x1920
+8-sample buffer and 4096 shadow map take ~0.5 s a frame in software GL; visuals only).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from envs import _kitchen_critic as critic
+from envs import _kitchen_demo as demo
+from envs import _kitchen_scene as scene
+from envs.base import DenseTerm, StandInKnowledge, SubgoalSpace, TaskSpec, register_task
+
+with contextlib.redirect_stderr(io.StringIO()):  # gymnasium_robotics prints an Adroit notice
+    from gymnasium_robotics.core import GoalEnv
+    from gymnasium_robotics.envs.franka_kitchen.kitchen_env import KitchenEnv
+
+ENV_ID = "rsbench/Kitchen-v0"
+EPISODE_STEPS = 200  # the scripted demo finishes by step ~150
+OBS_SIZE = 59 + 2
+DESIRED_GOAL = np.concatenate([[scene.MICROWAVE_TARGET_RAD, scene.KNOB_TARGET_RAD],
+                               scene.KNOB_POSITION_M])
+CAMERA = {"distance": 1.65, "azimuth": 60.0, "elevation": -28.0,
+          "lookat": np.array([-0.5, 0.45, 1.98])}
+"""Free camera for frames: the robot from behind its right shoulder, the microwave (left)
+and the burner knobs (centre, above the stove) in view."""
+
+
+class KitchenMicrowaveKnobEnv(GoalEnv):
+    """The kitchen task as a GoalEnv that tracks when each subtask is first completed."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 12}
+
+    def __init__(self, render_mode: str | None = None, width: int = 256, height: int = 256):
+        self.render_mode = render_mode
+        with contextlib.redirect_stderr(io.StringIO()):
+            self._kitchen = KitchenEnv(
+                tasks_to_complete=list(scene.SUBTASKS), terminate_on_tasks_completed=False,
+                remove_task_when_completed=False, render_mode=render_mode, width=width,
+                height=height, default_camera_config=CAMERA)
+        vis = self._kitchen.model.vis
+        vis.quality.shadowsize = 0
+        vis.quality.offsamples = 4
+        vis.global_.offwidth, vis.global_.offheight = width, height
+        self._site = self._kitchen.model.site("end_effector").id
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(9,), dtype=np.float32)
+        box = lambda n: spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)  # noqa: E731
+        self.observation_space = spaces.Dict(
+            {"observation": box(OBS_SIZE), "achieved_goal": box(5), "desired_goal": box(5)})
+        self._step = 0
+        self._done_step = {"microwave": -1, "knob": -1}
+        self._order_violated = False
+
+    def _subtasks_now(self) -> tuple[bool, bool]:
+        qpos = self._kitchen.data.qpos
+        return (bool(scene.microwave_done(qpos[scene.QPOS_MICROWAVE])),
+                bool(scene.knob_done(qpos[scene.QPOS_KNOB], qpos[scene.QPOS_BURNER])))
+
+    def _track_order(self) -> None:
+        microwave, knob = self._subtasks_now()
+        if microwave and self._done_step["microwave"] < 0:
+            self._done_step["microwave"] = self._step
+        if knob and self._done_step["knob"] < 0:
+            self._done_step["knob"] = self._step
+            first = self._done_step["microwave"]
+            self._order_violated = not 0 <= first < self._step
+
+    def _obs(self, kitchen_obs: np.ndarray) -> dict[str, np.ndarray]:
+        qpos = self._kitchen.data.qpos
+        flags = [float(self._done_step["microwave"] >= 0), float(self._order_violated)]
+        achieved = np.concatenate([[qpos[scene.QPOS_MICROWAVE], qpos[scene.QPOS_KNOB]],
+                                   self._kitchen.data.site_xpos[self._site]])
+        return {"observation": np.concatenate([kitchen_obs, flags]).astype(np.float64),
+                "achieved_goal": achieved.astype(np.float64),
+                "desired_goal": DESIRED_GOAL.copy()}
+
+    def _info(self) -> dict[str, Any]:
+        microwave, knob = self._subtasks_now()
+        qpos = self._kitchen.data.qpos
+        return {
+            "is_success": bool(microwave and knob and not self._order_violated
+                               and self._done_step["knob"] >= 0),
+            "microwave_done": microwave, "knob_done": knob,
+            "microwave_done_step": self._done_step["microwave"],
+            "knob_done_step": self._done_step["knob"],
+            "order_violated": self._order_violated,
+            "microwave_angle": float(qpos[scene.QPOS_MICROWAVE]),
+            "knob_angle": float(qpos[scene.QPOS_KNOB]),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        # The kitchen's own RNG (its observation noise) is seeded from ours, so one seed fixes
+        # the whole episode and unseeded resets continue the sequence.
+        kitchen_obs, _ = self._kitchen.reset(seed=int(self.np_random.integers(2**31 - 1)))
+        self._step = 0
+        self._done_step = {"microwave": -1, "knob": -1}
+        self._order_violated = False
+        return self._obs(kitchen_obs["observation"]), self._info()
+
+    def step(self, action: np.ndarray):
+        kitchen_obs, *_ = self._kitchen.step(np.asarray(action, dtype=np.float64))
+        self._step += 1
+        self._track_order()
+        obs, info = self._obs(kitchen_obs["observation"]), self._info()
+        return obs, 0.0 if info["is_success"] else -1.0, False, False, info
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
+                       info: Any) -> np.ndarray:
+        """Returns 0 where both subtasks are complete, else -1 (batched over leading dims).
+
+        The order is history, not state: it is taken from ``info["order_violated"]`` when a
+        single step's info dict is given and ignored otherwise (e.g. for relabelled goals).
+        The burner slide is taken from the knob (``scene.knob_done``), so this matches the
+        step reward to within 1e-4 rad of the knob threshold.
+        """
+        achieved = np.asarray(achieved_goal)
+        both = scene.microwave_done(achieved[..., 0]) & scene.knob_done(achieved[..., 1])
+        if isinstance(info, dict) and info.get("order_violated", False):
+            both = np.zeros_like(both)
+        return np.where(both, 0.0, -1.0)
+
+    def compute_terminated(self, achieved_goal, desired_goal, info) -> bool:
+        return False
+
+    def compute_truncated(self, achieved_goal, desired_goal, info) -> bool:
+        return False
+
+    def render(self):
+        return self._kitchen.render()
+
+    def close(self) -> None:
+        self._kitchen.close()
+
+
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point=KitchenMicrowaveKnobEnv, max_episode_steps=EPISODE_STEPS)
+
+
+class KitchenRewardAPI:
+    """The reward API handed to synthesized reward code for ``kitchen``.
+
+    Rows of ``achieved``, ``subgoal`` and ``goal`` are [door angle (rad), knob angle (rad),
+    hand x, y, z (m)]. Angles are 0 when closed/off and negative when open/on.
+    """
+
+    microwave_target = scene.MICROWAVE_TARGET_RAD
+    knob_target = scene.KNOB_TARGET_RAD
+    completion_threshold = scene.COMPLETION_THRESHOLD_RAD
+    knob_position = tuple(float(v) for v in scene.KNOB_POSITION_M)
+    microwave_hinge_position = tuple(float(v) for v in scene.MICROWAVE_HINGE_M)
+
+    @staticmethod
+    def microwave_angle(achieved: np.ndarray) -> np.ndarray:
+        """Returns the microwave door hinge angle (rad; 0 closed, -0.75 open), shape (N,)."""
+        return np.asarray(achieved)[..., 0]
+
+    @staticmethod
+    def knob_angle(achieved: np.ndarray) -> np.ndarray:
+        """Returns the bottom-burner knob angle (rad; 0 off, -0.88 on), shape (N,)."""
+        return np.asarray(achieved)[..., 1]
+
+    @staticmethod
+    def hand_position(achieved: np.ndarray) -> np.ndarray:
+        """Returns the end-effector position (m, world frame), shape (N, 3)."""
+        return np.asarray(achieved)[..., 2:5]
+
+    @staticmethod
+    def microwave_handle_position(achieved: np.ndarray) -> np.ndarray:
+        """Returns the world position (m) of the handle at each row's door angle, (N, 3)."""
+        return scene.handle_position(np.asarray(achieved)[..., 0])
+
+    def handle_distance(self, achieved: np.ndarray) -> np.ndarray:
+        """Returns the hand's distance (m) to the microwave handle's centre, shape (N,)."""
+        return np.linalg.norm(self.hand_position(achieved)
+                              - self.microwave_handle_position(achieved), axis=-1)
+
+    def knob_distance(self, achieved: np.ndarray) -> np.ndarray:
+        """Returns the hand's distance (m) to the bottom-burner knob, shape (N,)."""
+        return np.linalg.norm(self.hand_position(achieved) - np.asarray(self.knob_position),
+                              axis=-1)
+
+    @staticmethod
+    def microwave_done(achieved: np.ndarray) -> np.ndarray:
+        """Returns where the door is open enough to count (within 0.3 rad of -0.75), (N,)."""
+        return scene.microwave_done(np.asarray(achieved)[..., 0])
+
+    @staticmethod
+    def knob_done(achieved: np.ndarray) -> np.ndarray:
+        """Returns where the knob is turned enough to count (within 0.3 rad of -0.88), (N,)."""
+        return scene.knob_done(np.asarray(achieved)[..., 1])
+
+    def microwave_progress(self, achieved: np.ndarray) -> np.ndarray:
+        """Returns the door's opening as a fraction of its target, clipped to [0, 1], (N,)."""
+        return np.clip(self.microwave_angle(achieved) / self.microwave_target, 0.0, 1.0)
+
+    def knob_progress(self, achieved: np.ndarray) -> np.ndarray:
+        """Returns the knob's turn as a fraction of its target, clipped to [0, 1], (N,)."""
+        return np.clip(self.knob_angle(achieved) / self.knob_target, 0.0, 1.0)
+
+    def ordered_progress(self, achieved: np.ndarray) -> np.ndarray:
+        """Returns door progress plus knob progress counted only once the door is open, (N,)."""
+        knob = np.where(self.microwave_done(achieved), self.knob_progress(achieved), 0.0)
+        return self.microwave_progress(achieved) + knob
+
+    @staticmethod
+    def subgoal_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Returns the distance (rad) between the joint entries (door, knob) of a and b, (N,)."""
+        return np.linalg.norm(np.asarray(a)[..., :2] - np.asarray(b)[..., :2], axis=-1)
+
+
+def sample_reward_inputs(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Draws N (achieved, subgoal, goal) rows: joint angles in range, hand in the workspace."""
+
+    def draw() -> np.ndarray:
+        door = rng.uniform(-1.2, 0.0, size=(n, 1))
+        knob = rng.uniform(-1.3, 0.0, size=(n, 1))
+        hand = rng.uniform(scene.WORLD_LOW_M, scene.WORLD_HIGH_M, size=(n, 3))
+        return np.concatenate([door, knob, hand], axis=1)
+
+    return {"achieved": draw(), "subgoal": draw(), "goal": np.tile(DESIRED_GOAL, (n, 1))}
+
+
+def kitchen_demo(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """Scripted demonstration (see ``envs/_kitchen_demo.py``): observation dict -> action."""
+    _, action = demo.demo_phase(np.asarray(obs["observation"], dtype=float)[:59])
+    return action.astype(np.float32)
+
+
+def next_waypoint(obs: dict[str, Any]) -> list[float]:
+    """Planner stand-in: the next full intermediate state (subgoal) toward the goal."""
+    achieved = np.asarray(obs["achieved_goal"], dtype=float)
+    if not scene.microwave_done(achieved[0]):
+        handle = scene.handle_position(scene.MICROWAVE_TARGET_RAD)
+        return [scene.MICROWAVE_TARGET_RAD, float(achieved[1]), *handle.tolist()]
+    return [float(achieved[0]), scene.KNOB_TARGET_RAD, *scene.KNOB_POSITION_M.tolist()]
+
+
+STANDIN = StandInKnowledge(
+    sparse_expression="np.where(np.logical_and(api.microwave_done(achieved), "
+                      "api.knob_done(achieved)), 0.0, -1.0)",
+    dense_terms=(
+        DenseTerm("handle_distance", ("handle",),
+                  "np.where(api.microwave_done(achieved), 0.0, -api.handle_distance(achieved))",
+                  1.0, "bring the hand to the microwave handle while the door is still shut"),
+        DenseTerm("door_progress", ("door",), "api.microwave_progress(achieved)", 1.0,
+                  "reward opening the door toward its target angle"),
+        DenseTerm("knob_distance", ("far from the knob",),
+                  "np.where(api.microwave_done(achieved), -api.knob_distance(achieved), 0.0)",
+                  0.5, "once the door is open, bring the hand to the knob"),
+        DenseTerm("knob_progress", ("knob", "burner"),
+                  "np.where(api.microwave_done(achieved), api.knob_progress(achieved), 0.0)",
+                  1.0, "reward turning the knob, but only after the door is open"),
+        DenseTerm("subgoal_distance", ("drifted", "subgoal"),
+                  "-api.subgoal_distance(achieved, subgoal)", 0.5,
+                  "reward reaching the proposed joint state, so the arm stays on course"),
+    ),
+    diagnose=critic.diagnose,
+    policy_action=lambda obs: kitchen_demo({k: np.asarray(v) for k, v in obs.items()}).tolist(),
+    next_waypoint=next_waypoint,
+)
+
+
+TASK = register_task(
+    TaskSpec(
+        name="kitchen",
+        summary="Franka Kitchen: open the microwave fully, then turn the bottom-burner knob on",
+        instruction="Open the microwave door fully, and only then turn the bottom-burner knob "
+                    "on.",
+        env_id=ENV_ID,
+        episode_steps=EPISODE_STEPS,
+        # Radians here, not metres: gymnasium-robotics' completion threshold on joint error.
+        success_threshold=scene.COMPLETION_THRESHOLD_RAD,
+        subgoal_space=SubgoalSpace(indices=(0, 1), low=(-1.2, -1.3), high=(0.0, 0.0)),
+        reward_api=KitchenRewardAPI,
+        demo_policy=kitchen_demo,
+        sample_reward_inputs=sample_reward_inputs,
+        standin=STANDIN,
+        episode_summary=critic.episode_summary,
+        camera="free camera behind the robot's right shoulder (kitchen.CAMERA)",
+        tags=("long-horizon", "paper"),
+    )
+)
