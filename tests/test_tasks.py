@@ -42,3 +42,21 @@ def test_eval_seeds_are_fixed_and_distinct():
     assert task.eval_seeds(5) == task.eval_seeds(5)
     assert len(set(task.eval_seeds(5))) == 5
     assert np.all(np.array(task.eval_seeds(3)) >= 1_000_000)
+
+
+@pytest.mark.parametrize("name", contract_tasks())
+def test_same_seed_same_actions_same_observations(name):
+    task = TASKS.get(name)
+    runs = []
+    for _ in range(2):
+        env = task.make_env()
+        rng = np.random.default_rng(7)
+        obs, _ = env.reset(seed=123)
+        seq = [np.concatenate([np.ravel(v) for v in obs.values()])]
+        for _ in range(20):
+            action = rng.uniform(env.action_space.low, env.action_space.high)
+            obs, *_ = env.step(action.astype(env.action_space.dtype))
+            seq.append(np.concatenate([np.ravel(v) for v in obs.values()]))
+        runs.append(np.array(seq))
+        env.close()
+    assert np.array_equal(runs[0], runs[1])
