@@ -39,16 +39,7 @@ class Hier(Method):
         return env_return
 
     def learn(self, env_steps: int) -> None:
-        taken, successes, losses = 0, [], []
-        while taken < env_steps:
-            episode = self.learner.rollout()
-            taken += episode.steps
-            successes.append(float(episode.success))
-            losses += self.learner.train(episode.steps)
-        self.ctx.log("train/success_rate", float(np.mean(successes)))
-        if losses:
-            for name in ("high_reward", "low_critic", "high_critic"):
-                self.ctx.log(f"train/{name}", float(np.mean([x[name] for x in losses])))
+        self.learner.learn_chunk(env_steps)
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         return self.learner.act(obs)

@@ -21,49 +21,15 @@ from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.buffers import EpisodeBuffer
 from methods.core.normalizer import Normalizer
-from methods.core.sac import SACAgent, SACParams, explore
+from methods.core.sac import AgentConfig, SACAgent, explore
 
 
 @dataclass(frozen=True)
-class SACConfig:
+class SACConfig(AgentConfig):
     """Config of flat SAC+HER."""
 
-    hidden: int = 256
-    """Units per hidden layer (paper: 512)."""
-    layers: int = 3
-    """Hidden layers of actor and critics (paper: 3)."""
-    activation: str = "relu"
-    """Hidden activation: relu, tanh or elu (paper: tanh)."""
-    lr: float = 1e-3
-    """Adam learning rate of actor, critics and temperature (paper: 1e-3)."""
-    batch_size: int = 256
-    """Transitions per gradient step (paper: 1024)."""
-    gamma: float = 0.98
-    """Discount factor."""
-    tau: float = 0.05
-    """Polyak rate of the target critics."""
-    alpha: float = 0.05
-    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
     learn_alpha: bool = False
     """Learn the temperature toward entropy -|A|."""
-    future_p: float = 0.8
-    """Fraction of sampled transitions relabelled with a future achieved goal (HER k=4)."""
-    random_eps: float = 0.2
-    """Probability of a uniformly random action while training (paper: 0.2)."""
-    noise_eps: float = 0.05
-    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
-    update_ratio: float = 1.0
-    """Gradient steps per environment step."""
-    buffer_episodes: int = 10_000
-    """Replay capacity in episodes."""
-    warmup_episodes: int = 2
-    """Episodes of random actions before learning starts."""
-
-    def __post_init__(self) -> None:
-        if self.activation not in ("relu", "tanh", "elu"):
-            raise ValueError(f"activation must be relu, tanh or elu, got '{self.activation}'")
-        if not 0.0 <= self.future_p <= 1.0:
-            raise ValueError(f"future_p must be in [0, 1], got {self.future_p}")
 
 
 @register_method("sac")
@@ -82,8 +48,8 @@ class SAC(Method):
         self.obs_norm, self.goal_norm = Normalizer(obs_dim), Normalizer(goal_dim)
         self.buffer = EpisodeBuffer(cfg.buffer_episodes, task.episode_steps, obs_dim,
                                     goal_dim, self.act_dim)
-        params = SACParams(cfg.hidden, cfg.layers, cfg.activation, cfg.lr, cfg.gamma, cfg.tau,
-                           cfg.alpha, cfg.learn_alpha, (-1.0 / (1.0 - cfg.gamma), 0.0))
+        # -1/0 rewards: returns lie in [-1/(1-gamma), 0], so targets are clipped there.
+        params = cfg.sac_params(cfg.learn_alpha, (-1.0 / (1.0 - cfg.gamma), 0.0))
         self.agent = SACAgent(obs_dim + goal_dim, self.act_dim, params, ctx.device)
         self.rng = ctx.child_rng(0)
         self.episodes = 0

@@ -75,26 +75,20 @@ class VGRS(Method):
                        accepted=accepted, reward_version=self.reward.version,
                        failed_episode_seed=self.last_failure.seed)
 
+    def _after_episode(self, episode: EpisodeLog) -> None:
+        """Step 4's trigger: remember the latest failure; refine when success stagnates."""
+        if not episode.success:
+            self.last_failure = episode
+        stagnant = self.stagnation.update(float(episode.success))
+        if (stagnant and self.last_failure is not None
+                and self.reward.version < self.cfg.max_versions):
+            self._refine()
+
     def learn(self, env_steps: int) -> None:
         if self.reward.program is None:
             self.reward.initial()
-        taken, successes, losses = 0, [], []
-        while taken < env_steps:
-            episode = self.learner.rollout()
-            taken += episode.steps
-            successes.append(float(episode.success))
-            if not episode.success:
-                self.last_failure = episode
-            stagnant = self.stagnation.update(float(episode.success))
-            if (stagnant and self.last_failure is not None
-                    and self.reward.version < self.cfg.max_versions):
-                self._refine()
-            losses += self.learner.train(episode.steps)
-        self.ctx.log("train/success_rate", float(np.mean(successes)))
+        self.learner.learn_chunk(env_steps, self._after_episode)
         self.ctx.log("train/reward_version", self.reward.version)
-        if losses:
-            for name in ("high_reward", "low_critic", "high_critic"):
-                self.ctx.log(f"train/{name}", float(np.mean([x[name] for x in losses])))
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Deployment: the two MLPs only, no model is queried."""

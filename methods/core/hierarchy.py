@@ -19,7 +19,7 @@ import numpy as np
 from envs.base import SubgoalSpace, TaskSpec
 from methods.core.buffers import EpisodeBuffer
 from methods.core.normalizer import Normalizer
-from methods.core.sac import SACAgent, SACParams, explore
+from methods.core.sac import AgentConfig, SACAgent, SACParams, explore
 
 # (next_achieved (N, D), subgoal (N, D), goal (N, D), env_return (N,)) -> rewards (N,)
 HighReward = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -237,6 +237,23 @@ class TwoLevelLearner:
                            "high_reward": float(np.mean(high_r))})
         return losses
 
+    def learn_chunk(self, env_steps: int,
+                    on_episode: Callable[[EpisodeLog], None] | None = None) -> None:
+        """Plays whole episodes, training after each, until ``env_steps`` steps are taken;
+        logs training success and the mean high-level reward (the densification figure's
+        input) for the chunk. ``on_episode`` sees every episode (VGRS's trigger)."""
+        taken, successes, losses = 0, [], []
+        while taken < env_steps:
+            episode = self.rollout()
+            taken += episode.steps
+            successes.append(float(episode.success))
+            if on_episode is not None:
+                on_episode(episode)
+            losses += self.train(episode.steps)
+        self.ctx.log("train/success_rate", float(np.mean(successes)))
+        for name in ("high_reward", "low_critic", "high_critic") if losses else ():
+            self.ctx.log(f"train/{name}", float(np.mean([x[name] for x in losses])))
+
     def reset_episode(self) -> None:
         """Forgets the deployed policy's current subgoal (a new episode starts)."""
         self._deploy = None
@@ -280,41 +297,16 @@ def _clipped(params: SACParams) -> SACParams:
 
 
 @dataclass(frozen=True)
-class HierConfig:
-    """Config fields every two-level method shares (a method's Config may add its own)."""
+class HierConfig(AgentConfig):
+    """Config fields every two-level method shares (a method's Config may add its own).
+
+    The SAC fields (networks, batch, exploration, replay) apply to both levels.
+    """
 
     k: int = 10
     """Low-level steps per subgoal."""
     subgoal_eps: float = 0.05
     """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
-    hidden: int = 256
-    """Units per hidden layer of all four networks (paper: 512)."""
-    layers: int = 3
-    """Hidden layers (paper: 3)."""
-    activation: str = "relu"
-    """relu, tanh or elu (paper: tanh)."""
-    lr: float = 1e-3
-    """Adam learning rate (paper: 1e-3)."""
-    batch_size: int = 256
-    """Transitions per gradient step at each level (paper: 1024)."""
-    gamma: float = 0.98
-    """Discount of both levels."""
-    tau: float = 0.05
-    """Polyak rate of the target critics."""
-    alpha: float = 0.05
-    """Entropy temperature (paper: 0.05)."""
-    future_p: float = 0.8
-    """HER: fraction of low-level transitions relabelled with a future achieved subgoal."""
-    random_eps: float = 0.2
-    """Probability of a uniformly random action at each level (paper: 0.2)."""
-    noise_eps: float = 0.05
-    """Gaussian action noise std at each level (paper: 0.05)."""
-    update_ratio: float = 1.0
-    """Gradient steps per environment step, at each level."""
-    buffer_episodes: int = 5_000
-    """Replay capacity in episodes."""
-    warmup_episodes: int = 2
-    """Episodes of random actions before learning starts."""
     demo_episodes: int = 0
     """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
     and kitchen)."""
@@ -322,16 +314,13 @@ class HierConfig:
     """Weight of the behaviour-cloning term when demonstrations are used."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.k < 1:
             raise ValueError(f"k must be >= 1, got {self.k}")
-        if self.activation not in ("relu", "tanh", "elu"):
-            raise ValueError(f"activation must be relu, tanh or elu, got '{self.activation}'")
 
     def params(self) -> HierParams:
         """Returns the learner's numbers."""
-        sac = SACParams(self.hidden, self.layers, self.activation, self.lr, self.gamma,
-                        self.tau, self.alpha)
-        return HierParams(self.k, self.subgoal_eps, sac, self.batch_size, self.future_p,
-                          self.random_eps, self.noise_eps, self.update_ratio,
+        return HierParams(self.k, self.subgoal_eps, self.sac_params(), self.batch_size,
+                          self.future_p, self.random_eps, self.noise_eps, self.update_ratio,
                           self.buffer_episodes, self.warmup_episodes, self.demo_episodes,
                           self.bc_weight)

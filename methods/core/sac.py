@@ -29,6 +29,52 @@ class SACParams:
     target_clip: tuple[float, float] | None = None
 
 
+@dataclass(frozen=True)
+class AgentConfig:
+    """Config fields of a goal-conditioned SAC+HER learner (methods' Configs extend it)."""
+
+    hidden: int = 256
+    """Units per hidden layer (paper: 512)."""
+    layers: int = 3
+    """Hidden layers of actors and critics (paper: 3)."""
+    activation: str = "relu"
+    """Hidden activation: relu, tanh or elu (paper: tanh)."""
+    lr: float = 1e-3
+    """Adam learning rate (paper: 1e-3)."""
+    batch_size: int = 256
+    """Transitions per gradient step (paper: 1024)."""
+    gamma: float = 0.98
+    """Discount factor."""
+    tau: float = 0.05
+    """Polyak rate of the target critics."""
+    alpha: float = 0.05
+    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
+    future_p: float = 0.8
+    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
+    random_eps: float = 0.2
+    """Probability of a uniformly random action while training (paper: 0.2)."""
+    noise_eps: float = 0.05
+    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
+    update_ratio: float = 1.0
+    """Gradient steps per environment step."""
+    buffer_episodes: int = 5_000
+    """Replay capacity in episodes."""
+    warmup_episodes: int = 2
+    """Episodes of random actions before learning starts."""
+
+    def __post_init__(self) -> None:
+        if self.activation not in ("relu", "tanh", "elu"):
+            raise ValueError(f"activation must be relu, tanh or elu, got '{self.activation}'")
+        if not 0.0 <= self.future_p <= 1.0:
+            raise ValueError(f"future_p must be in [0, 1], got {self.future_p}")
+
+    def sac_params(self, learn_alpha: bool = False,
+                   target_clip: tuple[float, float] | None = None) -> SACParams:
+        """Returns the numbers of one SAC agent."""
+        return SACParams(self.hidden, self.layers, self.activation, self.lr, self.gamma,
+                         self.tau, self.alpha, learn_alpha, target_clip)
+
+
 def explore(agent: SACAgent, x: np.ndarray, rng: np.random.Generator, random_eps: float,
             noise_eps: float, act_dim: int, warmup: bool = False) -> np.ndarray:
     """Returns a training action: uniform with probability ``random_eps`` (or while warming
