@@ -30,8 +30,10 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     if args.size < 16:
         raise RsbenchError(f"--size must be at least 16 pixels (got {args.size})")
-    out = render_initial(args.task, args.seed, args.out, args.size)
-    print(f"wrote {out} ({args.size}x{args.size}, {args.task}, seed {args.seed})")
+    out, frame_s = render_initial(args.task, args.seed, args.out, args.size, args.repeat)
+    timing = f"; median render {frame_s * 1e3:.1f} ms over {args.repeat - 1} renders" \
+        if args.repeat > 1 else ""
+    print(f"wrote {out} ({args.size}x{args.size}, {args.task}, seed {args.seed}){timing}")
     return 0
 
 
@@ -56,4 +58,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", required=True, metavar="FILE.png", help="output PNG file")
     p.add_argument("--size", type=int, default=256,
                    help="frame width and height in pixels (default: 256)")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="render the frame this many times and print the median render time "
+                        "(the first render, which sets up the GL context, is not timed)")
     p.set_defaults(func=cmd_render)

@@ -170,8 +170,13 @@ def demo_success(task_name: str, episodes: int) -> tuple[float, float]:
     return result.success_rate, steps / max(time.perf_counter() - start, 1e-9)
 
 
-def render_initial(task_name: str, seed: int, out_path: str | Path, size: int = 256) -> Path:
-    """Writes a PNG of the task's scene right after ``reset(seed=seed)``; returns its path."""
+def render_initial(task_name: str, seed: int, out_path: str | Path, size: int = 256,
+                   repeat: int = 1) -> tuple[Path, float]:
+    """Writes a PNG of the task's scene right after ``reset(seed=seed)``.
+
+    Returns the path and the median time (s) of ``repeat`` renders of the frame (the first,
+    which builds the GL context, not counted when ``repeat`` > 1).
+    """
     import gymnasium as gym
 
     from benchmark.fm.request import to_png
@@ -182,9 +187,14 @@ def render_initial(task_name: str, seed: int, out_path: str | Path, size: int = 
     try:
         env.reset(seed=seed)
         frame = np.asarray(env.render())
+        times = []
+        for _ in range(repeat - 1 if repeat > 1 else 0):
+            start = time.perf_counter()
+            env.render()
+            times.append(time.perf_counter() - start)
     finally:
         env.close()
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_bytes(to_png(frame))
-    return out
+    return out, float(np.median(times)) if times else float("nan")

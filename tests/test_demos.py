@@ -56,7 +56,7 @@ def test_loader_rejects_other_files(tmp_path):
 def test_demo_success_and_render_initial(tmp_path):
     rate, steps_per_s = demo_success("reach", 2)
     assert rate == 1.0 and steps_per_s > 0
-    out = render_initial("reach", 0, tmp_path / "scene.png", size=48)
+    out, _ = render_initial("reach", 0, tmp_path / "scene.png", size=48)
     image = np.asarray(Image.open(io.BytesIO(out.read_bytes())))
     assert image.shape == (48, 48, 3) and image.std() > 10
 
