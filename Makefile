@@ -11,7 +11,7 @@ SEEDS   ?= 0-4
 PROFILE ?= quick
 WORKERS ?= 2
 
-.PHONY: setup test lint bench figures clean-venv
+.PHONY: setup test lint bench figures compare-sb3 clean-venv
 
 setup: $(STAMP)
 
@@ -37,6 +37,12 @@ bench: $(STAMP)
 
 figures: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/rsbench figures
+
+# The suite's sac against stable-baselines3 SAC+HER, side by side (installs the extra).
+STEPS ?= 5000
+compare-sb3: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,compare]'
+	MUJOCO_GL=egl $(BIN)/python -m benchmark.compare_sb3 --steps $(STEPS)
 
 clean-venv:
 	rm -rf $(VENV)
