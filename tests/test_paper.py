@@ -17,3 +17,28 @@ def test_success_figure_is_drawn_from_stored_runs(tmp_path):
     assert proc.returncode == 0, proc.stderr
     png = out / "fig_success.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_aggregate_table_iqm_and_seeded_intervals(tmp_path):
+    import importlib.util
+
+    import numpy as np
+
+    spec = importlib.util.spec_from_file_location("table_aggregate",
+                                                  REPO / "paper" / "table_aggregate.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.iqm(np.array([0.0, 0.2, 0.4, 0.6, 10.0, 1.0, 0.8, -5.0])) == 0.5
+    for seed in (0, 1):
+        execute(plan(RunSpec("smoke", "reach", "random", seed), tmp_path / "runs"))
+    out = [tmp_path / "a", tmp_path / "b"]
+    for o in out:
+        proc = subprocess.run([sys.executable, str(REPO / "paper" / "table_aggregate.py"),
+                               "--results", str(tmp_path / "runs"), "--out", str(o)],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        assert "only 2 seeds back this cell" in proc.stderr
+    assert (out[0] / "table_aggregate.csv").read_bytes() == \
+        (out[1] / "table_aggregate.csv").read_bytes()
+    table = (out[0] / "table_aggregate.md").read_text()
+    assert "| reach | random | 2 (fewer than 5 seeds) |" in table
