@@ -12,12 +12,9 @@ import argparse
 import sys
 from pathlib import Path
 
-import matplotlib
+from _curves import draw_curves
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from benchmark.results import SUCCESS, load_manifests, load_results  # noqa: E402
+from benchmark.results import SUCCESS, load_results
 
 
 def plot(results: Path, out: Path, profile: str | None = None) -> Path | None:
@@ -29,32 +26,9 @@ def plot(results: Path, out: Path, profile: str | None = None) -> Path | None:
     if df.empty:
         print(f"fig_success: no finished runs under {results}; nothing drawn")
         return None
-    runs = load_manifests(results)
-    tasks = sorted(df["task"].unique())
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
-    for ax, task in zip(axes[0], tasks):
-        for method, group in df[df["task"] == task].groupby("method"):
-            stats = group.groupby("step")["value"].agg(["mean", "std", "count"]).fillna(0.0)
-            n = int(group["seed"].nunique())
-            models = runs[(runs["task"] == task) & (runs["method"] == method)]["models"]
-            label = f"{method} (n={n}; {models.iloc[0] if len(models) else '?'})"
-            ax.plot(stats.index, stats["mean"], label=label)
-            lo = (stats["mean"] - stats["std"]).clip(0, 1)
-            hi = (stats["mean"] + stats["std"]).clip(0, 1)
-            ax.fill_between(stats.index, lo, hi, alpha=0.2)
-        ax.set_title(task)
-        ax.set_xlabel("environment steps")
-        ax.set_ylim(-0.02, 1.02)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper left")
-    axes[0][0].set_ylabel("success rate (mean, band: ±1 std over seeds)")
-    profiles = ", ".join(sorted(df["profile"].unique()))
-    fig.suptitle(f"Success rate over training (profile: {profiles})", fontsize=10)
-    fig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "fig_success.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    path = draw_curves(df, results, out / "fig_success.png",
+                       "success rate (mean, band: ±1 std over seeds)",
+                       "Success rate over training", clip=(0.0, 1.0))
     print(f"fig_success: wrote {path}")
     return path
 

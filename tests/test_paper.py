@@ -42,3 +42,14 @@ def test_aggregate_table_iqm_and_seeded_intervals(tmp_path):
         (out[1] / "table_aggregate.csv").read_bytes()
     table = (out[0] / "table_aggregate.md").read_text()
     assert "| reach | random | 2 (fewer than 5 seeds) |" in table
+
+
+def test_densification_figure_reads_the_high_level_reward(tmp_path, monkeypatch):
+    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
+    for method in ("hier", "vgrs"):
+        execute(plan(RunSpec("smoke", "reach", method, 0), tmp_path / "runs"))
+    proc = subprocess.run([sys.executable, str(REPO / "paper" / "fig_densify.py"),
+                           "--results", str(tmp_path / "runs"), "--out", str(tmp_path / "f")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "f" / "fig_densify.png").read_bytes()[:4] == b"\x89PNG"
