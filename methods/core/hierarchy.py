@@ -41,6 +41,7 @@ class HierParams:
     warmup_episodes: int = 2
     demo_episodes: int = 0
     bc_weight: float = 1.0
+    hindsight_actions: bool = False
 
 
 class SubgoalMap:
@@ -142,7 +143,7 @@ class TwoLevelLearner:
         horizon = task.episode_steps
         self.low_buffer = EpisodeBuffer(p.buffer_episodes, horizon, self.obs_dim, self.sub.dim,
                                         self.act_dim)
-        windows = p.buffer_episodes * (-(-horizon // p.k))
+        windows = p.buffer_episodes * (-(-horizon // p.k)) * (2 if p.hindsight_actions else 1)
         self.high_buffer = HighBuffer(windows, self.obs_dim, self.goal_dim, self.sub.dim)
         self.demo_buffer: EpisodeBuffer | None = None
         self.episodes, self.update_debt = 0, 0.0
@@ -183,6 +184,16 @@ class TwoLevelLearner:
                     next_obs=obs["observation"], next_achieved=obs["achieved_goal"],
                     subgoal=self.sub.embed(subgoal, obs["achieved_goal"]),
                     env_return=window_return)
+                if p.hindsight_actions:
+                    # HAC's hindsight action transition (Levy et al. 2019, section 4.2): as
+                    # if the high level had proposed the state the low level reached.
+                    reached = self.sub.project(obs["achieved_goal"])
+                    self.high_buffer.add(
+                        obs=start["observation"], goal=start["desired_goal"],
+                        action=self.sub.to_action(reached), next_obs=obs["observation"],
+                        next_achieved=obs["achieved_goal"],
+                        subgoal=self.sub.embed(reached, obs["achieved_goal"]),
+                        env_return=window_return)
         achieved_low = self.sub.project(np.array(ag))
         self.low_buffer.add_episode(np.array(o), achieved_low, np.array(subs), np.array(acts))
         self.obs_norm.update(np.array(o))
@@ -312,6 +323,9 @@ class HierConfig(AgentConfig):
     and kitchen)."""
     bc_weight: float = 1.0
     """Weight of the behaviour-cloning term when demonstrations are used."""
+    hindsight_actions: bool = False
+    """Also store each high-level transition with the subgoal the low level actually
+    reached as its action (HAC's hindsight action transitions); off in the paper's setup."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -323,4 +337,4 @@ class HierConfig(AgentConfig):
         return HierParams(self.k, self.subgoal_eps, self.sac_params(), self.batch_size,
                           self.future_p, self.random_eps, self.noise_eps, self.update_ratio,
                           self.buffer_episodes, self.warmup_episodes, self.demo_episodes,
-                          self.bc_weight)
+                          self.bc_weight, self.hindsight_actions)
