@@ -11,7 +11,7 @@ SEEDS   ?= 0-4
 PROFILE ?= quick
 WORKERS ?= 2
 
-.PHONY: setup test lint bench figures compare-sb3 clean-venv
+.PHONY: setup setup-ray test lint bench figures compare-sb3 clean-venv
 
 setup: $(STAMP)
 
@@ -23,6 +23,15 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
+
+# Ray and the redis client (the [ray] extra), for `rsbench sweep --executor ray`, the Redis FM
+# cache and tests/test_ray.py, which also needs the redis-server binary (Debian: redis-server).
+RAY_STAMP := $(VENV)/.installed-ray
+setup-ray: $(RAY_STAMP)
+
+$(RAY_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,ray]'
+	touch $(RAY_STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check benchmark methods envs tests paper

@@ -82,8 +82,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from envs import TASKS
     from methods import METHODS
 
-    if args.workers < 1:
-        raise RsbenchError(f"--workers must be >= 1, got {args.workers}")
+    _check_executor_options(args)
     tasks = parse_names(args.tasks, TASKS.names(), "task")
     methods = parse_names(args.methods, METHODS.names(), "method")
     seeds = parse_seeds(args.seeds)
@@ -91,8 +90,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     runs = plan_sweep(tasks, methods, seeds, args.profile, tuple(args.set or ()), args.results,
                       tuple(sorted(cli_models(args).items())))
-    display = make_display(args.workers, args.plain)
-    states = run_local(runs, args.workers, display, args.fm_mode)
+    if args.executor == "ray":
+        from benchmark.ray_executor import RayOptions, run_ray
+
+        options = RayOptions(args.ray_address, args.ray_cpus, args.ray_gpus, args.ray_retries,
+                             args.ray_sync_s, args.workers)
+        states = run_ray(runs, lambda slots: make_display(slots, args.plain), args.fm_mode,
+                         options)
+    else:
+        workers = args.workers or 1
+        states = run_local(runs, workers, make_display(workers, args.plain), args.fm_mode)
     failed = [s for s in states if s.state == "failed"]
     dirs = [s.planned.run_dir for s in states]
     table = final_success(load_results(dirs), load_manifests(dirs))
@@ -101,11 +108,29 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if failed:
         print(f"\n{len(failed)} of {len(states)} runs failed:", file=sys.stderr)
         for s in failed:
-            print(f"- {s.label} (exit {s.returncode}), {s.planned.run_dir}/run.log:",
-                  file=sys.stderr)
+            why = s.error or f"exit {s.returncode}"
+            print(f"- {s.label} ({why}), {s.planned.run_dir}/run.log:", file=sys.stderr)
             print("    " + log_tail(s.planned.run_dir).replace("\n", "\n    "), file=sys.stderr)
         return 1
     return 0
+
+
+def _check_executor_options(args: argparse.Namespace) -> None:
+    if args.workers is not None and args.workers < 1:
+        raise RsbenchError(f"--workers must be >= 1, got {args.workers}")
+    ray_given = [f"--{name.replace('_', '-')}" for name in ("ray_address", "ray_cpus", "ray_gpus")
+                 if getattr(args, name) is not None]
+    if args.executor == "local" and ray_given:
+        raise RsbenchError(f"{', '.join(ray_given)} needs --executor ray")
+    if args.executor == "ray" and args.ray_address and args.workers is not None:
+        raise RsbenchError("--workers sizes the local pool or a local Ray instance; on a cluster "
+                           "(--ray-address) its resources decide how many runs run at once: "
+                           "leave out --workers, or set --ray-cpus per run")
+    for name in ("ray_cpus", "ray_gpus", "ray_sync_s"):
+        if getattr(args, name) is not None and getattr(args, name) < 0:
+            raise RsbenchError(f"--{name.replace('_', '-')} must be >= 0")
+    if args.ray_retries < 0:
+        raise RsbenchError(f"--ray-retries must be >= 0, got {args.ray_retries}")
 
 
 def cmd_results(args: argparse.Namespace) -> int:
@@ -176,17 +201,36 @@ def build_parser() -> argparse.ArgumentParser:
                         "or none (default: text)")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("sweep", help="run tasks x methods x seeds on a local process pool",
+    p = sub.add_parser("sweep", help="run tasks x methods x seeds on a local pool or on Ray",
                        description="Run every (task, method, seed); finished runs are skipped "
                                    "and unfinished ones resume. Exits 1 if any run failed.")
     p.add_argument("--tasks", required=True, help="comma list of tasks, or 'all'")
     p.add_argument("--methods", default="all", help="comma list of methods, or 'all' (default)")
     p.add_argument("--seeds", default="0-4",
                    help="seeds: a range 0-4, a list 0,2,7, or both (default: 0-4)")
-    p.add_argument("--workers", type=int, default=1,
-                   help="runs at a time, one process each (default: 1)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="runs at a time, one process each (default: 1); with --executor ray "
+                        "and no --ray-address, the size of the local Ray instance (default: "
+                        "every core)")
     p.add_argument("--plain", action="store_true",
                    help="print a line per state change instead of the live table")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local: a process pool on this machine; ray: one Ray task a run, run "
+                        "folders written by this process (needs rsbench[ray]; default: local)")
+    p.add_argument("--ray-address", default=None, metavar="HOST:PORT",
+                   help="GCS address of a running Ray cluster (its head's HOST:6379, or 'auto'); "
+                        "default: start a local Ray instance on 127.0.0.1")
+    p.add_argument("--ray-cpus", type=float, default=None, metavar="N",
+                   help="CPUs each run requests (default: its run.torch_threads)")
+    p.add_argument("--ray-gpus", type=float, default=None, metavar="N",
+                   help="GPUs each run requests, fractions allowed (default: 1 if its "
+                        "run.device is cuda, else 0)")
+    p.add_argument("--ray-retries", type=int, default=3, metavar="N",
+                   help="resubmissions of a run whose worker or node is lost; each resumes from "
+                        "the run's last synced checkpoint (default: 3)")
+    p.add_argument("--ray-sync-s", type=float, default=60.0, metavar="SECONDS",
+                   help="send a running run's folder (checkpoint included) back at most this "
+                        "often, after an evaluation; 0: after every one (default: 60)")
     _add_run_options(p)
     p.set_defaults(func=cmd_sweep)
 

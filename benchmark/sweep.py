@@ -77,6 +77,8 @@ class RunState:
     started: float = 0.0
     first_step: int | None = None
     returncode: int | None = None
+    error: str | None = None
+    """Why a run failed when it was not its own exit code (a Ray worker lost, a locked folder)."""
     proc: subprocess.Popen | None = field(default=None, repr=False)
 
     @property
@@ -103,7 +105,8 @@ def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], profile: 
     return runs
 
 
-def _child_command(planned: PlannedRun, fm_mode: str | None) -> list[str]:
+def child_command(planned: PlannedRun, fm_mode: str | None) -> list[str]:
+    """Returns the `rsbench run` command of one run of a sweep (progress as JSON lines)."""
     spec = planned.spec
     cmd = [sys.executable, "-m", "benchmark.cli", "run", "--task", spec.task,
            "--method", spec.method, "--seed", str(spec.seed),
@@ -124,7 +127,7 @@ def _start(run: RunState, fm_mode: str | None) -> None:
            "RSBENCH_PARENT_PID": str(os.getpid())}
     run.planned.run_dir.mkdir(parents=True, exist_ok=True)
     with open(run.planned.run_dir / "run.log", "ab") as log:
-        run.proc = subprocess.Popen(_child_command(run.planned, fm_mode), stdout=subprocess.PIPE,
+        run.proc = subprocess.Popen(child_command(run.planned, fm_mode), stdout=subprocess.PIPE,
                                     stderr=log, env=env, text=True)
     run.state, run.started = "running", time.monotonic()
     threading.Thread(target=_read_progress, args=(run,), daemon=True).start()

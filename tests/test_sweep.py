@@ -97,3 +97,13 @@ def test_failed_runs_are_listed_and_the_sweep_exits_nonzero(tmp_path):
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 1
     assert "3 of 3 runs failed" in err and "nosuchdevice" in err
+
+
+def test_executor_options_are_checked(capsys):
+    from benchmark.cli import main
+
+    base = ["sweep", "--tasks", "reach", "--methods", "random", "--seeds", "0"]
+    assert main([*base, "--ray-address", "127.0.0.1:6379"]) == 2
+    assert "--ray-address needs --executor ray" in capsys.readouterr().err
+    assert main([*base, "--executor", "ray", "--ray-address", "h:6379", "--workers", "2"]) == 2
+    assert "leave out --workers" in capsys.readouterr().err

@@ -17,7 +17,7 @@ from typing import Any
 from benchmark.errors import RsbenchError
 from benchmark.fm.errors import FMDamagedEntry
 from benchmark.fm.request import canonical_json
-from benchmark.fm.store import CassetteLayer, DiskStore, check_entry, parse_line
+from benchmark.fm.store import CassetteLayer, Store, check_entry, parse_line
 
 
 def run_keys(run_dir: Path) -> set[str]:
@@ -36,7 +36,7 @@ def run_keys(run_dir: Path) -> set[str]:
     return keys
 
 
-def _valid_entries(store: DiskStore, layer: CassetteLayer | None) -> dict[str, dict[str, Any]]:
+def _valid_entries(store: Store, layer: CassetteLayer | None) -> dict[str, dict[str, Any]]:
     entries: dict[str, dict[str, Any]] = {}
     sources = [(line, where) for _, line, where in layer.items()] if layer else []
     sources += [(store.get_raw(k), f"local store {store.path}") for k in store.iter_keys()]
@@ -49,7 +49,7 @@ def _valid_entries(store: DiskStore, layer: CassetteLayer | None) -> dict[str, d
     return entries
 
 
-def export(store: DiskStore, out: Path, task: str | None = None,
+def export(store: Store, out: Path, task: str | None = None,
            runs: Iterable[Path] = (), layer: CassetteLayer | None = None) -> int:
     """Writes the valid entries (optionally of one task, or used by some runs) to ``out``."""
     entries = _valid_entries(store, layer)
@@ -65,7 +65,7 @@ def export(store: DiskStore, out: Path, task: str | None = None,
     return len(chosen)
 
 
-def import_cassette(store: DiskStore, path: Path) -> tuple[int, list[str]]:
+def import_cassette(store: Store, path: Path) -> tuple[int, list[str]]:
     """Imports a cassette's valid entries into the store; returns (count, problems)."""
     imported, problems = 0, []
     for n, line in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), 1):
@@ -81,7 +81,7 @@ def import_cassette(store: DiskStore, path: Path) -> tuple[int, list[str]]:
     return imported, problems
 
 
-def verify(store: DiskStore, layer: CassetteLayer | None) -> tuple[int, list[str]]:
+def verify(store: Store, layer: CassetteLayer | None) -> tuple[int, list[str]]:
     """Checks every entry of the store and the cassettes; returns (checked, problems)."""
     checked, problems = 0, []
     sources = [(store.get_raw(k), f"local store {store.path}") for k in store.iter_keys()]
@@ -95,7 +95,7 @@ def verify(store: DiskStore, layer: CassetteLayer | None) -> tuple[int, list[str
     return checked, problems
 
 
-def stats(store: DiskStore, layer: CassetteLayer | None) -> dict[str, Any]:
+def stats(store: Store, layer: CassetteLayer | None) -> dict[str, Any]:
     """Returns entries, hit/miss counters, models, recorded latencies and tokens."""
     entries = _valid_entries(store, layer)
     latencies = [e["response"]["latency_s"] for e in entries.values()]

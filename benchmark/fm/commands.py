@@ -124,9 +124,9 @@ def cmd_ask(args: argparse.Namespace) -> int:
 
 
 def _store(args):
-    from benchmark.fm.store import DiskStore
+    from benchmark.fm.store import open_store
 
-    return DiskStore(args.cache) if args.cache else DiskStore()
+    return open_store(args.cache)
 
 
 def _layer(args):
@@ -226,7 +226,8 @@ def add_parsers(sub) -> None:
     for name, text in helps.items():
         p = cache_sub.add_parser(name, help=text)
         p.add_argument("--cache", default=None,
-                       help="local store folder (default: $RSBENCH_FM_CACHE or .rsbench/fm-cache)")
+                       help="store: a folder, or redis://HOST:PORT/DB for the shared Redis "
+                            "store (default: $RSBENCH_FM_CACHE or .rsbench/fm-cache)")
         p.add_argument("--cassettes", default=None,
                        help="cassette folder (default: results/cassettes)")
         if name in ("export", "import"):

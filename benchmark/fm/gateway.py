@@ -23,7 +23,14 @@ from benchmark.fm.config import FMConfig
 from benchmark.fm.diff import describe_nearest
 from benchmark.fm.errors import FMBudgetExceeded, FMDamagedEntry, FMReplayMiss
 from benchmark.fm.request import attach_images, cache_key, key_request, sha256_hex, to_png
-from benchmark.fm.store import CassetteLayer, DiskStore, check_entry, make_entry, parse_line
+from benchmark.fm.store import (
+    CassetteLayer,
+    Store,
+    check_entry,
+    make_entry,
+    open_store,
+    parse_line,
+)
 from benchmark.fm.surrogate import standin_version
 
 
@@ -47,19 +54,20 @@ class FMGateway:
     Args:
         cfg: models, sampling, retries and budget.
         mode: ``auto``, ``replay``, ``record`` or ``off``.
-        store: the local store (default: ``RSBENCH_FM_CACHE`` or ``.rsbench/fm-cache``).
+        store: the writable store, or the folder or redis:// URL of one (default:
+            ``RSBENCH_FM_CACHE`` or ``.rsbench/fm-cache``).
         cassettes: read-only layers (default: ``results/cassettes``).
         on_call: called with a dict for every completed call (the runner logs it as an event).
     """
 
     def __init__(self, cfg: FMConfig | None = None, mode: str = "auto",
-                 store: DiskStore | Path | str | None = None,
+                 store: Store | Path | str | None = None,
                  cassettes: CassetteLayer | Path | str | None = None,
                  on_call: Callable[[dict[str, Any]], None] | None = None) -> None:
         self.cfg = cfg or FMConfig()
         self.mode = mode
         self._store_arg = store
-        self._store: DiskStore | None = store if isinstance(store, DiskStore) else None
+        self._store: Store | None = None
         self.cassettes = cassettes if isinstance(cassettes, CassetteLayer) else CassetteLayer(
             cassettes)
         self.on_call = on_call
@@ -67,10 +75,10 @@ class FMGateway:
         self.live_tokens = 0
 
     @property
-    def store(self) -> DiskStore:
-        """The local store, opened on first use."""
+    def store(self) -> Store:
+        """The writable store (diskcache folder or Redis), opened on first use."""
         if self._store is None:
-            self._store = DiskStore(self._store_arg)  # type: ignore[arg-type]
+            self._store = open_store(self._store_arg)
         return self._store
 
     def complete(self, role: str, messages: Sequence[dict[str, Any]],

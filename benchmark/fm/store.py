@@ -5,6 +5,9 @@ is the SHA-256 of the canonical JSON of the entry without it, so a damaged entry
 hand edit, a truncated line) is detected and never used. Cassettes under
 ``results/cassettes/*.jsonl`` hold one entry a line, sorted by key, and are consulted after
 the local store so a fresh clone replays committed runs with no import step.
+
+``RSBENCH_FM_CACHE`` is a folder for the diskcache store, or a ``redis://host:port/db`` URL for
+the shared Redis store (``benchmark/fm/redis_store.py``); ``open_store`` picks between them.
 """
 
 from __future__ import annotations
@@ -16,13 +19,20 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Union
 
 from benchmark.fm.errors import FMDamagedEntry
 from benchmark.fm.request import cache_key, canonical_json, sha256_hex
 
+if TYPE_CHECKING:
+    from benchmark.fm.redis_store import RedisStore
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_CACHE = Path(os.environ.get("RSBENCH_FM_CACHE", ".rsbench/fm-cache"))
+CACHE_ENV = "RSBENCH_FM_CACHE"
+_cache_env = os.environ.get(CACHE_ENV, "")
+# A redis:// value is not a folder: the diskcache default then stays .rsbench/fm-cache.
+DEFAULT_CACHE = Path(_cache_env if _cache_env and "://" not in _cache_env
+                     else ".rsbench/fm-cache")
 DEFAULT_CASSETTES = Path(os.environ.get("RSBENCH_CASSETTES", REPO_ROOT / "results" / "cassettes"))
 ENTRY_PREFIX = "entry:"
 STAT_PREFIX = "stat:"
@@ -122,6 +132,28 @@ class DiskStore:
 
     def close(self) -> None:
         self._cache.close()
+
+
+Store = Union[DiskStore, "RedisStore"]
+"""A writable store: both kinds have get_raw, put, put_raw, delete, iter_keys, incr, counter,
+single_flight, close and a ``path`` that names them in messages."""
+
+
+def open_store(spec: Store | Path | str | None = None) -> Store:
+    """Opens the store ``spec`` names: a store as it is, a redis:// URL, or a folder.
+
+    None means ``RSBENCH_FM_CACHE`` read now (so a sweep worker sees the value its driver
+    passed), falling back to the diskcache folder ``DEFAULT_CACHE``.
+    """
+    from benchmark.fm.redis_store import RedisStore, is_store_url
+
+    if isinstance(spec, (DiskStore, RedisStore)):
+        return spec
+    if spec is None and is_store_url(os.environ.get(CACHE_ENV)):
+        spec = os.environ[CACHE_ENV]
+    if is_store_url(spec):
+        return RedisStore(str(spec))
+    return DiskStore(spec)
 
 
 class CassetteLayer:
