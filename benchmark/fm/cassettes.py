@@ -36,11 +36,16 @@ def run_keys(run_dir: Path) -> set[str]:
     return keys
 
 
-def _valid_entries(store: Store, layer: CassetteLayer | None) -> dict[str, dict[str, Any]]:
-    entries: dict[str, dict[str, Any]] = {}
+def _sources(store: Store, layer: CassetteLayer | None) -> list[tuple[str, str]]:
+    """Returns (JSON text, where) of every cassette line, then of every local entry."""
     sources = [(line, where) for _, line, where in layer.items()] if layer else []
     sources += [(store.get_raw(k), f"local store {store.path}") for k in store.iter_keys()]
-    for text, where in sources:  # local entries come last and win
+    return sources
+
+
+def _valid_entries(store: Store, layer: CassetteLayer | None) -> dict[str, dict[str, Any]]:
+    entries: dict[str, dict[str, Any]] = {}
+    for text, where in _sources(store, layer):  # local entries come last and win
         try:
             entry = check_entry(parse_line(text, where), where)
         except FMDamagedEntry:
@@ -84,9 +89,7 @@ def import_cassette(store: Store, path: Path) -> tuple[int, list[str]]:
 def verify(store: Store, layer: CassetteLayer | None) -> tuple[int, list[str]]:
     """Checks every entry of the store and the cassettes; returns (checked, problems)."""
     checked, problems = 0, []
-    sources = [(store.get_raw(k), f"local store {store.path}") for k in store.iter_keys()]
-    sources += [(line, where) for _, line, where in layer.items()] if layer else []
-    for text, where in sources:
+    for text, where in _sources(store, layer):
         checked += 1
         try:
             check_entry(parse_line(text, where), where)
