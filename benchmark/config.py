@@ -4,12 +4,16 @@ A profile file has this shape (every section optional)::
 
     description = "..."
     [run]                      # RunConfig: the harness schedule
+    [agent]                    # fields shared by method Configs (each method takes the
+                               # ones its Config has: networks, batch, exploration, ...)
     [methods.<method>]         # that method's Config
     [tasks.<task>.run]         # RunConfig overrides for one task
+    [tasks.<task>.agent]
     [tasks.<task>.methods.<method>]
     [fm]                       # FMConfig: models of the FM roles, sampling, budget
 
-A run's config resolves as: dataclass defaults < [run] / [methods.M] < [tasks.T.*] < --set.
+A run's config resolves as: dataclass defaults < [run] / [agent] < [methods.M] <
+[tasks.T.run] / [tasks.T.agent] < [tasks.T.methods.M] < --set.
 Every key and value is checked against the dataclass it configures; mistakes name the key,
 the file and the closest valid key.
 """
@@ -123,22 +127,43 @@ def _check_methods(data: dict[str, Any], where: str, path: Path) -> None:
         build_config(METHODS.get(method).Config, values, f"[{where}methods.{method}]", path)
 
 
+def _agent_values(values: dict[str, Any], config_cls: type) -> dict[str, Any]:
+    """Returns the [agent] entries that ``config_cls`` has a field for."""
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    return {k: v for k, v in values.items() if k in names}
+
+
+def _check_agent(data: dict[str, Any], where: str, path: Path) -> None:
+    """Each [agent] key must configure some method; each value must suit every such one."""
+    from methods import METHODS
+
+    values = _section(data, "agent", where, path)
+    configs = [METHODS.get(name).Config for name in METHODS]
+    known = sorted({f.name for c in configs for f in dataclasses.fields(c)})
+    _check_keys(values, known, f"[{where}agent]", path)
+    for config_cls in configs:
+        build_config(config_cls, _agent_values(values, config_cls), f"[{where}agent]", path)
+
+
 def _check_profile(data: dict[str, Any], path: Path) -> None:
     from benchmark.fm.config import FMConfig
     from envs import TASKS
 
-    _check_keys(data, ["description", "run", "methods", "tasks", "fm"], "the top level", path)
+    _check_keys(data, ["description", "run", "agent", "methods", "tasks", "fm"],
+                "the top level", path)
     build_config(RunConfig, _section(data, "run", "", path), "[run]", path)
     build_config(FMConfig, _section(data, "fm", "", path), "[fm]", path)
+    _check_agent(data, "", path)
     _check_methods(data, "", path)
     for task, values in _section(data, "tasks", "", path).items():
         if task not in TASKS:
             raise ConfigError(f"in {path}: {unknown_name_message('task', task, TASKS)}")
         if not isinstance(values, dict):
             raise ConfigError(f"[tasks.{task}] in {path} must be a table")
-        _check_keys(values, ["run", "methods"], f"[tasks.{task}]", path)
+        _check_keys(values, ["run", "agent", "methods"], f"[tasks.{task}]", path)
         run_values = _section(values, "run", f"tasks.{task}", path)
         build_config(RunConfig, run_values, f"[tasks.{task}.run]", path)
+        _check_agent(values, f"tasks.{task}.", path)
         _check_methods(values, f"tasks.{task}.", path)
 
 
@@ -288,7 +313,9 @@ def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...]
     task_data = data.get("tasks", {}).get(task, {})
     run_values = {**data.get("run", {}), **task_data.get("run", {})}
     method_values = {
+        **_agent_values(data.get("agent", {}), config_cls),
         **data.get("methods", {}).get(method, {}),
+        **_agent_values(task_data.get("agent", {}), config_cls),
         **task_data.get("methods", {}).get(method, {}),
     }
     for text in overrides:

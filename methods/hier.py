@@ -28,7 +28,7 @@ class Hier(Method):
     def __init__(self, task: TaskSpec, cfg: HierConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         self.rng = ctx.child_rng(0)
-        self.learner = TwoLevelLearner(task, cfg.params(), ctx, self.rng, self.high_reward)
+        self.learner = TwoLevelLearner(task, cfg, ctx, self.rng, self.high_reward)
         if cfg.demo_episodes:
             self.learner.add_demonstrations(cfg.demo_episodes)
 

@@ -60,7 +60,7 @@ class VGRS(Method):
         super().__init__(task, cfg, ctx)
         self.rng = ctx.child_rng(0)
         self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs)
-        self.learner = TwoLevelLearner(task, cfg.params(), ctx, self.rng, self.reward)
+        self.learner = TwoLevelLearner(task, cfg, ctx, self.rng, self.reward)
         if cfg.demo_episodes:
             self.learner.add_demonstrations(cfg.demo_episodes)
         self.stagnation = StagnationDetector(cfg.window, cfg.slope_eps, cfg.level)

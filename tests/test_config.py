@@ -29,6 +29,23 @@ def _write(tmp_path: Path, text: str) -> Path:
     return path
 
 
+def test_agent_section_reaches_every_method_that_has_the_field(tmp_path):
+    profile = load_profile(str(_write(tmp_path, (
+        "[agent]\nhidden = 32\ndemo_episodes = 3\n"
+        "[methods.vgrs]\nhidden = 48\n"
+        "[tasks.maze.agent]\nlayers = 1\n"))))
+    assert resolve(profile, "reach", "sac").method.hidden == 32
+    assert resolve(profile, "reach", "hier").method.demo_episodes == 3  # sac has no such field
+    assert resolve(profile, "reach", "vgrs").method.hidden == 48  # [methods.M] wins
+    assert resolve(profile, "maze", "vgrs").method.layers == 1
+    assert resolve(profile, "reach", "vgrs").method.layers != 1
+    resolve(profile, "reach", "random")  # a Config without these fields takes none of them
+    with pytest.raises(ConfigError, match="did you mean 'hidden'"):
+        load_profile(str(_write(tmp_path, "[agent]\nhiden = 3\n")))
+    with pytest.raises(ConfigError, match="must be int"):
+        load_profile(str(_write(tmp_path, '[tasks.maze.agent]\nlayers = "2"\n')))
+
+
 def test_unknown_key_names_the_key_the_file_and_the_closest(tmp_path):
     path = _write(tmp_path, "[run]\ntotl_steps = 10\n")
     with pytest.raises(ConfigError) as err:

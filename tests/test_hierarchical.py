@@ -49,11 +49,68 @@ def test_subgoal_map_round_trips_and_embeds():
     assert np.allclose(m.from_action([-1.0, 1.0]), [0.0, 1.0])
     assert np.allclose(m.to_action(m.from_action([0.3, -0.2])), [0.3, -0.2])
     assert np.allclose(m.embed(np.array([5.0, 6.0]), np.array([1.0, 2.0, 3.0])), [5, 2, 6])
+    # Relative subgoals: an offset of at most reach x range from the window's start, clipped.
+    rel = SubgoalMap(SubgoalSpace((0, 2), (0.0, -1.0), (2.0, 1.0)), reach=0.25)
+    origin = np.array([1.0, 0.0])
+    assert np.allclose(rel.from_action([1.0, -0.5], origin), [1.5, -0.25])
+    assert np.allclose(rel.from_action([1.0, 1.0], np.array([1.9, 0.9])), [2.0, 1.0])
+    assert np.allclose(rel.to_action(rel.from_action([0.3, -0.2], origin), origin), [0.3, -0.2])
 
 
-def test_high_level_buffer_stores_no_reward():
-    # Rewards are computed by the current program when a batch is sampled (DESIGN.md 1.3).
-    assert "reward" not in HighBuffer.FIELDS
+def _high_buffer_with_one_episode(k=3, steps=7):
+    buf = HighBuffer(episodes=2, horizon=8, k=k, obs_dim=1, goal_dim=1, act_dim=1)
+    windows = -(-steps // k)
+    achieved = np.arange(steps + 1, dtype=float)[:, None]  # achieved goal t after step t
+    obs = np.arange(windows + 1, dtype=float)[:, None]
+    buf.add_episode(obs, np.full((windows, 1), 100.0), np.zeros((windows, 1)), achieved)
+    return buf
+
+
+def test_high_level_windows_keep_their_steps_and_stored_goal():
+    batch = _high_buffer_with_one_episode().sample(64, np.random.default_rng(0), 0.0)
+    assert (batch.goal == 100.0).all()
+    w = batch.obs[:, 0].astype(int)  # window index
+    assert (batch.next_obs[:, 0] == w + 1).all()
+    assert (batch.next_achieved[:, 0] == np.minimum(3 * (w + 1), 7)).all()
+    for i in range(64):  # the achieved goals after each step of the window, the last cut short
+        steps = [t for t in range(3 * w[i] + 1, 3 * w[i] + 4) if t <= 7]
+        assert batch.window_achieved[i, batch.window_valid[i], 0].tolist() == steps
+    assert {int(x) for x in w} == {0, 1, 2}
+
+
+def test_high_level_goals_are_relabelled_with_states_reached_later():
+    # Hindsight goal transitions: the goal is a window end at or after this window's end,
+    # so a relabelled batch gets rewards under the sampled goal, not a stored one.
+    batch = _high_buffer_with_one_episode().sample(256, np.random.default_rng(1), 1.0)
+    ends = batch.goal[:, 0]
+    assert set(ends.astype(int).tolist()) <= {3, 6, 7}
+    assert (ends >= batch.next_achieved[:, 0]).all()
+    half = _high_buffer_with_one_episode().sample(2000, np.random.default_rng(2), 0.5)
+    assert 0.45 < np.mean(half.goal[:, 0] != 100.0) < 0.55
+
+
+def test_old_high_level_windows_are_rewarded_by_the_current_program(tmp_path):
+    # DESIGN.md 1.3: windows collected under version m are rewarded by version m+1 as soon
+    # as it exists; the window's env return is recomputed for the sampled goal.
+    from benchmark.context import RunContext
+    from envs.base import get_task
+    from methods.core.hierarchy import HierConfig, TwoLevelLearner
+
+    seen = {}
+
+    def program(next_achieved, subgoal, goal, env_return):
+        seen["env_return"] = env_return
+        return np.full(len(goal), program.value)
+
+    program.value = -1.0
+    cfg = HierConfig(hidden=16, layers=1, batch_size=32, warmup_episodes=1, high_future_p=0.5)
+    ctx = RunContext(0, tmp_path, log=None)
+    learner = TwoLevelLearner(get_task("reach"), cfg, ctx, np.random.default_rng(0), program)
+    learner.rollout()
+    assert learner._high_update()[1].tolist() == [-1.0] * 32
+    program.value = 0.25  # a new version: the same stored windows, the new reward
+    assert learner._high_update()[1].tolist() == [0.25] * 32
+    assert ((seen["env_return"] <= 0) & (seen["env_return"] >= -cfg.k)).all()
 
 
 def test_vgrs_refines_on_stagnation_and_replays_identically(tmp_path):

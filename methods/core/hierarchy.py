@@ -12,54 +12,49 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from envs.base import SubgoalSpace, TaskSpec
 from methods.core.buffers import EpisodeBuffer
 from methods.core.normalizer import Normalizer
-from methods.core.sac import AgentConfig, SACAgent, SACParams, explore
+from methods.core.sac import AgentConfig, SACAgent, explore
 
 # (next_achieved (N, D), subgoal (N, D), goal (N, D), env_return (N,)) -> rewards (N,)
 HighReward = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
-@dataclass(frozen=True)
-class HierParams:
-    """Numbers of the two-level learner (filled from a method's config)."""
-
-    k: int = 10
-    subgoal_eps: float = 0.05
-    sac: SACParams = SACParams()
-    batch_size: int = 256
-    future_p: float = 0.8
-    random_eps: float = 0.2
-    noise_eps: float = 0.05
-    update_ratio: float = 1.0
-    buffer_episodes: int = 5_000
-    warmup_episodes: int = 2
-    demo_episodes: int = 0
-    bc_weight: float = 1.0
-    hindsight_actions: bool = False
-
-
 class SubgoalMap:
-    """Maps high-level actions in [-1, 1] to subgoals and subgoals into achieved-goal vectors."""
+    """Maps high-level actions in [-1, 1] to subgoals and subgoals into achieved-goal vectors.
 
-    def __init__(self, space: SubgoalSpace) -> None:
+    With ``reach`` 0 an action addresses the whole subgoal space; with ``reach`` f > 0 it is
+    an offset from ``origin`` (the subgoal-space state where the window starts) of at most
+    f times each entry's range. Either way the subgoal is a point of the space, clipped to
+    its bounds.
+    """
+
+    def __init__(self, space: SubgoalSpace, reach: float = 0.0) -> None:
         self.idx = np.asarray(space.indices)
         self.low, self.high = np.asarray(space.low), np.asarray(space.high)
+        self.relative = reach > 0
+        self.radius = reach * (self.high - self.low)
 
     @property
     def dim(self) -> int:
         return len(self.idx)
 
-    def from_action(self, action: np.ndarray) -> np.ndarray:
-        return self.low + (np.asarray(action) + 1.0) * 0.5 * (self.high - self.low)
+    def from_action(self, action: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
+        action = np.asarray(action)
+        if self.relative:
+            return np.clip(np.asarray(origin) + self.radius * action, self.low, self.high)
+        return self.low + (action + 1.0) * 0.5 * (self.high - self.low)
 
-    def to_action(self, subgoal: np.ndarray) -> np.ndarray:
-        scaled = 2.0 * (np.asarray(subgoal) - self.low) / (self.high - self.low) - 1.0
+    def to_action(self, subgoal: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
+        if self.relative:
+            scaled = (np.asarray(subgoal) - np.asarray(origin)) / self.radius
+        else:
+            scaled = 2.0 * (np.asarray(subgoal) - self.low) / (self.high - self.low) - 1.0
         return np.clip(scaled, -1.0, 1.0)
 
     def project(self, achieved: np.ndarray) -> np.ndarray:
@@ -73,36 +68,88 @@ class SubgoalMap:
         return full
 
 
+class HighBatch(NamedTuple):
+    """A batch of high-level transitions; rewards are computed by the caller."""
+
+    obs: np.ndarray
+    goal: np.ndarray
+    action: np.ndarray
+    next_obs: np.ndarray
+    next_achieved: np.ndarray
+    start_achieved: np.ndarray
+    """Achieved goal when the window starts (the origin of relative subgoals)."""
+    window_achieved: np.ndarray
+    """Achieved goals after each step of the window, (B, k, goal_dim)."""
+    window_valid: np.ndarray
+    """Which of those steps exist (the last window of an episode may be shorter), (B, k)."""
+
+
 class HighBuffer:
-    """Ring buffer of high-level transitions; rewards are computed at sampling time."""
+    """Episodes of high-level windows. Nothing reward-like is stored: the window's return
+    and the program's reward are computed for each sampled goal, so a relabelled goal or a
+    new reward version applies to every stored window (DESIGN.md section 1, step 3).
 
-    FIELDS = ("obs", "goal", "action", "next_obs", "next_achieved", "subgoal", "env_return")
+    Args:
+        episodes: capacity in episodes.
+        horizon: most steps an episode has; k: steps per window.
+        obs_dim, goal_dim, act_dim: sizes of observations, goals and high-level actions.
+    """
 
-    def __init__(self, capacity: int, obs_dim: int, goal_dim: int, act_dim: int) -> None:
-        dims = {"obs": obs_dim, "goal": goal_dim, "action": act_dim, "next_obs": obs_dim,
-                "next_achieved": goal_dim, "subgoal": goal_dim, "env_return": 0}
-        self.data = {k: np.zeros((capacity, d) if d else capacity, np.float32)
-                     for k, d in dims.items()}
-        self.capacity, self.size, self.next = capacity, 0, 0
+    def __init__(self, episodes: int, horizon: int, k: int, obs_dim: int, goal_dim: int,
+                 act_dim: int) -> None:
+        windows = -(-horizon // k)
+        self.capacity, self.k = episodes, k
+        self.obs = np.zeros((episodes, windows + 1, obs_dim), np.float32)
+        self.goal = np.zeros((episodes, windows, goal_dim), np.float32)
+        self.action = np.zeros((episodes, windows, act_dim), np.float32)
+        self.achieved = np.zeros((episodes, horizon + 1, goal_dim), np.float32)
+        self.length = np.zeros(episodes, np.int64)
+        self.size, self.next_slot = 0, 0
 
-    def add(self, **row: np.ndarray) -> None:
-        for k in self.FIELDS:
-            self.data[k][self.next] = row[k]
-        self.next = (self.next + 1) % self.capacity
+    def add_episode(self, obs: np.ndarray, goal: np.ndarray, action: np.ndarray,
+                    achieved: np.ndarray) -> None:
+        """Stores an episode: obs at each window start plus the last (W+1), each window's
+        goal and action (W), and the achieved goal at every step (T+1)."""
+        i, w, steps = self.next_slot, len(action), len(achieved) - 1
+        if w != -(-steps // self.k) or len(obs) != w + 1:
+            raise ValueError(f"{steps} steps make {-(-steps // self.k)} windows of {self.k}; "
+                             f"got {w} actions and {len(obs)} observations")
+        self.obs[i, : w + 1], self.goal[i, :w], self.action[i, :w] = obs, goal, action
+        self.achieved[i, : steps + 1] = achieved
+        self.length[i] = steps
+        self.next_slot = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def sample(self, batch: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        idx = rng.integers(0, self.size, batch)
-        return {k: v[idx] for k, v in self.data.items()}
+    def sample(self, batch: int, rng: np.random.Generator, future_p: float) -> HighBatch:
+        """Samples windows; a ``future_p`` fraction gets, as its goal, the state achieved at
+        the end of the same or a later window (hindsight goal transitions)."""
+        ep = rng.integers(0, self.size, batch)
+        length = self.length[ep]
+        windows = -(-length // self.k)
+        w = (rng.random(batch) * windows).astype(np.int64)
+        end = np.minimum((w + 1) * self.k, length)
+        goal = self.goal[ep, w].copy()
+        relabel = rng.random(batch) < future_p
+        later = w + (rng.random(batch) * (windows - w)).astype(np.int64)
+        later_end = np.minimum((later + 1) * self.k, length)
+        goal[relabel] = self.achieved[ep[relabel], later_end[relabel]]
+        steps = w[:, None] * self.k + 1 + np.arange(self.k)
+        valid = steps <= length[:, None]
+        window = self.achieved[ep[:, None], np.minimum(steps, length[:, None])]
+        return HighBatch(self.obs[ep, w], goal, self.action[ep, w], self.obs[ep, w + 1],
+                         self.achieved[ep, end], self.achieved[ep, w * self.k], window, valid)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"data": {k: v[: self.size].copy() for k, v in self.data.items()},
-                "size": self.size, "next": self.next}
+        n = self.size
+        return {"obs": self.obs[:n].copy(), "goal": self.goal[:n].copy(),
+                "action": self.action[:n].copy(), "achieved": self.achieved[:n].copy(),
+                "length": self.length[:n].copy(), "size": n, "next_slot": self.next_slot}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.size, self.next = int(state["size"]), int(state["next"])
-        for k, v in state["data"].items():
-            self.data[k][: self.size] = v
+        n = int(state["size"])
+        for name in ("obs", "goal", "action", "achieved", "length"):
+            getattr(self, name)[:n] = state[name]
+        self.size, self.next_slot = n, int(state["next_slot"])
 
 
 @dataclass
@@ -115,36 +162,78 @@ class EpisodeLog:
     actions: np.ndarray
 
 
+@dataclass(frozen=True)
+class HierConfig(AgentConfig):
+    """Config fields every two-level method shares (a method's Config may add its own).
+
+    The SAC fields (networks, batch, exploration, replay) apply to both levels.
+    """
+
+    k: int = 10
+    """Low-level steps per subgoal."""
+    subgoal_eps: float = 0.05
+    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
+    subgoal_reach: float = 0.3
+    """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
+    where the window starts of at most f times each subgoal entry's range (relative subgoals
+    as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
+    demo_episodes: int = 0
+    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
+    and kitchen)."""
+    bc_weight: float = 1.0
+    """Weight of the behaviour-cloning term when demonstrations are used."""
+    high_future_p: float = 0.8
+    """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
+    the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
+    the window's return and the program's reward are computed for that goal."""
+    hindsight_actions: bool = False
+    """Sample half the high-level windows with the subgoal the low level actually reached
+    as their action (HAC's hindsight action transitions); off in the paper's setup."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.k < 1:
+            raise ValueError(f"k must be >= 1, got {self.k}")
+        if not 0.0 <= self.subgoal_reach <= 1.0:
+            raise ValueError(f"subgoal_reach must be in [0, 1], got {self.subgoal_reach}")
+        if not 0.0 <= self.high_future_p <= 1.0:
+            raise ValueError(f"high_future_p must be in [0, 1], got {self.high_future_p}")
+
+
 class TwoLevelLearner:
     """A high-level and a low-level SAC agent trained together on one task.
 
     Args:
         task: the task.
-        p: hyperparameters.
+        p: the method's config (HierConfig or a subclass).
         ctx: the run context (episode seeds, step counting, device).
         rng: the method's generator (exploration and sampling); the caller saves its state.
         high_reward: computes high-level rewards of a sampled batch (see ``HighReward``).
     """
 
-    def __init__(self, task: TaskSpec, p: HierParams, ctx: Any, rng: np.random.Generator,
+    def __init__(self, task: TaskSpec, p: HierConfig, ctx: Any, rng: np.random.Generator,
                  high_reward: HighReward) -> None:
         self.task, self.p, self.ctx, self.rng, self.high_reward = task, p, ctx, rng, high_reward
         self.env = task.make_env()
+        self.env_reward = self.env.unwrapped.compute_reward
         space = self.env.observation_space
         self.obs_dim = space["observation"].shape[0]
         self.goal_dim = space["desired_goal"].shape[0]
         self.act_dim = self.env.action_space.shape[0]
-        self.sub = SubgoalMap(task.subgoal_space)
+        self.sub = SubgoalMap(task.subgoal_space, p.subgoal_reach)
         self.obs_norm, self.goal_norm = Normalizer(self.obs_dim), Normalizer(self.goal_dim)
         self.sub_norm = Normalizer(self.sub.dim)
+        # The low level's rewards are -1/0, so its targets are clipped to [-1/(1-gamma), 0].
+        low_clip = (-1.0 / (1.0 - p.gamma), 0.0)
         self.low = SACAgent(self.obs_dim + self.sub.dim, self.act_dim,
-                            _clipped(p.sac), ctx.device)
-        self.high = SACAgent(self.obs_dim + self.goal_dim, self.sub.dim, p.sac, ctx.device)
+                            p.sac_params(target_clip=low_clip), ctx.device)
+        self.high = SACAgent(self.obs_dim + self.goal_dim, self.sub.dim, p.sac_params(),
+                             ctx.device)
         horizon = task.episode_steps
         self.low_buffer = EpisodeBuffer(p.buffer_episodes, horizon, self.obs_dim, self.sub.dim,
                                         self.act_dim)
-        windows = p.buffer_episodes * (-(-horizon // p.k)) * (2 if p.hindsight_actions else 1)
-        self.high_buffer = HighBuffer(windows, self.obs_dim, self.goal_dim, self.sub.dim)
+        self.high_buffer = HighBuffer(p.buffer_episodes, horizon, p.k, self.obs_dim,
+                                      self.goal_dim, self.sub.dim)
         self.demo_buffer: EpisodeBuffer | None = None
         self.episodes, self.update_debt = 0, 0.0
         self._deploy: tuple[int, np.ndarray] | None = None
@@ -161,39 +250,29 @@ class TwoLevelLearner:
         seed = self.ctx.episode_seed(self.episodes)
         obs, _ = self.env.reset(seed=seed)
         o, ag, subs, acts, info = [obs["observation"]], [obs["achieved_goal"]], [], [], {}
-        t, done, window_return, start = 0, False, 0.0, obs
+        high_o, high_g, high_a = [], [], []
+        t, done = 0, False
         while not done:
             if t % p.k == 0:
-                start, window_return = obs, 0.0
-                high_a = explore(self.high, self._high_in(obs["observation"], obs["desired_goal"]),
+                action = explore(self.high, self._high_in(obs["observation"],
+                                                          obs["desired_goal"]),
                                  self.rng, p.random_eps, p.noise_eps, self.sub.dim, warm)
-                subgoal = self.sub.from_action(high_a)
+                subgoal = self.sub.from_action(action, self.sub.project(obs["achieved_goal"]))
+                high_o.append(obs["observation"])
+                high_g.append(obs["desired_goal"])
+                high_a.append(action)
             action = explore(self.low, self._low_in(obs["observation"], subgoal), self.rng,
                              p.random_eps, p.noise_eps, self.act_dim, warm)
-            obs, reward, terminated, truncated, info = self.env.step(action)
+            obs, _, terminated, truncated, info = self.env.step(action)
             self.ctx.count_steps()
-            window_return += float(reward)
             o.append(obs["observation"])
             ag.append(obs["achieved_goal"])
             subs.append(subgoal)
             acts.append(action)
             t, done = t + 1, terminated or truncated
-            if t % p.k == 0 or done:
-                self.high_buffer.add(
-                    obs=start["observation"], goal=start["desired_goal"], action=high_a,
-                    next_obs=obs["observation"], next_achieved=obs["achieved_goal"],
-                    subgoal=self.sub.embed(subgoal, obs["achieved_goal"]),
-                    env_return=window_return)
-                if p.hindsight_actions:
-                    # HAC's hindsight action transition (Levy et al. 2019, section 4.2): as
-                    # if the high level had proposed the state the low level reached.
-                    reached = self.sub.project(obs["achieved_goal"])
-                    self.high_buffer.add(
-                        obs=start["observation"], goal=start["desired_goal"],
-                        action=self.sub.to_action(reached), next_obs=obs["observation"],
-                        next_achieved=obs["achieved_goal"],
-                        subgoal=self.sub.embed(reached, obs["achieved_goal"]),
-                        env_return=window_return)
+        high_o.append(obs["observation"])
+        self.high_buffer.add_episode(np.array(high_o), np.array(high_g), np.array(high_a),
+                                     np.array(ag))
         achieved_low = self.sub.project(np.array(ag))
         self.low_buffer.add_episode(np.array(o), achieved_low, np.array(subs), np.array(acts))
         self.obs_norm.update(np.array(o))
@@ -240,13 +319,33 @@ class TwoLevelLearner:
             reward = reached.astype(np.float32) - 1.0
             low = self.low.update(self._low_in(b.obs, b.goal), b.action, reward,
                                   self._low_in(b.next_obs, b.goal), bc=bc, bc_weight=p.bc_weight)
-            h = self.high_buffer.sample(p.batch_size, self.rng)
-            high_r = self.high_reward(h["next_achieved"], h["subgoal"], h["goal"], h["env_return"])
-            high = self.high.update(self._high_in(h["obs"], h["goal"]), h["action"], high_r,
-                                    self._high_in(h["next_obs"], h["goal"]))
+            high, high_r = self._high_update()
             losses.append({"low_critic": low["critic_loss"], "high_critic": high["critic_loss"],
                            "high_reward": float(np.mean(high_r))})
         return losses
+
+    def _high_update(self) -> tuple[dict[str, float], np.ndarray]:
+        """One high-level step on a batch rewarded, for its (possibly relabelled) goals,
+        by ``high_reward``; ``env_return`` is the window's environment return for them."""
+        p = self.p
+        h = self.high_buffer.sample(p.batch_size, self.rng, p.high_future_p)
+        action, origin = h.action, self.sub.project(h.start_achieved)
+        if p.hindsight_actions:
+            # HAC's hindsight action transitions (Levy et al. 2019, section 4.2): as if the
+            # high level had proposed the state the low level reached.
+            reached = self.sub.to_action(self.sub.project(h.next_achieved), origin)
+            swap = self.rng.random(len(action)) < 0.5
+            action = np.where(swap[:, None], reached, action).astype(np.float32)
+        b, k, d = h.window_achieved.shape
+        step_r = self.env_reward(h.window_achieved.reshape(b * k, d),
+                                 np.repeat(h.goal, k, axis=0), None).reshape(b, k)
+        env_return = (step_r * h.window_valid).sum(-1)
+        subgoal = self.sub.embed(self.sub.from_action(action, origin), h.next_achieved)
+        reward = np.asarray(self.high_reward(h.next_achieved, subgoal, h.goal, env_return),
+                            dtype=np.float32)
+        out = self.high.update(self._high_in(h.obs, h.goal), action, reward,
+                               self._high_in(h.next_obs, h.goal))
+        return out, reward
 
     def learn_chunk(self, env_steps: int,
                     on_episode: Callable[[EpisodeLog], None] | None = None) -> None:
@@ -273,7 +372,8 @@ class TwoLevelLearner:
         """Deterministic two-level deployment: a new subgoal every k calls."""
         if self._deploy is None or self._deploy[0] % self.p.k == 0:
             high_a = self.high.act(self._high_in(obs["observation"], obs["desired_goal"]), True)
-            self._deploy = (0, self.sub.from_action(high_a))
+            origin = self.sub.project(obs["achieved_goal"])
+            self._deploy = (0, self.sub.from_action(high_a, origin))
         t, subgoal = self._deploy
         self._deploy = (t + 1, subgoal)
         return self.low.act(self._low_in(obs["observation"], subgoal), True)
@@ -298,43 +398,3 @@ class TwoLevelLearner:
         if "demo_buffer" in state and self.demo_buffer is not None:
             self.demo_buffer.load_state_dict(state["demo_buffer"])
         self.episodes, self.update_debt = state["episodes"], state["update_debt"]
-
-
-def _clipped(params: SACParams) -> SACParams:
-    """The low level's SAC: -1/0 rewards, so targets are clipped to [-1/(1-gamma), 0]."""
-    from dataclasses import replace
-
-    return replace(params, target_clip=(-1.0 / (1.0 - params.gamma), 0.0))
-
-
-@dataclass(frozen=True)
-class HierConfig(AgentConfig):
-    """Config fields every two-level method shares (a method's Config may add its own).
-
-    The SAC fields (networks, batch, exploration, replay) apply to both levels.
-    """
-
-    k: int = 10
-    """Low-level steps per subgoal."""
-    subgoal_eps: float = 0.05
-    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
-    demo_episodes: int = 0
-    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
-    and kitchen)."""
-    bc_weight: float = 1.0
-    """Weight of the behaviour-cloning term when demonstrations are used."""
-    hindsight_actions: bool = False
-    """Also store each high-level transition with the subgoal the low level actually
-    reached as its action (HAC's hindsight action transitions); off in the paper's setup."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.k < 1:
-            raise ValueError(f"k must be >= 1, got {self.k}")
-
-    def params(self) -> HierParams:
-        """Returns the learner's numbers."""
-        return HierParams(self.k, self.subgoal_eps, self.sac_params(), self.batch_size,
-                          self.future_p, self.random_eps, self.noise_eps, self.update_ratio,
-                          self.buffer_episodes, self.warmup_episodes, self.demo_episodes,
-                          self.bc_weight, self.hindsight_actions)
