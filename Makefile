@@ -11,7 +11,7 @@ SEEDS   ?= 0-4
 PROFILE ?= quick
 WORKERS ?= 2
 
-.PHONY: setup setup-ray test lint bench figures compare-sb3 clean-venv
+.PHONY: setup setup-ray test lint bench figures reproduce latency compare-sb3 clean-venv
 
 setup: $(STAMP)
 
@@ -46,6 +46,17 @@ bench: $(STAMP)
 
 figures: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/rsbench figures
+
+# Re-runs the committed runs of TASK from the committed cassettes (--fm-mode replay, empty
+# local cache) and compares each new evals.csv with the stored one; non-zero on any change.
+reproduce: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/rsbench reproduce --task $(TASK) --workers $(WORKERS)
+
+# Times the deployed policies of the runs under RUNS (folders with a local checkpoint) at
+# batch 1 on one core, and one forward pass of a VLA-sized transformer.
+RUNS ?= results/runs/quick/$(TASK)
+latency: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/rsbench latency --run $(RUNS) --vla
 
 # The suite's sac against stable-baselines3 SAC+HER, side by side (installs the extra).
 STEPS ?= 5000

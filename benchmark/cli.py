@@ -1,4 +1,4 @@
-"""The ``rsbench`` command line: list, run, sweep, results, figures."""
+"""The ``rsbench`` command line: list, run, sweep, results, figures, latency, ..."""
 
 from __future__ import annotations
 
@@ -235,12 +235,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sweep)
 
     from benchmark.fm.commands import add_parsers
+    from benchmark.latency import add_parsers as add_latency_parsers
+    from benchmark.reproduce import add_parsers as add_reproduce_parsers
     from benchmark.reward_code.commands import add_parsers as add_reward_parsers
     from benchmark.task_commands import add_parsers as add_task_parsers
 
     add_parsers(sub)
     add_reward_parsers(sub)
     add_task_parsers(sub)
+    add_latency_parsers(sub)
+    add_reproduce_parsers(sub)
 
     p = sub.add_parser("results", help="print final success of stored runs as Markdown")
     p.add_argument("roots", nargs="*", type=Path, help="run folders or roots holding them "

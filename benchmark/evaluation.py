@@ -23,6 +23,9 @@ class EvalResult:
     episodes: int
     success_rate: float
     mean_return: float
+    first_path: list[list[float]] | None = None
+    """The first episode's subgoal-space states (reset, then after every step), rounded to
+    0.1 mm: what the case-study figure draws."""
 
 
 def evaluate(
@@ -43,20 +46,25 @@ def evaluate(
     """
     own_env = env is None
     env = env or task.make_env()
-    successes, returns = [], []
+    successes, returns, path = [], [], []
+    idx = list(task.subgoal_space.indices)
     try:
-        for seed in task.eval_seeds(episodes):
+        for i, seed in enumerate(task.eval_seeds(episodes)):
             obs, info = env.reset(seed=seed)
             if reset is not None:
                 reset()
             total, done = 0.0, False
             while not done:
+                if i == 0:
+                    path.append(np.round(obs["achieved_goal"][idx], 4).tolist())
                 obs, reward, terminated, truncated, info = env.step(act(obs))
                 total += float(reward)
                 done = terminated or truncated
+            if i == 0:
+                path.append(np.round(obs["achieved_goal"][idx], 4).tolist())
             successes.append(float(bool(info.get("is_success", False))))
             returns.append(total)
     finally:
         if own_env:
             env.close()
-    return EvalResult(episodes, float(np.mean(successes)), float(np.mean(returns)))
+    return EvalResult(episodes, float(np.mean(successes)), float(np.mean(returns)), path)

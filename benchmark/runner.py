@@ -265,6 +265,7 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
             result = evaluate(task, method.act, run_cfg.eval_episodes, env=eval_env,
                               reset=method.reset_episode)
             log.eval_row(ctx.env_steps, result.episodes, result.success_rate, result.mean_return)
+            ctx.event("eval_path", seed=task.eval_seeds(1)[0], path=result.first_path)
             last = {"step": ctx.env_steps, "success_rate": result.success_rate,
                     "return": result.mean_return}
             next_eval = _next_eval(ctx.env_steps, run_cfg.eval_every, run_cfg.total_steps)

@@ -52,6 +52,12 @@ class Method(abc.ABC):
         """Called by the evaluation before each episode; methods with memory (a hierarchical
         policy's current subgoal) clear it here. The default does nothing."""
 
+    def deployed(self) -> Any:
+        """Returns the deployment policy without PyTorch (an object with ``act(obs)`` and
+        ``reset()``, see methods/core/deploy.py), or None where the method has no such form;
+        ``rsbench latency`` times it next to ``act``. The default is None."""
+        return None
+
     @abc.abstractmethod
     def state_dict(self) -> dict[str, Any]:
         """Returns everything needed to resume training exactly."""

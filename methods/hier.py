@@ -47,6 +47,9 @@ class Hier(Method):
     def reset_episode(self) -> None:
         self.learner.reset_episode()
 
+    def deployed(self):
+        return self.learner.deployed()
+
     def state_dict(self) -> dict[str, Any]:
         return {"learner": self.learner.state_dict(), "rng": self.rng.bit_generator.state}
 

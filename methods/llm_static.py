@@ -46,6 +46,9 @@ class LLMStatic(Method):
     def reset_episode(self) -> None:
         self.learner.reset_episode()
 
+    def deployed(self):
+        return self.learner.deployed()
+
     def state_dict(self) -> dict[str, Any]:
         return {"learner": self.learner.state_dict(), "rng": self.rng.bit_generator.state,
                 "reward": self.reward.state_dict()}

@@ -111,6 +111,11 @@ class SAC(Method):
         """Returns the deterministic policy's action (tanh of the Gaussian mean)."""
         return self.agent.act(self._input(obs["observation"], obs["desired_goal"]), True)
 
+    def deployed(self):
+        from methods.core.deploy import FlatPolicy
+
+        return FlatPolicy(self.agent.actor, self.obs_norm, self.goal_norm)
+
     def state_dict(self) -> dict[str, Any]:
         return {"agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(),
                 "obs_norm": self.obs_norm.state_dict(), "goal_norm": self.goal_norm.state_dict(),

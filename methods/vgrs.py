@@ -97,6 +97,9 @@ class VGRS(Method):
     def reset_episode(self) -> None:
         self.learner.reset_episode()
 
+    def deployed(self):
+        return self.learner.deployed()
+
     def state_dict(self) -> dict[str, Any]:
         failure = None if self.last_failure is None else vars(self.last_failure)
         return {"learner": self.learner.state_dict(), "rng": self.rng.bit_generator.state,

@@ -20,7 +20,8 @@ def test_list_shows_every_task_and_method(capsys):
         assert f"  {name} " in out
 
 
-@pytest.mark.parametrize("command", ["run", "sweep", "results", "figures"])
+@pytest.mark.parametrize("command", ["run", "sweep", "results", "figures", "latency",
+                                     "reproduce"])
 def test_help_describes_every_option(command):
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command").choices[command]

@@ -64,8 +64,10 @@ def test_resume_after_interruption_is_exact(tmp_path, tiny_method):
         f.write("999,2,0.")
     execute(cut)
     assert _files(cut.run_dir) == _files(whole.run_dir)
-    events = (cut.run_dir / "events.jsonl").read_text().splitlines()
-    assert json.loads(events[-1])["kind"] == "resumed"
+    kinds = [json.loads(e)["kind"] for e in (cut.run_dir / "events.jsonl").read_text().splitlines()]
+    assert kinds.count("resumed") == 1
+    # One first-episode path per evaluation (0, 150, ..., 600), none doubled by the resume.
+    assert kinds.count("eval_path") == 5
 
 
 def test_finished_run_is_skipped(tmp_path):

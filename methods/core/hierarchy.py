@@ -378,6 +378,13 @@ class TwoLevelLearner:
         self._deploy = (t + 1, subgoal)
         return self.low.act(self._low_in(obs["observation"], subgoal), True)
 
+    def deployed(self):
+        """Returns the two-level policy as NumPy matrix products (methods/core/deploy.py)."""
+        from methods.core.deploy import TwoLevelPolicy
+
+        norms = (self.obs_norm, self.goal_norm, self.sub_norm)
+        return TwoLevelPolicy(self.high.actor, self.low.actor, norms, self.sub, self.p.k)
+
     def state_dict(self) -> dict[str, Any]:
         state = {"low": self.low.state_dict(), "high": self.high.state_dict(),
                  "low_buffer": self.low_buffer.state_dict(),

@@ -1,0 +1,329 @@
+"""Deployment latency: how fast a trained policy controls, measured here, not quoted.
+
+``rsbench latency --run RUN_DIR`` loads a run's checkpoint and times its deployment policy
+at batch 1 on one core (torch and BLAS held to one thread, the process pinned to one CPU),
+normalisation included, on observations the policy itself visits. Two forms of the same
+networks are timed side by side on the same observations:
+
+- ``torch``: the method's own ``act`` (PyTorch forward passes, as the evaluation runs it);
+- ``numpy``: ``Method.deployed()``, the policy as NumPy matrix products
+  (methods/core/deploy.py), checked against the first to float32 rounding.
+
+For a two-level policy each call is one control step: the high level runs every ``k`` calls,
+so the median is a low-level step and the p99 and the mean rate include the high level.
+``--vla`` also times one forward pass of a transformer with SmolVLA's published dimensions
+(random weights), the size of model a vision-language-action policy runs per action chunk.
+Results go to ``latency.json`` in the run folder; ``paper/fig_latency.py`` reads them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmark.errors import RunError
+
+LATENCY_FILE = "latency.json"
+
+
+def pin_to_one_core() -> int:
+    """Pins this process to one CPU and torch to one thread; returns the CPU."""
+    import torch
+
+    cpu = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    torch.set_num_threads(1)
+    return cpu
+
+
+def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
+    """Returns (method, task, manifest) of a run, with the method restored from its
+    checkpoint (the state after the run's last evaluation)."""
+    import torch
+
+    from benchmark.config import build_config
+    from benchmark.context import RunContext
+    from benchmark.runner import CHECKPOINT, read_manifest
+    from envs import get_task
+    from methods import get_method
+
+    run_dir = Path(run_dir)
+    manifest = read_manifest(run_dir)
+    if manifest is None:
+        raise RunError(f"{run_dir} is not a run folder (no manifest.json)")
+    ckpt_path = run_dir / CHECKPOINT
+    if not ckpt_path.exists():
+        raise RunError(f"{run_dir} has no {CHECKPOINT} (checkpoints are not committed; "
+                       "measure where the run was trained, or train it again)")
+    ckpt = torch.load(ckpt_path, weights_only=False)
+    if ckpt.get("run_id") != manifest["run_id"]:
+        raise RunError(f"{ckpt_path} belongs to run {ckpt.get('run_id')}, not to this folder's "
+                       f"run {manifest['run_id']}")
+    task = get_task(manifest["task"])
+    method_cls = get_method(manifest["method"])
+    cfg = build_config(method_cls.Config, manifest["config"]["method"], "[methods]",
+                       run_dir / "manifest.json")
+    method = method_cls(task, cfg, RunContext(manifest["seed"], run_dir, log=None))
+    method.load_state_dict(ckpt["method"])
+    return method, task, manifest
+
+
+def visited_observations(task: Any, act, reset, episodes: int) -> tuple[list[dict], float]:
+    """Plays ``episodes`` evaluation episodes; returns every observation met and the success
+    rate (so the timed inputs are ones the policy really sees)."""
+    env = task.make_env()
+    observations, successes = [], []
+    try:
+        for seed in task.eval_seeds(episodes):
+            obs, info = env.reset(seed=seed)
+            reset()
+            done = False
+            while not done:
+                observations.append(obs)
+                obs, _, terminated, truncated, info = env.step(act(obs))
+                done = terminated or truncated
+            successes.append(float(bool(info.get("is_success", False))))
+    finally:
+        env.close()
+    return observations, float(np.mean(successes))
+
+
+def time_calls(act, reset, observations: list[dict], calls: int, episode_steps: int,
+               warmup: int = 500) -> np.ndarray:
+    """Returns the duration (s) of each of ``calls`` calls of ``act``, cycling through the
+    observations and resetting every ``episode_steps`` calls, after ``warmup`` untimed ones."""
+    n, clock = len(observations), time.perf_counter_ns
+    out = np.empty(calls)
+    for i in range(-warmup, calls):
+        if i % episode_steps == 0:
+            reset()
+        obs = observations[i % n]
+        start = clock()
+        act(obs)
+        if i >= 0:
+            out[i] = clock() - start
+    return out * 1e-9
+
+
+def summarise(durations: np.ndarray) -> dict[str, float]:
+    """Median and p99 per call (microseconds) and the rates they give (Hz)."""
+    median, p99 = float(np.median(durations)), float(np.percentile(durations, 99))
+    return {"calls": int(len(durations)), "median_us": median * 1e6, "p99_us": p99 * 1e6,
+            "median_hz": 1.0 / median, "mean_hz": 1.0 / float(np.mean(durations))}
+
+
+def measure_run(run_dir: Path, calls: int = 20_000, episodes: int = 5) -> dict[str, Any]:
+    """Times a run's deployment policy in both forms; returns the record (not yet written)."""
+    method, task, manifest = load_trained(run_dir)
+    observations, success = visited_observations(task, method.act, method.reset_episode,
+                                                 episodes)
+    forms: dict[str, tuple[Any, Any]] = {"torch": (method.act, method.reset_episode)}
+    fast = method.deployed()
+    if fast is not None:
+        forms["numpy"] = (fast.act, fast.reset)
+    record: dict[str, Any] = {
+        "run": str(run_dir), "task": task.name, "method": manifest["method"],
+        "seed": manifest["seed"], "step": (manifest.get("final") or {}).get("step"),
+        "eval_success": success, "observations": len(observations),
+        "k": getattr(method.cfg, "k", None), "hidden": getattr(method.cfg, "hidden", None),
+        "layers": getattr(method.cfg, "layers", None),
+        "fm_models": manifest.get("fm_models", {}), "machine": _machine(),
+    }
+    # Alternate the forms in rounds so a slow spell of the machine hits both alike.
+    rounds, samples = 4, {name: [] for name in forms}
+    for _ in range(rounds):
+        for name, (act, reset) in forms.items():
+            samples[name].append(time_calls(act, reset, observations, calls // rounds,
+                                            task.episode_steps))
+    for name in forms:
+        record[name] = summarise(np.concatenate(samples[name]))
+    if fast is not None:
+        record["max_action_difference"] = _largest_difference(method, fast, observations,
+                                                              task.episode_steps)
+        record["speedup"] = record["torch"]["median_us"] / record["numpy"]["median_us"]
+    return record
+
+
+def _largest_difference(method, fast, observations: list[dict], episode_steps: int) -> float:
+    """Largest |action difference| between the two forms over the observations."""
+    worst = 0.0
+    for i, obs in enumerate(observations):
+        if i % episode_steps == 0:
+            method.reset_episode()
+            fast.reset()
+        worst = max(worst, float(np.max(np.abs(method.act(obs) - fast.act(obs)))))
+    return worst
+
+
+def _machine() -> dict[str, Any]:
+    from benchmark import provenance
+
+    return provenance.machine()
+
+
+# SmolVLA (Shukor et al., "SmolVLA: A Vision-Language-Action Model for Affordable and
+# Efficient Robotics", 2025, arXiv 2506.01844) as we read its published dimensions: the
+# SmolVLM2-500M backbone, i.e. a SigLIP encoder (12 layers, width 768, 12 heads, MLP 3072)
+# on 512x512 images in 16x16 patches, pixel-shuffled to 64 visual tokens; the first 16 of
+# SmolLM2's 32 layers (width 960, 15 heads, MLP 2560) over the visual, language (up to 48)
+# and state tokens; an action expert at 0.75 of the width (720) with 16 layers, attending
+# to the cached prefix, that denoises a chunk of 50 actions in 10 flow-matching steps.
+VLA_DIMS = {
+    "image": 512, "patch": 16, "vision_layers": 12, "vision_width": 768, "vision_heads": 12,
+    "vision_mlp": 3072, "visual_tokens": 64, "text_tokens": 48, "lm_layers": 16,
+    "lm_width": 960, "lm_heads": 15, "lm_mlp": 2560, "expert_layers": 16,
+    "expert_width": 720, "expert_heads": 12, "expert_mlp": 1920, "chunk": 50,
+    "flow_steps": 10,
+}
+
+
+def _vla_model():
+    """A randomly initialised transformer of VLA_DIMS; returns (forward callable, params)."""
+    import torch
+    from torch import nn
+
+    d = VLA_DIMS
+    torch.manual_seed(0)
+
+    def stack(layers, width, heads, mlp):
+        layer = nn.TransformerEncoderLayer(width, heads, mlp, dropout=0.0, batch_first=True,
+                                           norm_first=True, activation="gelu")
+        return nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
+
+    class Expert(nn.Module):
+        """Action tokens attend to themselves and to the cached prefix."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            w = d["expert_width"]
+            self.attn = nn.ModuleList(nn.MultiheadAttention(w, d["expert_heads"],
+                                                            batch_first=True)
+                                      for _ in range(d["expert_layers"]))
+            self.mlp = nn.ModuleList(nn.Sequential(nn.LayerNorm(w), nn.Linear(w, d["expert_mlp"]),
+                                                   nn.GELU(), nn.Linear(d["expert_mlp"], w))
+                                     for _ in range(d["expert_layers"]))
+            self.norm = nn.ModuleList(nn.LayerNorm(w) for _ in range(d["expert_layers"]))
+
+        def forward(self, x, prefix):
+            for attn, mlp, norm in zip(self.attn, self.mlp, self.norm):
+                h = norm(x)
+                kv = torch.cat([prefix, h], 1)
+                x = x + attn(h, kv, kv, need_weights=False)[0]
+                x = x + mlp(x)
+            return x
+
+    patches = (d["image"] // d["patch"]) ** 2
+    model = nn.ModuleDict({
+        "patchify": nn.Conv2d(3, d["vision_width"], d["patch"], d["patch"]),
+        "vision": stack(d["vision_layers"], d["vision_width"], d["vision_heads"],
+                        d["vision_mlp"]),
+        # pixel shuffle: 16 neighbouring patches become one token of 16x the width
+        "connector": nn.Linear(d["vision_width"] * patches // d["visual_tokens"],
+                               d["lm_width"]),
+        "lm": stack(d["lm_layers"], d["lm_width"], d["lm_heads"], d["lm_mlp"]),
+        "to_expert": nn.Linear(d["lm_width"], d["expert_width"]),
+        "expert": Expert(),
+        "action_in": nn.Linear(32, d["expert_width"]),
+        "action_out": nn.Linear(d["expert_width"], 32),
+    }).eval()
+    params = sum(p.numel() for p in model.parameters())
+
+    @torch.inference_mode()
+    def forward(image, text):
+        m = model
+        x = m["patchify"](image).flatten(2).transpose(1, 2)
+        x = m["vision"](x)
+        x = m["connector"](x.reshape(1, d["visual_tokens"], -1))
+        prefix = m["to_expert"](m["lm"](torch.cat([x, text], 1)))
+        actions = torch.zeros(1, d["chunk"], 32)
+        for _ in range(d["flow_steps"]):
+            velocity = m["action_out"](m["expert"](m["action_in"](actions), prefix))
+            actions = actions + velocity / d["flow_steps"]
+        return actions
+
+    return forward, params
+
+
+def measure_vla(calls: int = 3) -> dict[str, Any]:
+    """Times forward passes (one action chunk each) of the VLA-sized model at batch 1."""
+    import torch
+
+    d = VLA_DIMS
+    forward, params = _vla_model()
+    image = torch.randn(1, 3, d["image"], d["image"])
+    text = torch.randn(1, d["text_tokens"] + 1, d["lm_width"])  # language + state tokens
+    forward(image, text)  # warm-up
+    durations = []
+    for _ in range(calls):
+        start = time.perf_counter()
+        forward(image, text)
+        durations.append(time.perf_counter() - start)
+    out = summarise(np.array(durations))
+    out.update({"parameters": params, "dims": d, "chunk_actions": d["chunk"],
+                "machine": _machine()})
+    return out
+
+
+def _find_runs(paths: list[Path]) -> list[Path]:
+    from benchmark.runner import CHECKPOINT
+
+    runs = []
+    for path in paths:
+        if (path / "manifest.json").exists():
+            runs.append(path)
+        else:
+            runs += sorted(p.parent for p in path.rglob("manifest.json"))
+    with_ckpt = [r for r in runs if (r / CHECKPOINT).exists()]
+    if not with_ckpt:
+        raise RunError(f"no run folder with a checkpoint under {', '.join(map(str, paths))}")
+    return with_ckpt
+
+
+def cmd_latency(args: argparse.Namespace) -> int:
+    cpu = pin_to_one_core()
+    print(f"pinned to CPU {cpu}; torch threads 1; batch 1")
+    for run_dir in _find_runs([Path(p) for p in args.run]):
+        record = measure_run(run_dir, args.calls, args.episodes)
+        (run_dir / LATENCY_FILE).write_text(json.dumps(record, indent=1) + "\n")
+        line = f"{record['task']}/{record['method']}/seed{record['seed']}:"
+        for name in ("torch", "numpy"):
+            if name in record:
+                r = record[name]
+                line += (f" {name} median {r['median_us']:.1f} us ({r['median_hz']:,.0f} Hz) "
+                         f"p99 {r['p99_us']:.1f} us, mean rate {r['mean_hz']:,.0f} Hz;")
+        if "speedup" in record:
+            line += (f" numpy/torch {record['speedup']:.1f}x, largest action difference "
+                     f"{record['max_action_difference']:.1e}")
+        print(line)
+    if args.vla:
+        vla = measure_vla(args.vla_calls)
+        out = Path(args.vla_out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(vla, indent=1) + "\n")
+        print(f"VLA-sized transformer ({vla['parameters'] / 1e6:.0f}M parameters, random "
+              f"weights): median {vla['median_us'] / 1e6:.2f} s per forward "
+              f"({vla['median_hz']:.2f} Hz; one forward = a chunk of {vla['chunk_actions']} "
+              f"actions) -> {out}")
+    return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("latency", help="time deployed policies at batch 1 on one core",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--run", nargs="+", required=True, metavar="DIR",
+                   help="run folders, or folders to search for runs with a checkpoint")
+    p.add_argument("--calls", type=int, default=20_000, help="timed calls per form")
+    p.add_argument("--episodes", type=int, default=5,
+                   help="evaluation episodes whose observations are timed")
+    p.add_argument("--vla", action="store_true",
+                   help="also time the VLA-sized transformer (a few seconds per forward)")
+    p.add_argument("--vla-calls", type=int, default=3, help="timed VLA forward passes")
+    p.add_argument("--vla-out", default="results/latency/vla.json",
+                   help="where the VLA timing is written")
+    p.set_defaults(func=cmd_latency)

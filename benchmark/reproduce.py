@@ -1,0 +1,114 @@
+"""``rsbench reproduce``: re-run stored runs from the committed cassettes and compare.
+
+For every finished run of a task under the results root, the run is planned again from its
+manifest (profile, task, method, seed, overrides, FM models), which must give the same run
+id, then trained again in a scratch folder with ``--fm-mode replay`` against an empty local
+cache, so every model answer must come from ``results/cassettes/``. The new ``evals.csv`` is
+compared byte for byte with the stored one; each run gets a verdict, and the command exits 1
+on any difference, failure or changed configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from benchmark.errors import RsbenchError
+
+
+def stored_runs(root: Path, task: str) -> list[Path]:
+    """Returns the finished run folders of ``task`` under ``root`` (any profile)."""
+    runs = []
+    for path in sorted(root.glob(f"*/{task}/*/seed*/manifest.json")):
+        if json.loads(path.read_text()).get("status") == "finished":
+            runs.append(path.parent)
+    return runs
+
+
+def replan(run_dir: Path, work: Path):
+    """Plans a stored run again into ``work``; returns (planned, problem or None)."""
+    from benchmark.config import PROFILE_DIR
+    from benchmark.runner import RunSpec, plan
+
+    m = json.loads((run_dir / "manifest.json").read_text())
+    profile = m["profile"] if (PROFILE_DIR / f"{m['profile']}.toml").exists() else m[
+        "profile_file"]
+    spec = RunSpec(profile, m["task"], m["method"], m["seed"], tuple(m["overrides"]),
+                   tuple(sorted(m.get("fm_models", {}).items())))
+    out = work / m["profile"] / m["task"] / m["method"] / f"seed{m['seed']}"
+    planned = plan(spec, out=out)
+    if planned.run_id != m["run_id"]:
+        return planned, (f"its configuration resolves differently now (run id {planned.run_id}, "
+                         f"stored {m['run_id']}): the profile or a method's defaults changed")
+    return planned, None
+
+
+def verdict(stored: Path, replayed: Path) -> str | None:
+    """Returns None when the evaluations match, else what differs."""
+    new = replayed / "evals.csv"
+    if not new.exists():
+        return "the replay wrote no evals.csv"
+    a, b = (stored / "evals.csv").read_text().splitlines(), new.read_text().splitlines()
+    if a == b:
+        return None
+    for i, (x, y) in enumerate(zip(a, b)):
+        if x != y:
+            return f"evals.csv line {i + 1}: stored '{x}', replayed '{y}'"
+    return f"evals.csv has {len(a)} lines stored, {len(b)} replayed"
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from benchmark.progress import make_display
+    from benchmark.sweep import log_tail, run_local
+
+    runs = stored_runs(args.results, args.task)
+    if not runs:
+        raise RsbenchError(f"no finished runs of task '{args.task}' under {args.results}")
+    work = Path(args.work or tempfile.mkdtemp(prefix="rsbench-reproduce-"))
+    # An empty local cache: every answer a replay needs must come from the cassettes.
+    os.environ["RSBENCH_FM_CACHE"] = str(work / "fm-cache")
+    if args.cassettes:
+        os.environ["RSBENCH_CASSETTES"] = str(args.cassettes)
+    planned, problems = [], {}
+    for run_dir in runs:
+        p, problem = replan(run_dir, work)
+        if problem:
+            problems[run_dir] = problem
+        else:
+            planned.append((run_dir, p))
+    print(f"reproducing {len(planned)} of {len(runs)} stored {args.task} runs in {work} "
+          f"(--fm-mode replay, empty local cache)", flush=True)
+    states = run_local([p for _, p in planned], args.workers, make_display(args.workers, True),
+                       "replay")
+    failures = dict(problems)
+    for (run_dir, _), state in zip(planned, states):
+        if state.state == "failed":
+            failures[run_dir] = ("the replay failed: "
+                                 + log_tail(state.planned.run_dir).replace("\n", " | "))
+        else:
+            diff = verdict(run_dir, state.planned.run_dir)
+            if diff:
+                failures[run_dir] = diff
+    for run_dir in runs:
+        print(f"{'DIFFERS' if run_dir in failures else 'same   '}  {run_dir}"
+              + (f": {failures[run_dir]}" if run_dir in failures else ""))
+    print(f"{len(runs) - len(failures)} of {len(runs)} runs reproduced their evals.csv exactly")
+    return 1 if failures else 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("reproduce", help="re-run a task's stored runs from the cassettes and "
+                                         "compare their evaluations",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--task", required=True, help="task whose stored runs are re-run")
+    p.add_argument("--results", type=Path, default=Path("results/runs"),
+                   help="results root holding the stored runs (default: results/runs)")
+    p.add_argument("--workers", type=int, default=2, help="runs at a time (default: 2)")
+    p.add_argument("--work", default=None,
+                   help="scratch folder for the replays (default: a new temporary folder)")
+    p.add_argument("--cassettes", type=Path, default=None,
+                   help="cassette folder (default: results/cassettes)")
+    p.set_defaults(func=cmd_reproduce)

@@ -1,0 +1,135 @@
+"""The maze_wall case study (the paper's RQ4): where the deployed policy goes under each
+reward program.
+
+Top-down view of the fixed layout (row 0 at the top, the wall in row 5 open only at the far
+left). For a ``vgrs`` run, one panel per reward version: the path of the first evaluation
+episode at the last evaluation while that version was in force (the runner records it as an
+``eval_path`` event), with that evaluation's success rate. A ``llm_static`` run (the first
+program, never refined) gets one panel, its last evaluation. The lowest seed of each method is
+drawn. Reads stored results only; never trains.
+
+Usage: python paper/fig_case_study.py [--results results/runs] [--out paper/figures]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from envs._maze import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M  # noqa: E402
+from envs.maze_wall import LAYOUT, OPENING_CELL  # noqa: E402
+
+TASK = "maze_wall"
+
+
+def _run_dirs(results: Path, method: str) -> list[Path]:
+    dirs = [p.parent for p in results.rglob("manifest.json")
+            if json.loads(p.read_text()).get("task") == TASK
+            and json.loads(p.read_text()).get("method") == method]
+    return sorted(dirs, key=lambda d: json.loads((d / "manifest.json").read_text())["seed"])
+
+
+def _events(run_dir: Path, kind: str) -> list[dict]:
+    lines = (run_dir / "events.jsonl").read_text().splitlines()
+    return [e for e in map(json.loads, lines) if e["kind"] == kind]
+
+
+def _success(run_dir: Path) -> dict[int, float]:
+    with open(run_dir / "evals.csv") as f:
+        return {int(r["step"]): float(r["success_rate"]) for r in csv.DictReader(f)}
+
+
+def panels(run_dir: Path, method: str) -> list[dict]:
+    """What to draw for one run: (title, path) of the last evaluation under each program."""
+    paths = [e for e in _events(run_dir, "eval_path") if e.get("path")]
+    if not paths:
+        return []
+    success = _success(run_dir)
+    versions = [(e["step"], e["version"]) for e in _events(run_dir, "reward_version")]
+    seed = json.loads((run_dir / "manifest.json").read_text())["seed"]
+
+    def version_at(step: int) -> int:
+        return max((v for s, v in versions if s <= step), default=0)
+
+    chosen: dict[int, dict] = {}
+    for e in paths:
+        chosen[version_at(e["step"]) if method == "vgrs" else 0] = e  # the last one wins
+    out = []
+    for version, e in sorted(chosen.items()):
+        program = f"program v{version}" if method == "vgrs" else "first program, never refined"
+        out.append({"title": f"{method} seed {seed}, {program}\nstep {e['step']:,}: success "
+                             f"{100 * success.get(e['step'], float('nan')):.0f}% (10 episodes)",
+                    "path": np.array(e["path"])})
+    return out
+
+
+def _grid(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Table (x, y) -> (column, row) in cell units, row 0 at the top."""
+    return (GRID_Y_MAX_M - xy[:, 1]) / CELL_M, (GRID_X_MAX_M - xy[:, 0]) / CELL_M
+
+
+def draw(ax, panel: dict) -> None:
+    for r, c in zip(*np.nonzero(LAYOUT.walls)):
+        ax.add_patch(Rectangle((c, r), 1, 1, color="0.25"))
+    r, c = OPENING_CELL
+    ax.add_patch(Rectangle((c, r), 1, 1, fill=False, ls="--", ec="C2", lw=1.2))
+    for (r, c), colour, name in ((LAYOUT.start, "C0", "start"), (LAYOUT.goal, "C3", "goal")):
+        ax.add_patch(Rectangle((c, r), 1, 1, color=colour, alpha=0.3))
+        ax.text(c + 0.5, r + 0.5, name, ha="center", va="center", fontsize=6)
+    cols, rows = _grid(panel["path"])
+    ax.plot(cols, rows, color="C1", lw=1.5)
+    ax.plot(cols[-1], rows[-1], "o", color="C1", ms=4)
+    ax.set_xlim(0, GRID_N)
+    ax.set_ylim(GRID_N, 0)
+    ax.set_aspect("equal")
+    ax.set_xticks(range(0, GRID_N + 1, 2))
+    ax.set_yticks(range(0, GRID_N + 1, 2))
+    ax.tick_params(labelsize=6)
+    ax.set_title(panel["title"], fontsize=7)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", type=Path, default=Path("results/runs"))
+    parser.add_argument("--out", type=Path, default=Path("paper/figures"))
+    args = parser.parse_args(argv)
+    todo, models = [], set()
+    for method in ("llm_static", "vgrs"):
+        runs = _run_dirs(args.results, method)
+        if runs:
+            todo += panels(runs[0], method)
+            manifest = json.loads((runs[0] / "manifest.json").read_text())
+            models |= {f"{role}: {m}" + (" (offline stand-in)" if m.startswith("surrogate/")
+                                         else "")
+                       for role, m in manifest.get("fm_models", {}).items()}
+    if not todo:
+        print(f"fig_case_study: no {TASK} runs with evaluation paths under {args.results}; "
+              "nothing drawn")
+        return 0
+    fig, axes = plt.subplots(1, len(todo), figsize=(2.6 * len(todo), 3.0), squeeze=False)
+    for ax, panel in zip(axes[0], todo):
+        draw(ax, panel)
+    axes[0][0].set_xlabel("column")
+    axes[0][0].set_ylabel("row")
+    fig.suptitle("maze_wall case study: wall in row 5, opening at the far left (dashed); "
+                 + "; ".join(sorted(models)), fontsize=8)
+    fig.tight_layout()
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "fig_case_study.png"
+    fig.savefig(path, dpi=150)
+    print(f"fig_case_study: wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""Deployment latency: control rate (log scale) of the deployed policies, with their success.
+
+Bars: the deployed VGRS policy (two MLPs, both levels, batch 1, one core) as NumPy matrix
+products and as PyTorch forward passes, from each run's ``latency.json`` (``rsbench latency``);
+code-as-policies and the direct VLM planner from the per-call latencies their runs' caches
+recorded, once such runs are stored; and one forward pass of a VLA-sized transformer
+(SmolVLA's dimensions, random weights: its rate is measured, its success is not) from
+``results/latency/vla.json`` (``rsbench latency --vla``). Each bar is labelled with its median
+rate and the mean evaluation success of the runs behind it. Reads stored results only.
+
+Usage: python paper/fig_latency.py [--results results/runs] [--out paper/figures]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+METHODS = ("vgrs", "cap", "direct_vlm")
+FORMS = {"numpy": "NumPy", "torch": "PyTorch"}
+
+
+def _bars(results: Path) -> list[dict]:
+    """One bar per (task, method, form) over the seeds measured, plus the VLA-sized model."""
+    groups: dict[tuple[str, str, str], list[dict]] = {}
+    for path in sorted(results.rglob("latency.json")):
+        record = json.loads(path.read_text())
+        if record.get("method") not in METHODS:
+            continue
+        for form in FORMS:
+            if form in record:
+                groups.setdefault((record["task"], record["method"], form), []).append(record)
+    bars = []
+    for (task, method, form), records in sorted(groups.items()):
+        models = records[0].get("fm_models") or {}
+        standin = any(str(m).startswith("surrogate/") for m in models.values())
+        bars.append({
+            "label": f"{method} on {task}\n{FORMS[form]}, batch 1"
+                     + ("\n(offline stand-in models)" if standin else ""),
+            "hz": float(np.mean([r[form]["median_hz"] for r in records])),
+            "success": float(np.mean([r["eval_success"] for r in records])),
+            "n": len(records),
+        })
+    vla = results.parent / "latency" / "vla.json"
+    if vla.exists():
+        record = json.loads(vla.read_text())
+        bars.append({"label": f"VLA-sized transformer\n({record['parameters'] / 1e6:.0f}M, random "
+                              f"weights)\none forward = {record['chunk_actions']} actions",
+                     "hz": record["median_hz"], "success": None, "n": record["calls"]})
+    return bars
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", type=Path, default=Path("results/runs"))
+    parser.add_argument("--out", type=Path, default=Path("paper/figures"))
+    args = parser.parse_args(argv)
+    bars = _bars(args.results)
+    if not bars:
+        print(f"fig_latency: no latency.json under {args.results}; nothing drawn "
+              "(run `rsbench latency --run RUN_DIR`)")
+        return 0
+    fig, ax = plt.subplots(figsize=(1.9 * len(bars) + 1.5, 4.2))
+    x = np.arange(len(bars))
+    ax.bar(x, [b["hz"] for b in bars], color=["C0" if b["success"] is not None else "C7"
+                                            for b in bars])
+    ax.set_yscale("log")
+    for i, b in enumerate(bars):
+        success = ("success not measured" if b["success"] is None
+                   else f"success {100 * b['success']:.0f}% (n={b['n']})")
+        ax.text(i, b["hz"] * 1.15, f"{b['hz']:,.0f} Hz" if b["hz"] >= 1 else f"{b['hz']:.2f} Hz",
+                ha="center", va="bottom", fontsize=8)
+        ax.text(i, b["hz"] / 1.15, success, ha="center", va="top", fontsize=7,
+                color="white" if b["success"] is not None else "black")
+    ax.set_xticks(x, [b["label"] for b in bars], fontsize=7)
+    top = max(b["hz"] for b in bars)
+    ax.set_ylim(min(b["hz"] for b in bars) / 10, top * 10)
+    ax.set_ylabel("control rate (Hz, median per call, log scale)")
+    ax.set_title("Deployment: control rate on one CPU core, and success")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "fig_latency.png"
+    fig.savefig(path, dpi=150)
+    print(f"fig_latency: wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

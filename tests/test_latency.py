@@ -1,0 +1,93 @@
+"""Deployment without PyTorch (methods/core/deploy.py) and the ``rsbench latency`` command."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from benchmark.cli import main
+from benchmark.runner import RunSpec, execute, plan
+from methods.core.deploy import NumpyActor
+from methods.core.nets import SquashedGaussianActor
+from methods.core.normalizer import Normalizer
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path, monkeypatch):
+    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
+    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CASSETTES", tmp_path / "cassettes")
+
+
+@pytest.fixture(autouse=True)
+def _keep_affinity():
+    # The command pins its process to one CPU; give the test process its CPUs back.
+    cpus = os.sched_getaffinity(0)
+    threads = torch.get_num_threads()
+    yield
+    os.sched_setaffinity(0, cpus)
+    torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("activation", ["relu", "tanh", "elu"])
+def test_numpy_actor_equals_the_torch_actor_with_normalisation_and_clipping(activation):
+    rng = np.random.default_rng(0)
+    torch.manual_seed(0)
+    actor = SquashedGaussianActor(7, 3, 32, 2, activation)
+    norms = [Normalizer(4), Normalizer(3, norm_clip=2.0)]
+    norms[0].update(rng.normal(3.0, 2.0, (50, 4)))
+    norms[1].update(rng.normal(-1.0, 0.1, (50, 3)))
+    fast = NumpyActor(actor, norms)
+    # Inputs far outside the statistics exercise both clips (obs clip and norm clip).
+    x = np.concatenate([rng.normal(3.0, 20.0, (200, 4)), rng.normal(-1.0, 1.0, (200, 3))], 1)
+    x[0, 0] = 1e6
+    normed = np.concatenate([norms[0](x[:, :4]), norms[1](x[:, 4:])], 1)
+    with torch.no_grad():
+        want = actor(torch.as_tensor(normed, dtype=torch.float32), deterministic=True)[0]
+    got = np.array([fast(row) for row in x])
+    assert np.abs(got - want.numpy()).max() < 1e-5
+
+
+def _trained_run(tmp_path, method):
+    planned = plan(RunSpec("smoke", "reach", method, 0), tmp_path)
+    execute(planned)
+    return planned.run_dir
+
+
+@pytest.mark.parametrize("method", ["sac", "hier"])
+def test_latency_times_both_forms_and_they_act_alike(tmp_path, method, capsys):
+    run_dir = _trained_run(tmp_path, method)
+    assert main(["latency", "--run", str(run_dir), "--calls", "400", "--episodes", "2"]) == 0
+    record = json.loads((run_dir / "latency.json").read_text())
+    assert record["method"] == method and record["observations"] == 2 * 50
+    assert record["max_action_difference"] < 1e-4
+    for form in ("torch", "numpy"):
+        assert record[form]["calls"] == 400
+        assert 0 < record[form]["median_us"] <= record[form]["p99_us"]
+    assert "numpy/torch" in capsys.readouterr().out
+
+
+def test_two_level_deployment_keeps_each_subgoal_for_k_steps(tmp_path):
+    from benchmark.latency import load_trained
+
+    method, task, _ = load_trained(_trained_run(tmp_path, "vgrs"))
+    fast = method.deployed()
+    env = task.make_env()
+    obs, _ = env.reset(seed=3)
+    fast.reset()
+    subgoals = []
+    for _ in range(2 * method.cfg.k + 1):
+        fast.act(obs)
+        subgoals.append(fast.subgoal.copy())
+        obs, *_ = env.step(env.action_space.sample())
+    k = method.cfg.k
+    assert all(np.array_equal(subgoals[0], s) for s in subgoals[:k])
+    assert not np.array_equal(subgoals[k - 1], subgoals[k])  # a new one after k calls
+
+
+def test_latency_refuses_folders_without_a_checkpoint(tmp_path, capsys):
+    run_dir = _trained_run(tmp_path, "sac")
+    (run_dir / "checkpoint.pt").unlink()
+    assert main(["latency", "--run", str(run_dir)]) == 1
+    assert "no run folder with a checkpoint" in capsys.readouterr().err

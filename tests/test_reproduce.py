@@ -1,0 +1,45 @@
+"""``rsbench reproduce``: stored runs re-run from cassettes alone, compared byte for byte."""
+
+import pytest
+
+from benchmark.cli import main
+from benchmark.runner import RunSpec, execute, plan
+
+
+@pytest.fixture
+def stored(tmp_path, monkeypatch):
+    """A finished smoke run of llm_static (one coder call) and a cassette of its calls."""
+    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
+    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CASSETTES", tmp_path / "no-cassettes")
+    # The command points its children at its own cache; restore the variables afterwards.
+    monkeypatch.setenv("RSBENCH_FM_CACHE", str(tmp_path / "unused"))
+    monkeypatch.setenv("RSBENCH_CASSETTES", str(tmp_path / "unused"))
+    planned = plan(RunSpec("smoke", "reach", "llm_static", 0), tmp_path / "results")
+    execute(planned)
+    cassettes = tmp_path / "cassettes"
+    assert main(["cache", "export", str(cassettes / "reach.jsonl"), "--cache",
+                 str(tmp_path / "fm-cache"), "--run", str(planned.run_dir)]) == 0
+    return tmp_path, planned.run_dir, cassettes
+
+
+def _reproduce(root, cassettes, work):
+    return main(["reproduce", "--task", "reach", "--results", str(root / "results"),
+                 "--cassettes", str(cassettes), "--workers", "1", "--work", str(work)])
+
+
+def test_a_stored_run_reproduces_from_its_cassette(stored, capsys):
+    root, run_dir, cassettes = stored
+    assert _reproduce(root, cassettes, root / "work") == 0
+    out = capsys.readouterr().out
+    assert f"same     {run_dir}" in out and "1 of 1 runs reproduced" in out
+
+
+def test_a_changed_result_or_a_missing_answer_is_reported(stored, capsys):
+    root, run_dir, cassettes = stored
+    evals = run_dir / "evals.csv"
+    evals.write_text(evals.read_text().replace(",2,", ",3,", 1))
+    assert _reproduce(root, cassettes, root / "work1") == 1
+    assert "DIFFERS" in capsys.readouterr().out
+    # Without the cassette the replay cannot answer the coder: a failure, not a silent pass.
+    assert _reproduce(root, root / "empty", root / "work2") == 1
+    assert "the replay failed" in capsys.readouterr().out
