@@ -27,7 +27,9 @@ def package_versions() -> dict[str, str]:
 
 
 def git_commit(repo: Path | None = None) -> dict[str, Any]:
-    """Returns the commit of the checkout the code runs from, and whether it has changes."""
+    """Returns the commit of the checkout the code runs from, and whether its code has
+    changes (``results/``, where sweeps write, does not count: a sweep's first run would
+    otherwise mark every later one dirty)."""
     repo = repo or Path(__file__).resolve().parent.parent
 
     def git(*args: str) -> str:
@@ -36,7 +38,8 @@ def git_commit(repo: Path | None = None) -> dict[str, Any]:
         ).stdout.strip()
 
     try:
-        return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain"))}
+        changes = git("status", "--porcelain", "--", ".", ":(exclude)results")
+        return {"commit": git("rev-parse", "HEAD"), "dirty": bool(changes)}
     except (OSError, subprocess.SubprocessError):
         return {"commit": "unknown", "dirty": None}
 
