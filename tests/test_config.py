@@ -6,7 +6,7 @@ from benchmark.config import PROFILE_DIR, RunConfig, build_config, load_profile,
 from benchmark.errors import ConfigError, UnknownNameError
 
 
-@pytest.mark.parametrize("name", ["smoke", "quick", "paper"])
+@pytest.mark.parametrize("name", ["smoke", "quick", "paper", "case_study"])
 def test_builtin_profiles_resolve_for_every_task_and_method(name):
     from envs import TASKS
     from methods import METHODS
