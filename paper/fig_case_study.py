@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fig_case_study: no {TASK} runs with evaluation paths under {args.results}; "
               "nothing drawn")
         return 0
-    fig, axes = plt.subplots(1, len(todo), figsize=(2.6 * len(todo), 3.0), squeeze=False)
+    fig, axes = plt.subplots(1, len(todo), figsize=(2.7 * len(todo), 3.4), squeeze=False)
     for ax, panel in zip(axes[0], todo):
         draw(ax, panel)
     axes[0][0].set_xlabel("column")
