@@ -18,12 +18,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from benchmark.context import RunContext
 from envs.base import TaskSpec
-from methods.base import Method, register_method
-from methods.core.hierarchy import EpisodeLog, TwoLevelLearner
+from methods.base import register_method
+from methods.core.hierarchy import EpisodeLog, TwoLevelMethod
 from methods.core.reward_synthesis import (
     RewardSynthesizer,
     SynthesisConfig,
@@ -50,7 +48,7 @@ class VGRSConfig(SynthesisConfig):
 
 
 @register_method("vgrs")
-class VGRS(Method):
+class VGRS(TwoLevelMethod):
     """Synthesized high-level reward, refined from a VLM critic's diagnosis of failures."""
 
     Config = VGRSConfig
@@ -58,11 +56,8 @@ class VGRS(Method):
 
     def __init__(self, task: TaskSpec, cfg: VGRSConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
-        self.rng = ctx.child_rng(0)
         self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs)
-        self.learner = TwoLevelLearner(task, cfg, ctx, self.rng, self.reward)
-        if cfg.demo_episodes:
-            self.learner.add_demonstrations(cfg.demo_episodes)
+        self._build_learner(self.reward)
         self.stagnation = StagnationDetector(cfg.window, cfg.slope_eps, cfg.level)
         self.last_failure: EpisodeLog | None = None
 
@@ -90,25 +85,13 @@ class VGRS(Method):
         self.learner.learn_chunk(env_steps, self._after_episode)
         self.ctx.log("train/reward_version", self.reward.version)
 
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Deployment: the two MLPs only, no model is queried."""
-        return self.learner.act(obs)
-
-    def reset_episode(self) -> None:
-        self.learner.reset_episode()
-
-    def deployed(self):
-        return self.learner.deployed()
-
     def state_dict(self) -> dict[str, Any]:
         failure = None if self.last_failure is None else vars(self.last_failure)
-        return {"learner": self.learner.state_dict(), "rng": self.rng.bit_generator.state,
-                "reward": self.reward.state_dict(), "stagnation": self.stagnation.state_dict(),
-                "last_failure": failure}
+        return {**super().state_dict(), "reward": self.reward.state_dict(),
+                "stagnation": self.stagnation.state_dict(), "last_failure": failure}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.learner.load_state_dict(state["learner"])
-        self.rng.bit_generator.state = state["rng"]
+        super().load_state_dict(state)
         self.reward.load_state_dict(state["reward"])
         self.stagnation.load_state_dict(state["stagnation"])
         failure = state["last_failure"]

@@ -173,3 +173,33 @@ def test_a_method_without_an_accepted_first_program_fails_clearly(tmp_path, monk
     with pytest.raises(RunError, match="no initial reward program was accepted after 2"):
         execute(planned)
     assert len(list((planned.run_dir / "reward_versions").glob("v1_attempt*.py"))) == 3
+
+
+def _hac_learner(tmp_path, test_rate):
+    from benchmark.context import RunContext
+    from envs.base import get_task
+    from methods.hac import HAC, HACConfig
+
+    cfg = HACConfig(hidden=16, layers=1, batch_size=512, warmup_episodes=0, test_rate=test_rate)
+    method = HAC(get_task("reach"), cfg, RunContext(0, tmp_path, log=None))
+    for _ in range(3):
+        method.learner.rollout()
+    return method
+
+
+def test_hac_stores_no_subgoal_test_penalty_when_testing_is_off(tmp_path):
+    method = _hac_learner(tmp_path, test_rate=0.0)
+    assert not method.learner.high_buffer.missed_test.any()
+    rewards = method.learner._high_update()[1]
+    assert set(np.unique(rewards).tolist()) <= {-1.0, 0.0}
+
+
+def test_hac_penalises_missed_subgoal_tests_with_minus_k(tmp_path):
+    # An untrained low level misses most tested subgoals: those windows, sampled with the
+    # proposed action, are rewarded -k; hindsight-action samples of them are not.
+    method = _hac_learner(tmp_path, test_rate=1.0)
+    missed = method.learner.high_buffer.missed_test[:3]
+    assert missed.mean() > 0.5
+    rewards = method.learner._high_update()[1]
+    k = method.cfg.k
+    assert (rewards == -k).any() and set(np.unique(rewards).tolist()) <= {-k, -1.0, 0.0}

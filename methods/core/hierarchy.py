@@ -17,6 +17,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from envs.base import SubgoalSpace, TaskSpec
+from methods.base import Method
 from methods.core.buffers import EpisodeBuffer
 from methods.core.normalizer import Normalizer
 from methods.core.sac import AgentConfig, SACAgent, explore
@@ -82,6 +83,8 @@ class HighBatch(NamedTuple):
     """Achieved goals after each step of the window, (B, k, goal_dim)."""
     window_valid: np.ndarray
     """Which of those steps exist (the last window of an episode may be shorter), (B, k)."""
+    missed_test: np.ndarray
+    """Whether the window was a subgoal test whose subgoal was not reached (HAC), (B,)."""
 
 
 class HighBuffer:
@@ -104,12 +107,14 @@ class HighBuffer:
         self.action = np.zeros((episodes, windows, act_dim), np.float32)
         self.achieved = np.zeros((episodes, horizon + 1, goal_dim), np.float32)
         self.length = np.zeros(episodes, np.int64)
+        self.missed_test = np.zeros((episodes, windows), bool)
         self.size, self.next_slot = 0, 0
 
     def add_episode(self, obs: np.ndarray, goal: np.ndarray, action: np.ndarray,
-                    achieved: np.ndarray) -> None:
+                    achieved: np.ndarray, missed_test: np.ndarray | None = None) -> None:
         """Stores an episode: obs at each window start plus the last (W+1), each window's
-        goal and action (W), and the achieved goal at every step (T+1)."""
+        goal and action (W), the achieved goal at every step (T+1), and which windows were
+        subgoal tests that missed their subgoal (W; none when not given)."""
         i, w, steps = self.next_slot, len(action), len(achieved) - 1
         if w != -(-steps // self.k) or len(obs) != w + 1:
             raise ValueError(f"{steps} steps make {-(-steps // self.k)} windows of {self.k}; "
@@ -117,6 +122,9 @@ class HighBuffer:
         self.obs[i, : w + 1], self.goal[i, :w], self.action[i, :w] = obs, goal, action
         self.achieved[i, : steps + 1] = achieved
         self.length[i] = steps
+        self.missed_test[i] = False
+        if missed_test is not None:
+            self.missed_test[i, :w] = missed_test
         self.next_slot = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
@@ -137,17 +145,19 @@ class HighBuffer:
         valid = steps <= length[:, None]
         window = self.achieved[ep[:, None], np.minimum(steps, length[:, None])]
         return HighBatch(self.obs[ep, w], goal, self.action[ep, w], self.obs[ep, w + 1],
-                         self.achieved[ep, end], self.achieved[ep, w * self.k], window, valid)
+                         self.achieved[ep, end], self.achieved[ep, w * self.k], window, valid,
+                         self.missed_test[ep, w])
 
     def state_dict(self) -> dict[str, Any]:
         n = self.size
         return {"obs": self.obs[:n].copy(), "goal": self.goal[:n].copy(),
                 "action": self.action[:n].copy(), "achieved": self.achieved[:n].copy(),
-                "length": self.length[:n].copy(), "size": n, "next_slot": self.next_slot}
+                "length": self.length[:n].copy(), "missed_test": self.missed_test[:n].copy(),
+                "size": n, "next_slot": self.next_slot}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         n = int(state["size"])
-        for name in ("obs", "goal", "action", "achieved", "length"):
+        for name in ("obs", "goal", "action", "achieved", "length", "missed_test"):
             getattr(self, name)[:n] = state[name]
         self.size, self.next_slot = n, int(state["next_slot"])
 
@@ -250,8 +260,9 @@ class TwoLevelLearner:
         seed = self.ctx.episode_seed(self.episodes)
         obs, _ = self.env.reset(seed=seed)
         o, ag, subs, acts, info = [obs["observation"]], [obs["achieved_goal"]], [], [], {}
-        high_o, high_g, high_a = [], [], []
-        t, done = 0, False
+        high_o, high_g, high_a, missed = [], [], [], []
+        test_rate = getattr(p, "test_rate", 0.0)  # HAC's subgoal testing (methods/hac.py)
+        t, done, testing = 0, False, False
         while not done:
             if t % p.k == 0:
                 action = explore(self.high, self._high_in(obs["observation"],
@@ -261,8 +272,15 @@ class TwoLevelLearner:
                 high_o.append(obs["observation"])
                 high_g.append(obs["desired_goal"])
                 high_a.append(action)
-            action = explore(self.low, self._low_in(obs["observation"], subgoal), self.rng,
-                             p.random_eps, p.noise_eps, self.act_dim, warm)
+                # Drawn only when testing is on, so other methods' random streams stay as
+                # they were.
+                testing = test_rate > 0 and not warm and self.rng.random() < test_rate
+            x = self._low_in(obs["observation"], subgoal)
+            if testing:  # a subgoal test: the low level acts without exploration
+                action = self.low.act(x, True)
+            else:
+                action = explore(self.low, x, self.rng, p.random_eps, p.noise_eps,
+                                 self.act_dim, warm)
             obs, _, terminated, truncated, info = self.env.step(action)
             self.ctx.count_steps()
             o.append(obs["observation"])
@@ -270,9 +288,12 @@ class TwoLevelLearner:
             subs.append(subgoal)
             acts.append(action)
             t, done = t + 1, terminated or truncated
+            if t % p.k == 0 or done:
+                gap = np.linalg.norm(self.sub.project(obs["achieved_goal"]) - subgoal)
+                missed.append(testing and gap > p.subgoal_eps)
         high_o.append(obs["observation"])
         self.high_buffer.add_episode(np.array(high_o), np.array(high_g), np.array(high_a),
-                                     np.array(ag))
+                                     np.array(ag), np.array(missed))
         achieved_low = self.sub.project(np.array(ag))
         self.low_buffer.add_episode(np.array(o), achieved_low, np.array(subs), np.array(acts))
         self.obs_norm.update(np.array(o))
@@ -330,6 +351,7 @@ class TwoLevelLearner:
         p = self.p
         h = self.high_buffer.sample(p.batch_size, self.rng, p.high_future_p)
         action, origin = h.action, self.sub.project(h.start_achieved)
+        swap = np.zeros(len(action), bool)
         if p.hindsight_actions:
             # HAC's hindsight action transitions (Levy et al. 2019, section 4.2): as if the
             # high level had proposed the state the low level reached.
@@ -343,8 +365,13 @@ class TwoLevelLearner:
         subgoal = self.sub.embed(self.sub.from_action(action, origin), h.next_achieved)
         reward = np.asarray(self.high_reward(h.next_achieved, subgoal, h.goal, env_return),
                             dtype=np.float32)
+        # HAC's subgoal-testing transitions (section 4.3): a tested subgoal the low level
+        # missed, with the action the high level proposed, is penalised -k and not
+        # bootstrapped.
+        penalised = h.missed_test & ~swap
+        reward = np.where(penalised, -float(p.k), reward).astype(np.float32)
         out = self.high.update(self._high_in(h.obs, h.goal), action, reward,
-                               self._high_in(h.next_obs, h.goal))
+                               self._high_in(h.next_obs, h.goal), done=penalised)
         return out, reward
 
     def learn_chunk(self, env_steps: int,
@@ -405,3 +432,37 @@ class TwoLevelLearner:
         if "demo_buffer" in state and self.demo_buffer is not None:
             self.demo_buffer.load_state_dict(state["demo_buffer"])
         self.episodes, self.update_debt = state["episodes"], state["update_debt"]
+
+
+class TwoLevelMethod(Method):
+    """A method built on one TwoLevelLearner (``self.learner``) and one generator
+    (``self.rng``): deployment, episode resets and the learner's state are handled here;
+    a subclass builds them in ``__init__`` and adds its own state by extending
+    ``state_dict`` and ``load_state_dict``."""
+
+    learner: TwoLevelLearner
+    rng: np.random.Generator
+
+    def _build_learner(self, high_reward: HighReward) -> None:
+        """Creates ``self.rng`` and ``self.learner``, loading the config's demonstrations."""
+        self.rng = self.ctx.child_rng(0)
+        self.learner = TwoLevelLearner(self.task, self.cfg, self.ctx, self.rng, high_reward)
+        if self.cfg.demo_episodes:
+            self.learner.add_demonstrations(self.cfg.demo_episodes)
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Deployment: the two MLPs only, a new subgoal every k calls."""
+        return self.learner.act(obs)
+
+    def reset_episode(self) -> None:
+        self.learner.reset_episode()
+
+    def deployed(self):
+        return self.learner.deployed()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"learner": self.learner.state_dict(), "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.learner.load_state_dict(state["learner"])
+        self.rng.bit_generator.state = state["rng"]
