@@ -107,8 +107,13 @@ def load_manifests(paths: Iterable[Path | str] | Path | str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+CELL = ["profile", "task", "method"]
+"""What a table cell is: runs of one method on one task under one profile."""
+
+
 def final_success(df: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Returns final success per (task, method): mean, std over seeds, n, and the FM models.
+    """Returns final success per (profile, task, method): mean, std over seeds, n, and the
+    FM models (runs of different profiles are never pooled).
 
     A run's final success is its ``eval/success_rate`` at its last evaluated step. The std is
     the sample std (ddof=1) and is NaN for a single seed. ``runs`` (from ``load_manifests``)
@@ -116,26 +121,28 @@ def final_success(df: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
     """
     evals = df[df["metric"] == SUCCESS]
     if evals.empty:
-        return pd.DataFrame(columns=["task", "method", "mean", "std", "n"])
-    last = evals.sort_values("step").groupby(["task", "method", "seed"]).tail(1)
-    table = last.groupby(["task", "method"])["value"].agg(["mean", "std", "count"])
+        return pd.DataFrame(columns=[*CELL, "mean", "std", "n"])
+    last = evals.sort_values("step").groupby([*CELL, "seed"]).tail(1)
+    table = last.groupby(CELL)["value"].agg(["mean", "std", "count"])
     table = table.rename(columns={"count": "n"}).reset_index()
     if runs is not None and not runs.empty:
         models = (runs[runs["run_id"].isin(set(last["run_id"]))]
-                  .groupby(["task", "method"])["models"]
+                  .groupby(CELL)["models"]
                   .agg(lambda m: "; ".join(sorted(set(m)))).reset_index())
-        table = table.merge(models, on=["task", "method"], how="left")
+        table = table.merge(models, on=CELL, how="left")
     return table
 
 
 def markdown_table(table: pd.DataFrame) -> str:
     """Formats the final-success table as Markdown (success in percent)."""
     with_models = "models" in table.columns
-    head = "| task | method | success (%) mean | std | n |" + (" models |" if with_models else "")
-    rule = "|---|---|---:|---:|---:|" + ("---|" if with_models else "")
+    head = ("| profile | task | method | success (%) mean | std | n |"
+            + (" models |" if with_models else ""))
+    rule = "|---|---|---|---:|---:|---:|" + ("---|" if with_models else "")
     lines = [head, rule]
     for row in table.itertuples(index=False):
         std = "-" if np.isnan(row.std) else f"{100 * row.std:.1f}"
-        line = f"| {row.task} | {row.method} | {100 * row.mean:.1f} | {std} | {row.n} |"
+        line = (f"| {row.profile} | {row.task} | {row.method} | {100 * row.mean:.1f} | {std} "
+                f"| {row.n} |")
         lines.append(line + (f" {row.models} |" if with_models else ""))
     return "\n".join(lines)

@@ -21,10 +21,11 @@ def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, ti
     tasks = sorted(df["task"].unique())
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
     for ax, task in zip(axes[0], tasks):
-        for method, group in df[df["task"] == task].groupby("method"):
+        for (profile, method), group in df[df["task"] == task].groupby(["profile", "method"]):
             stats = group.groupby("step")["value"].agg(["mean", "std"]).fillna(0.0)
-            models = runs[(runs["task"] == task) & (runs["method"] == method)]["models"]
-            label = (f"{method} (n={group['seed'].nunique()}; "
+            models = runs[(runs["task"] == task) & (runs["method"] == method)
+                          & (runs["profile"] == profile)]["models"]
+            label = (f"{method} [{profile}] (n={group['seed'].nunique()}; "
                      f"{models.iloc[0] if len(models) else '?'})")
             ax.plot(stats.index, stats["mean"], label=label)
             lo, hi = stats["mean"] - stats["std"], stats["mean"] + stats["std"]

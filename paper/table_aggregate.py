@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import trim_mean
 
-from benchmark.results import SUCCESS, load_manifests, load_results
+from benchmark.results import CELL, SUCCESS, load_manifests, load_results
 
 MIN_SEEDS = 5
 BOOTSTRAP = 2000
@@ -42,42 +42,45 @@ def bootstrap_ci(groups: list[np.ndarray], rng: np.random.Generator,
 
 
 def final_per_run(results: Path) -> pd.DataFrame:
-    """Returns one row per run: task, method, seed, final success (last evaluation)."""
+    """Returns one row per run: profile, task, method, seed, final success (last evaluation)."""
     df = load_results(results)
     evals = df[df["metric"] == SUCCESS].sort_values("step")
-    return evals.groupby(["task", "method", "seed"]).tail(1)[["task", "method", "seed", "value"]]
+    return evals.groupby([*CELL, "seed"]).tail(1)[[*CELL, "seed", "value"]]
 
 
 def aggregate(runs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
-    """Returns the per-cell table plus one 'all tasks' row per method."""
+    """Returns the per-cell table plus one 'all tasks' row per profile and method."""
     rng = np.random.default_rng(seed)
     rows = []
-    for (task, method), cell in runs.groupby(["task", "method"]):
+    for (profile, task, method), cell in runs.groupby(CELL):
         v = cell["value"].to_numpy()
         lo, hi = bootstrap_ci([v], rng)
-        rows.append({"task": task, "method": method, "n": len(v), "mean": v.mean(),
+        rows.append({"profile": profile, "task": task, "method": method, "n": len(v),
+                     "mean": v.mean(),
                      "std": v.std(ddof=1) if len(v) > 1 else np.nan, "iqm": iqm(v),
                      "iqm_lo": lo, "iqm_hi": hi})
-    for method, group in runs.groupby("method"):
+    for (profile, method), group in runs.groupby(["profile", "method"]):
         per_task = [g["value"].to_numpy() for _, g in group.groupby("task")]
         pooled = np.concatenate(per_task)
         lo, hi = bootstrap_ci(per_task, rng)
-        rows.append({"task": "all tasks", "method": method, "n": len(pooled),
+        rows.append({"profile": profile, "task": "all tasks", "method": method,
+                     "n": len(pooled),
                      "mean": pooled.mean(), "std": pooled.std(ddof=1) if len(pooled) > 1
                      else np.nan, "iqm": iqm(pooled), "iqm_lo": lo, "iqm_hi": hi})
     return pd.DataFrame(rows)
 
 
-def markdown(table: pd.DataFrame, models: dict[tuple[str, str], str]) -> str:
+def markdown(table: pd.DataFrame, models: dict[tuple[str, str, str], str]) -> str:
     """Formats the table in percent, naming the models behind each method."""
-    lines = ["| task | method | n | success mean +- std (%) | IQM [95% CI] (%) | models |",
-             "|---|---|---:|---:|---:|---|"]
+    lines = ["| profile | task | method | n | success mean +- std (%) | IQM [95% CI] (%) | "
+             "models |", "|---|---|---|---:|---:|---:|---|"]
     for r in table.itertuples(index=False):
         std = "-" if np.isnan(r.std) else f"{100 * r.std:.1f}"
         few = " (fewer than 5 seeds)" if r.n < MIN_SEEDS and r.task != "all tasks" else ""
-        lines.append(f"| {r.task} | {r.method} | {r.n}{few} | {100 * r.mean:.1f} +- {std} | "
-                     f"{100 * r.iqm:.1f} [{100 * r.iqm_lo:.1f}, {100 * r.iqm_hi:.1f}] | "
-                     f"{models.get((r.task, r.method), models.get(('*', r.method), '?'))} |")
+        who = models.get((r.profile, r.task, r.method), models.get((r.profile, "*", r.method), "?"))
+        lines.append(f"| {r.profile} | {r.task} | {r.method} | {r.n}{few} | "
+                     f"{100 * r.mean:.1f} +- {std} | "
+                     f"{100 * r.iqm:.1f} [{100 * r.iqm_lo:.1f}, {100 * r.iqm_hi:.1f}] | {who} |")
     return "\n".join(lines)
 
 
@@ -93,11 +96,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     table = aggregate(runs, args.seed)
     for r in table[(table["n"] < MIN_SEEDS) & (table["task"] != "all tasks")].itertuples():
-        warnings.warn(f"{r.task}/{r.method}: only {r.n} seeds back this cell", stacklevel=1)
+        warnings.warn(f"{r.profile}/{r.task}/{r.method}: only {r.n} seeds back this cell",
+                      stacklevel=1)
     manifests = load_manifests(args.results)
-    models = {(t, m): g["models"].iloc[0] for (t, m), g in manifests.groupby(["task", "method"])}
-    models.update({("*", m): "; ".join(sorted(set(g["models"])))
-                   for m, g in manifests.groupby("method")})
+    models = {cell: g["models"].iloc[0] for cell, g in manifests.groupby(CELL)}
+    models.update({(p, "*", m): "; ".join(sorted(set(g["models"])))
+                   for (p, m), g in manifests.groupby(["profile", "method"])})
     args.out.mkdir(parents=True, exist_ok=True)
     table.to_csv(args.out / "table_aggregate.csv", index=False, float_format="%.4f")
     text = markdown(table, models)

@@ -41,7 +41,7 @@ def test_aggregate_table_iqm_and_seeded_intervals(tmp_path):
     assert (out[0] / "table_aggregate.csv").read_bytes() == \
         (out[1] / "table_aggregate.csv").read_bytes()
     table = (out[0] / "table_aggregate.md").read_text()
-    assert "| reach | random | 2 (fewer than 5 seeds) |" in table
+    assert "| smoke | reach | random | 2 (fewer than 5 seeds) |" in table
 
 
 def test_densification_figure_reads_the_high_level_reward(tmp_path, monkeypatch):

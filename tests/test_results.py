@@ -19,7 +19,7 @@ def test_sweep_folders_load_into_one_tidy_table(tmp_path):
     last = evals[evals["step"] == 200]["value"]
     assert math.isclose(table.iloc[0]["mean"], last.mean())
     md = markdown_table(table)
-    assert md.splitlines()[2].startswith("| reach | random |")
+    assert md.splitlines()[2].startswith("| smoke | reach | random |")
 
 
 def test_unfinished_runs_are_left_out_unless_asked(tmp_path):
