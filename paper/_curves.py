@@ -16,32 +16,40 @@ from benchmark.results import load_manifests  # noqa: E402
 
 def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, title: str,
                 clip: tuple[float, float] | None = None) -> Path:
-    """Draws ``df`` (rows of one metric) and saves it to ``out_file``."""
+    """Draws ``df`` (rows of one metric) and saves it to ``out_file``.
+
+    A method keeps its colour in every panel; each panel's legend sits under it, and the
+    models behind each method (stand-ins marked) are listed once, under the figure.
+    """
     runs = load_manifests(results)
     tasks = sorted(df["task"].unique())
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    colours = {m: f"C{i}" for i, m in enumerate(sorted(df["method"].unique()))}
+    lines = df.groupby("task")[["profile", "method"]].apply(lambda g: len(g.drop_duplicates()))
+    legend_h = 0.17 * int(lines.max())
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.0 * len(tasks), 3.2 + legend_h),
+                             squeeze=False)
     for ax, task in zip(axes[0], tasks):
         for (profile, method), group in df[df["task"] == task].groupby(["profile", "method"]):
             stats = group.groupby("step")["value"].agg(["mean", "std"]).fillna(0.0)
-            models = runs[(runs["task"] == task) & (runs["method"] == method)
-                          & (runs["profile"] == profile)]["models"]
-            label = (f"{method} [{profile}] (n={group['seed'].nunique()}; "
-                     f"{models.iloc[0] if len(models) else '?'})")
-            ax.plot(stats.index, stats["mean"], label=label)
+            label = f"{method} [{profile}], n={group['seed'].nunique()}"
+            ax.plot(stats.index, stats["mean"], label=label, color=colours[method])
             lo, hi = stats["mean"] - stats["std"], stats["mean"] + stats["std"]
             if clip is not None:
                 lo, hi = lo.clip(*clip), hi.clip(*clip)
-            ax.fill_between(stats.index, lo, hi, alpha=0.2)
+            ax.fill_between(stats.index, lo, hi, alpha=0.2, color=colours[method])
         ax.set_title(task)
         ax.set_xlabel("environment steps")
         if clip is not None:
             ax.set_ylim(clip[0] - 0.02, clip[1] + 0.02)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.25), frameon=False)
     axes[0][0].set_ylabel(ylabel)
-    profiles = ", ".join(sorted(df["profile"].unique()))
-    fig.suptitle(f"{title} (profile: {profiles})", fontsize=10)
-    fig.tight_layout()
+    shown = runs[runs["method"].isin(colours)]
+    models = shown.groupby("method")["models"].agg(lambda m: "; ".join(sorted(set(m))))
+    fig.suptitle(title, fontsize=10)
+    fig.text(0.01, 0.01, "models: " + " | ".join(f"{m}: {d}" for m, d in models.items()),
+             fontsize=6, va="bottom", wrap=True)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     out_file.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_file, dpi=120)
     plt.close(fig)

@@ -33,8 +33,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fig_densify: no runs of {', '.join(METHODS)} under {args.results}; nothing drawn")
         return 0
     path = draw_curves(df, args.results, args.out / "fig_densify.png",
-                       "mean high-level reward (band: ±1 std over seeds)",
-                       "High-level reward over training")
+                       "mean high-level reward per chunk",
+                       "High-level reward over training (line: mean over seeds; band: ±1 std)")
     print(f"fig_densify: wrote {path}")
     return 0
 

@@ -27,8 +27,9 @@ def plot(results: Path, out: Path, profile: str | None = None) -> Path | None:
         print(f"fig_success: no finished runs under {results}; nothing drawn")
         return None
     path = draw_curves(df, results, out / "fig_success.png",
-                       "success rate (mean, band: ±1 std over seeds)",
-                       "Success rate over training", clip=(0.0, 1.0))
+                       "evaluation success rate",
+                       "Success rate over training (line: mean over seeds; band: ±1 std)",
+                       clip=(0.0, 1.0))
     print(f"fig_success: wrote {path}")
     return path
 
