@@ -50,7 +50,9 @@ figures: $(STAMP)
 # Re-runs the committed runs of TASK from the committed cassettes (--fm-mode replay, empty
 # local cache) and compares each new evals.csv with the stored one; non-zero on any change.
 reproduce: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/rsbench reproduce --task $(TASK) --workers $(WORKERS)
+	MUJOCO_GL=egl $(BIN)/rsbench reproduce --task $(TASK) --workers $(WORKERS) \
+		$(if $(filter command line,$(origin METHODS)),--methods $(METHODS)) \
+		$(if $(filter command line,$(origin SEEDS)),--seeds $(SEEDS))
 
 # Times the deployed policies of the runs under RUNS (folders with a local checkpoint) at
 # batch 1 on one core, and one forward pass of a VLA-sized transformer.

@@ -19,11 +19,15 @@ from pathlib import Path
 from benchmark.errors import RsbenchError
 
 
-def stored_runs(root: Path, task: str) -> list[Path]:
-    """Returns the finished run folders of ``task`` under ``root`` (any profile)."""
+def stored_runs(root: Path, task: str, methods: list[str] | None = None,
+                seeds: list[int] | None = None) -> list[Path]:
+    """Returns the finished run folders of ``task`` under ``root`` (any profile), optionally
+    only those of some methods or seeds."""
     runs = []
     for path in sorted(root.glob(f"*/{task}/*/seed*/manifest.json")):
-        if json.loads(path.read_text()).get("status") == "finished":
+        m = json.loads(path.read_text())
+        if (m.get("status") == "finished" and (methods is None or m["method"] in methods)
+                and (seeds is None or m["seed"] in seeds)):
             runs.append(path.parent)
     return runs
 
@@ -62,9 +66,11 @@ def verdict(stored: Path, replayed: Path) -> str | None:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from benchmark.progress import make_display
-    from benchmark.sweep import log_tail, run_local
+    from benchmark.sweep import log_tail, parse_seeds, run_local
 
-    runs = stored_runs(args.results, args.task)
+    methods = args.methods.split(",") if args.methods else None
+    seeds = parse_seeds(args.seeds) if args.seeds else None
+    runs = stored_runs(args.results, args.task, methods, seeds)
     if not runs:
         raise RsbenchError(f"no finished runs of task '{args.task}' under {args.results}")
     work = Path(args.work or tempfile.mkdtemp(prefix="rsbench-reproduce-"))
@@ -106,6 +112,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--task", required=True, help="task whose stored runs are re-run")
     p.add_argument("--results", type=Path, default=Path("results/runs"),
                    help="results root holding the stored runs (default: results/runs)")
+    p.add_argument("--methods", default=None,
+                   help="comma list: only these methods' runs (default: all of the task's)")
+    p.add_argument("--seeds", default=None,
+                   help="only these seeds, as a range 0-2 or a list 0,2 (default: all)")
     p.add_argument("--workers", type=int, default=2, help="runs at a time (default: 2)")
     p.add_argument("--work", default=None,
                    help="scratch folder for the replays (default: a new temporary folder)")
