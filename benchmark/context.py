@@ -58,6 +58,11 @@ class RunContext:
         """
         return int(np.random.SeedSequence([self.seed, 1, episode]).generate_state(1)[0])
 
+    def demo_seed(self, episode: int) -> int:
+        """Returns the env seed of demonstration episode ``episode`` (a stream of its own, so
+        demonstrations never replay a training episode's start state)."""
+        return int(np.random.SeedSequence([self.seed, 3, episode]).generate_state(1)[0])
+
     def child_rng(self, stream: int) -> np.random.Generator:
         """Returns an independent Generator for a method's own purpose ``stream`` (>= 2)."""
         return np.random.default_rng(np.random.SeedSequence([self.seed, 2, stream]))

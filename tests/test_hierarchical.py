@@ -203,3 +203,12 @@ def test_hac_penalises_missed_subgoal_tests_with_minus_k(tmp_path):
     rewards = method.learner._high_update()[1]
     k = method.cfg.k
     assert (rewards == -k).any() and set(np.unique(rewards).tolist()) <= {-k, -1.0, 0.0}
+
+
+@pytest.mark.parametrize("method", ["hier", "hac", "vgrs", "llm_static"])
+def test_two_level_methods_train_with_a_demonstration(tmp_path, method):
+    # The paper's setting on pick_place and kitchen: one scripted demonstration with an
+    # imitation loss at the low level (the quick and paper profiles use it).
+    planned = plan(RunSpec("smoke", "pick_place", method, 0,
+                           ("method.demo_episodes=1", "run.total_steps=100")), tmp_path)
+    assert execute(planned)["status"] == "finished"

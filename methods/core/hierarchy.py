@@ -308,7 +308,7 @@ class TwoLevelLearner:
         self.demo_buffer = EpisodeBuffer(episodes, self.task.episode_steps, self.obs_dim,
                                          self.sub.dim, self.act_dim)
         for i in range(episodes):
-            obs, _ = self.env.reset(seed=self.ctx.episode_seed(-1 - i))
+            obs, _ = self.env.reset(seed=self.ctx.demo_seed(i))
             o, ag, acts, done = [obs["observation"]], [obs["achieved_goal"]], [], False
             while not done:
                 action = np.asarray(self.task.demo_policy(obs), dtype=np.float32)
