@@ -157,8 +157,10 @@ class HighBuffer:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         n = int(state["size"])
-        for name in ("obs", "goal", "action", "achieved", "length", "missed_test"):
+        for name in ("obs", "goal", "action", "achieved", "length"):
             getattr(self, name)[:n] = state[name]
+        # Checkpoints written before subgoal testing existed have no flags: none missed.
+        self.missed_test[:n] = state.get("missed_test", False)
         self.size, self.next_slot = n, int(state["next_slot"])
 
 
