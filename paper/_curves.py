@@ -54,3 +54,14 @@ def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, ti
     fig.savefig(out_file, dpi=120)
     plt.close(fig)
     return out_file
+
+
+def save_figure(fig, out_dir: Path, name: str, dpi: int = 150) -> Path:
+    """Lays out ``fig``, writes it to ``out_dir/name`` and says so; returns the path."""
+    fig.tight_layout()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / name
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    print(f"{Path(name).stem}: wrote {path}")
+    return path

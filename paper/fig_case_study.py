@@ -24,6 +24,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _curves import save_figure  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from envs._maze import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M  # noqa: E402
@@ -123,11 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     axes[0][0].set_ylabel("row")
     fig.suptitle("maze_wall case study: wall in row 5, opening at the far left (dashed); "
                  + "; ".join(sorted(models)), fontsize=8)
-    fig.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "fig_case_study.png"
-    fig.savefig(path, dpi=150)
-    print(f"fig_case_study: wrote {path}")
+    save_figure(fig, args.out, "fig_case_study.png")
     return 0
 
 

@@ -22,6 +22,7 @@ import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from _curves import save_figure  # noqa: E402
 
 from envs import get_task  # noqa: E402
 from envs.base import record_episode  # noqa: E402
@@ -59,11 +60,7 @@ def main(argv: list[str] | None = None) -> int:
                 ax.set_ylabel(f"{name}\nseed {seed}, {steps} steps", fontsize=7)
     fig.suptitle("Successful episodes of the scripted demonstration policies (not learned "
                  "policies); frames evenly spaced in time, left to right", fontsize=8)
-    fig.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "fig_frames.png"
-    fig.savefig(path, dpi=130)
-    print(f"fig_frames: wrote {path}")
+    save_figure(fig, args.out, "fig_frames.png", dpi=130)
     return 0
 
 

@@ -23,6 +23,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _curves import save_figure  # noqa: E402
 
 METHODS = ("vgrs", "cap", "direct_vlm")
 FORMS = {"numpy": "NumPy", "torch": "PyTorch"}
@@ -86,11 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     ax.set_ylabel("control rate (Hz, median per call, log scale)")
     ax.set_title("Deployment: control rate on one CPU core, and success")
     ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "fig_latency.png"
-    fig.savefig(path, dpi=150)
-    print(f"fig_latency: wrote {path}")
+    save_figure(fig, args.out, "fig_latency.png")
     return 0
 
 
