@@ -2,6 +2,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from benchmark.runner import RunSpec, execute, plan
 
 REPO = Path(__file__).resolve().parent.parent
@@ -53,3 +55,16 @@ def test_densification_figure_reads_the_high_level_reward(tmp_path, monkeypatch)
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "f" / "fig_densify.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("script", ["fig_latency.py", "fig_case_study.py"])
+def test_figures_draw_from_the_committed_runs_and_skip_empty_roots(tmp_path, script):
+    run = lambda root: subprocess.run(  # noqa: E731
+        [sys.executable, str(REPO / "paper" / script), "--results", str(root),
+         "--out", str(tmp_path / "f")], capture_output=True, text=True)
+    empty = run(tmp_path / "none")
+    assert empty.returncode == 0 and "nothing drawn" in empty.stdout
+    drawn = run(REPO / "results" / "runs")
+    assert drawn.returncode == 0, drawn.stderr
+    png = tmp_path / "f" / script.replace(".py", ".png")
+    assert png.read_bytes()[:4] == b"\x89PNG"
