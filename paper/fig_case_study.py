@@ -34,10 +34,9 @@ TASK = "maze_wall"
 
 
 def _run_dirs(results: Path, method: str) -> list[Path]:
-    dirs = [p.parent for p in results.rglob("manifest.json")
-            if json.loads(p.read_text()).get("task") == TASK
-            and json.loads(p.read_text()).get("method") == method]
-    return sorted(dirs, key=lambda d: json.loads((d / "manifest.json").read_text())["seed"])
+    found = [(json.loads(p.read_text()), p.parent) for p in results.rglob("manifest.json")]
+    runs = [(m["seed"], d) for m, d in found if m.get("task") == TASK and m.get("method") == method]
+    return [d for _, d in sorted(runs)]
 
 
 def _events(run_dir: Path, kind: str) -> list[dict]:
