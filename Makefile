@@ -64,7 +64,7 @@ latency: $(STAMP)
 STEPS ?= 5000
 compare-sb3: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,compare]'
-	MUJOCO_GL=egl $(BIN)/python -m benchmark.compare_sb3 --steps $(STEPS)
+	MUJOCO_GL=egl $(BIN)/python -m benchmark.studies.compare_sb3 --steps $(STEPS)
 
 clean-venv:
 	rm -rf $(VENV)

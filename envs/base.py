@@ -9,9 +9,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from benchmark.fm.standins import STANDIN_TASKS, DenseTerm, StandInKnowledge
 from benchmark.registry import Registry
+from benchmark.reward_code.signature import RewardSignature
 
 TASKS: Registry[TaskSpec] = Registry("task")
+
+__all__ = ["TASKS", "DenseTerm", "RewardSignature", "StandInKnowledge", "SubgoalSpace", "TaskSpec",
+           "get_task", "register_task"]
 
 # Eval episode seeds are fixed per task and far from any training seed, so every method is
 # evaluated on the same start states (DESIGN.md section 5).
@@ -28,68 +33,6 @@ class SubgoalSpace:
     """Lower bound of each addressed entry (metres or radians)."""
     high: tuple[float, ...]
     """Upper bound of each addressed entry."""
-
-
-@dataclass(frozen=True)
-class RewardSignature:
-    """The function a task's synthesized reward programs must define (DESIGN.md section 4).
-
-    Programs receive batches: every array argument has a leading dimension N, and the
-    program returns rewards of shape (N,). The last argument is the task's reward API object.
-    """
-
-    function: str = "compute_reward"
-    """Name of the function the program defines."""
-    args: tuple[str, ...] = ("achieved", "subgoal", "goal", "api")
-    """Positional argument names, in order; the last one is the reward API object."""
-    doc: str = (
-        "achieved: (N, D) achieved state after k steps; subgoal: (N, D) the proposed subgoal; "
-        "goal: (N, D) the episode's final goal; api: the task's reward API."
-    )
-    """What each argument holds, shown to the coder in prompts."""
-
-    @property
-    def array_args(self) -> tuple[str, ...]:
-        """Returns the argument names that carry arrays (all but the API object)."""
-        return self.args[:-1]
-
-
-@dataclass(frozen=True)
-class DenseTerm:
-    """A reward term the offline stand-in coder can add when a diagnosis calls for it."""
-
-    name: str
-    """Identifier written into the program as ``# term: <name>`` (how refinements see it)."""
-    keywords: tuple[str, ...]
-    """Words of a critic diagnosis that call for this term (any one suffices)."""
-    expression: str
-    """A NumPy expression over the signature's arguments giving shape (N,)."""
-    weight: float
-    """Weight of the term in the reward sum."""
-    why: str
-    """One-line comment explaining the term, written above it."""
-
-
-@dataclass(frozen=True)
-class StandInKnowledge:
-    """What the offline stand-in models know about one task (kept next to the task).
-
-    The stand-ins are deterministic programs, not foundation models; results made with them
-    are labelled as such wherever they appear.
-    """
-
-    sparse_expression: str
-    """Expression of the first (version 1) reward: the sparse success signal."""
-    dense_terms: tuple[DenseTerm, ...]
-    """Terms refinements may add, in order of preference."""
-    diagnose: Callable[[dict[str, Any]], str]
-    """Critic: privileged episode summary -> one-or-two-sentence physical diagnosis."""
-    policy_action: Callable[[dict[str, Any]], list[float]] | None = None
-    """Code-as-policies stand-in: observation (dict of lists) -> action."""
-    next_waypoint: Callable[[dict[str, Any]], list[float]] | None = None
-    """Planner stand-in: observation (dict of lists) -> next waypoint (a subgoal)."""
-    version: int = 1
-    """Bump when the stand-ins' answers on this task change (it is part of their cache key)."""
 
 
 @dataclass(frozen=True)
@@ -142,6 +85,7 @@ class TaskSpec:
 def register_task(spec: TaskSpec) -> TaskSpec:
     """Registers a task spec under its name and returns it."""
     TASKS.add(spec.name, spec)
+    STANDIN_TASKS.add(spec.name, spec)
     return spec
 
 

@@ -50,7 +50,7 @@ DEMO_BELOW_90 = frozenset({
     "sweep-into-v3",       # 0.90 on 10, 0.88 on 50
 })
 """Tasks whose Meta-World scripted policy succeeds on fewer than 90% of the first 10 or of
-the first 50 eval seeds here (``envs.demos.demo_success``, Meta-World 3.1.1, MuJoCo 3.3.0);
+the first 50 eval seeds here (``rsbench demo``, Meta-World 3.1.1, MuJoCo 3.3.0);
 they carry the tag ``demo-below-90``. Every other v3 task's policy is at 0.92 or above on 50."""
 
 

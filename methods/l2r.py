@@ -274,7 +274,7 @@ class L2R(Method):
 
     def _synthesize_reward(self) -> None:
         """Both stages, then the composed program through the sandbox (saved as version 1)."""
-        from benchmark.reward_code import synthesize
+        from methods.core.reward_repair import synthesize
 
         params = self._ask_params(self._describe_motion())
         self.ctx.event("l2r_params", weights=params.weights,

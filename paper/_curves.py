@@ -1,5 +1,5 @@
 """Shared drawing for the curve figures: one panel per task, one line per method, a band of
-+-1 standard deviation over seeds. Reads the tidy table from ``benchmark.results`` only."""
++-1 standard deviation over seeds. Reads the tidy table from ``benchmark.harness.results`` only."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from benchmark.results import load_manifests  # noqa: E402
+from benchmark.harness.results import load_manifests  # noqa: E402
 
 
 def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, title: str,

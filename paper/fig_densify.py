@@ -16,7 +16,7 @@ from pathlib import Path
 
 from _curves import draw_curves
 
-from benchmark.results import load_results
+from benchmark.harness.results import load_results
 
 METRIC = "train/high_reward"
 METHODS = ("vgrs", "hier", "llm_static")

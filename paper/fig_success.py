@@ -14,7 +14,7 @@ from pathlib import Path
 
 from _curves import draw_curves
 
-from benchmark.results import SUCCESS, load_results
+from benchmark.harness.results import SUCCESS, load_results
 
 
 def plot(results: Path, out: Path, profile: str | None = None) -> Path | None:

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import trim_mean
 
-from benchmark.results import CELL, SUCCESS, load_manifests, load_results
+from benchmark.harness.results import CELL, SUCCESS, load_manifests, load_results
 
 MIN_SEEDS = 5
 BOOTSTRAP = 2000

@@ -4,10 +4,10 @@ import sys
 
 import pytest
 
-from benchmark.cli import build_parser, main
-from benchmark.runner import RunSpec, plan
+from benchmark.harness.cli import build_parser, main
+from benchmark.harness.runner import RunSpec, plan
 
-RSBENCH = [sys.executable, "-m", "benchmark.cli"]
+RSBENCH = [sys.executable, "-m", "benchmark.harness.cli"]
 
 
 def test_list_shows_every_task_and_method(capsys):

@@ -2,8 +2,8 @@ from pathlib import Path
 
 import pytest
 
-from benchmark.config import PROFILE_DIR, RunConfig, build_config, load_profile, resolve
 from benchmark.errors import ConfigError, UnknownNameError
+from benchmark.harness.config import PROFILE_DIR, RunConfig, build_config, load_profile, resolve
 
 
 @pytest.mark.parametrize("name", ["smoke", "quick", "paper", "case_study"])

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from benchmark.context import RunContext
+from benchmark.harness.runner import RunSpec, execute, plan
 from benchmark.runlog import RunLog
-from benchmark.runner import RunSpec, execute, plan
 from envs.base import get_task
 from methods.dac import DAC, AbsorbingBuffer, DACConfig
 

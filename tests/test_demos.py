@@ -1,4 +1,4 @@
-"""Demonstration files, the demo/render commands, and the Meta-World adapter."""
+"""The demo/render commands and the Meta-World adapter."""
 
 import argparse
 import io
@@ -9,48 +9,8 @@ import pytest
 from PIL import Image
 
 from benchmark.errors import RsbenchError
-from benchmark.task_commands import add_parsers
+from benchmark.harness.cli_tasks import add_parsers, demo_success, render_initial
 from envs import TASKS, get_task
-from envs.demos import (
-    DEMO_SEED_BASE,
-    demo_success,
-    load_demonstrations,
-    record_demonstrations,
-    render_initial,
-)
-
-
-def test_recorder_round_trip(tmp_path):
-    written = record_demonstrations("reach", 2, tmp_path / "reach_demos")
-    loaded = load_demonstrations(tmp_path / "reach_demos.npz")
-    assert loaded.header["task"] == "reach" and loaded.header["env_id"] == "rsbench/Reach-v0"
-    assert loaded.header["seeds"] == [DEMO_SEED_BASE, DEMO_SEED_BASE + 1]
-    assert len(loaded.episodes) == 2 and loaded.success_rate == 1.0
-    for a, b in zip(written.episodes, loaded.episodes):
-        steps = len(b.actions)
-        assert b.observations["observation"].shape[0] == steps + 1
-        for key in a.observations:
-            assert np.array_equal(a.observations[key], b.observations[key])
-        assert np.array_equal(a.actions, b.actions) and np.array_equal(a.rewards, b.rewards)
-        assert b.truncated[-1] or b.terminated[-1]
-
-
-def test_recorded_episode_replays_identically(tmp_path):
-    demos = record_demonstrations("reach", 1, tmp_path / "d.npz", seeds=[5])
-    episode = demos.episodes[0]
-    env = get_task("reach").make_env()
-    obs, _ = env.reset(seed=5)
-    for action, expected in zip(episode.actions, episode.observations["observation"][1:]):
-        obs, *_ = env.step(action)
-        assert np.array_equal(obs["observation"], expected)
-
-
-def test_loader_rejects_other_files(tmp_path):
-    np.savez(tmp_path / "other.npz", header=np.array('{"format": "x"}'))
-    with pytest.raises(RsbenchError, match="not an rsbench demonstration file"):
-        load_demonstrations(tmp_path / "other.npz")
-    with pytest.raises(RsbenchError, match="no demonstration file"):
-        load_demonstrations(tmp_path / "missing.npz")
 
 
 def test_demo_success_and_render_initial(tmp_path):

@@ -216,7 +216,7 @@ def test_random_episode_summary_and_diagnosis(name):
 
 @pytest.mark.parametrize("name", FETCH_TASKS)
 def test_standin_programs_compile_in_the_sandbox(name):
-    from benchmark.fm.surrogate import compose_program
+    from benchmark.fm.standins import compose_program
     from benchmark.reward_code.program import compile_reward
 
     task = TASKS.get(name)

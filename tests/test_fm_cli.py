@@ -7,7 +7,7 @@ import sys
 import pytest
 from fm_server import FakeOpenAI
 
-RSBENCH = [sys.executable, "-m", "benchmark.cli"]
+RSBENCH = [sys.executable, "-m", "benchmark.harness.cli"]
 
 
 @pytest.fixture

@@ -7,8 +7,8 @@ import pytest
 
 from benchmark.context import RunContext
 from benchmark.fm.gateway import FMResponse
+from benchmark.harness.runner import RunSpec, execute, plan
 from benchmark.runlog import RunLog
-from benchmark.runner import RunSpec, execute, plan
 from envs import get_task
 from methods import get_method
 from methods.core.fm_control import ModelAnswerError, parse_vector

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from benchmark.errors import RunError
-from benchmark.runner import RunSpec, execute, plan
+from benchmark.harness.runner import RunSpec, execute, plan
 
 pytestmark = pytest.mark.usefixtures("isolated_fm_cache")
 
@@ -71,7 +71,12 @@ def test_budget_overrun_stops_the_run_with_a_clear_message(tmp_path, monkeypatch
 
 
 def test_tables_name_standins_as_such(tmp_path, asker_method):
-    from benchmark.results import final_success, load_manifests, load_results, markdown_table
+    from benchmark.harness.results import (
+        final_success,
+        load_manifests,
+        load_results,
+        markdown_table,
+    )
 
     execute(plan(RunSpec("smoke", "reach", asker_method, 0), tmp_path))
     table = markdown_table(final_success(load_results(tmp_path), load_manifests(tmp_path)))

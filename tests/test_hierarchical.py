@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from benchmark.errors import RunError
-from benchmark.runner import RunSpec, execute, plan
+from benchmark.harness.runner import RunSpec, execute, plan
 from methods.core.hierarchy import HighBuffer, SubgoalMap
 from methods.core.stagnation import StagnationDetector
 

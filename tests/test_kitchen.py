@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from benchmark.fm.surrogate import compose_program
+from benchmark.fm.standins import compose_program
 from envs import _kitchen_scene as scene
 from envs import get_task
 from envs.base import record_episode

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from benchmark.errors import RunError
-from benchmark.runner import RunSpec, execute, plan
+from benchmark.harness.runner import RunSpec, execute, plan
 from envs import TASKS, get_task
 from methods.l2r import ParamsError, RewardParams, compose_reward, parse_params
 
@@ -112,7 +112,7 @@ def test_a_coder_that_never_answers_usable_parameters_stops_the_run(tmp_path, mo
 
 
 def test_the_standins_weight_only_the_terms_the_description_names():
-    from benchmark.fm.surrogate import answer
+    from benchmark.fm.standins import answer
 
     maze = get_task("maze")
     motion = answer("surrogate/coder", "coder", [], {"task": "maze", "stage": "l2r_motion"})

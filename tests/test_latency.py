@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from benchmark.cli import main
-from benchmark.runner import RunSpec, execute, plan
+from benchmark.harness.cli import main
+from benchmark.harness.runner import RunSpec, execute, plan
 from methods.core.deploy import NumpyActor
 from methods.core.nets import SquashedGaussianActor
 from methods.core.normalizer import Normalizer
@@ -65,7 +65,7 @@ def test_latency_times_both_forms_and_they_act_alike(tmp_path, method, capsys):
 
 
 def test_two_level_deployment_keeps_each_subgoal_for_k_steps(tmp_path):
-    from benchmark.latency import load_trained
+    from benchmark.harness.latency import load_trained
 
     method, task, _ = load_trained(_trained_run(tmp_path, "vgrs"))
     fast = method.deployed()
@@ -91,7 +91,7 @@ def test_latency_refuses_folders_without_a_checkpoint(tmp_path, capsys):
 
 def test_models_in_the_loop_are_reported_from_the_latencies_their_run_recorded(tmp_path,
                                                                                 capsys):
-    from benchmark.latency import measure_run
+    from benchmark.harness.latency import measure_run
 
     planned = plan(RunSpec("smoke", "reach", "cap", 0, ("run.eval_episodes=1",)), tmp_path)
     execute(planned)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from conftest import contract_tasks
 
-from benchmark.config import load_profile, resolve
 from benchmark.context import RunContext
+from benchmark.harness.config import load_profile, resolve
 from benchmark.runlog import RunLog
 from envs import TASKS
 from methods import METHODS

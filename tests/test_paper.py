@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmark.runner import RunSpec, execute, plan
+from benchmark.harness.runner import RunSpec, execute, plan
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from benchmark.context import RunContext
-from benchmark.runner import RunSpec, execute, plan
+from benchmark.harness.runner import RunSpec, execute, plan
 from envs import get_task
 from methods.core.primitives import (
     FetchRobot,

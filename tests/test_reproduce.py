@@ -2,8 +2,8 @@
 
 import pytest
 
-from benchmark.cli import main
-from benchmark.runner import RunSpec, execute, plan
+from benchmark.harness.cli import main
+from benchmark.harness.runner import RunSpec, execute, plan
 
 
 @pytest.fixture

@@ -1,7 +1,7 @@
 import math
 
-from benchmark.results import COLUMNS, final_success, load_results, markdown_table
-from benchmark.runner import RunSpec, execute, plan
+from benchmark.harness.results import COLUMNS, final_success, load_results, markdown_table
+from benchmark.harness.runner import RunSpec, execute, plan
 
 
 def test_sweep_folders_load_into_one_tidy_table(tmp_path):

@@ -27,10 +27,10 @@ from benchmark.reward_code import (
     extract_code,
     facade,
     probe,
-    synthesize,
 )
 from benchmark.reward_code.checks import api_attribute_names
 from envs.base import get_task
+from methods.core.reward_repair import synthesize
 
 CORPUS = Path(__file__).parent / "reward_corpus"
 TASK = get_task("reach")
@@ -374,7 +374,7 @@ def test_repair_loop_keeps_the_previous_program_when_every_attempt_fails(tmp_pat
 
 
 def test_check_file() -> None:
-    ok, category, message = check_file(CORPUS / "good_per_sample_bonus.py", "reach",
+    ok, category, message = check_file(CORPUS / "good_per_sample_bonus.py", TASK,
                                        limits=RELAXED)
     assert ok and category is None and "per-sample" in message
     ok, category, message = check_file(CORPUS / "bad_shape_vector.py", TASK)

@@ -9,12 +9,12 @@ from conftest import contract_tasks
 
 from benchmark.fm import FMConfig, FMGateway
 from benchmark.fm.prompts import render
-from benchmark.reward_code import compile_reward, synthesize
-from benchmark.reward_code.repair import gateway_repairer
+from benchmark.reward_code import compile_reward
 from envs import TASKS
+from methods.core.reward_repair import gateway_repairer, synthesize
 
 CORPUS = Path(__file__).parent / "reward_corpus"
-RSBENCH = [sys.executable, "-m", "benchmark.cli"]
+RSBENCH = [sys.executable, "-m", "benchmark.harness.cli"]
 
 
 @pytest.fixture

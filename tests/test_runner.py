@@ -3,7 +3,7 @@ import json
 import pytest
 
 from benchmark.errors import RunError
-from benchmark.runner import CHECKPOINT, RunSpec, execute, plan
+from benchmark.harness.runner import CHECKPOINT, RunSpec, execute, plan
 
 
 def _files(run_dir):

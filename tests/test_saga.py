@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from benchmark.context import RunContext
-from benchmark.runner import RunSpec, execute, plan
+from benchmark.harness.runner import RunSpec, execute, plan
 from envs.base import get_task
 from methods.saga import SAGA, SAGAConfig
 

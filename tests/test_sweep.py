@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 
 from benchmark.errors import RsbenchError
-from benchmark.results import find_runs
-from benchmark.sweep import parse_names, parse_seeds
+from benchmark.harness.results import find_runs
+from benchmark.harness.sweep import parse_names, parse_seeds
 
-RSBENCH = [sys.executable, "-m", "benchmark.cli"]
+RSBENCH = [sys.executable, "-m", "benchmark.harness.cli"]
 SMOKE = ["--profile", "smoke", "--set", "run.total_steps=600", "--set", "run.eval_every=100"]
 
 
@@ -100,7 +100,7 @@ def test_failed_runs_are_listed_and_the_sweep_exits_nonzero(tmp_path):
 
 
 def test_executor_options_are_checked(capsys):
-    from benchmark.cli import main
+    from benchmark.harness.cli import main
 
     base = ["sweep", "--tasks", "reach", "--methods", "random", "--seeds", "0"]
     assert main([*base, "--ray-address", "127.0.0.1:6379"]) == 2

@@ -30,7 +30,7 @@ def test_goal_env_observations_and_success_every_step(name):
 
 @pytest.mark.parametrize("name", contract_tasks())
 def test_scripted_demo_solves_the_task(name):
-    from benchmark.evaluation import evaluate
+    from benchmark.harness.evaluation import evaluate
 
     task = TASKS.get(name)
     result = evaluate(task, task.demo_policy, episodes=10)

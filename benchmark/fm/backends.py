@@ -79,7 +79,7 @@ def call_litellm(model: str, messages: list[dict], cfg: FMConfig, sleep=time.sle
 
 def call_surrogate(model: str, role: str, messages: list[dict], context: Any) -> Answer:
     """Answers with an offline stand-in (deterministic, no network)."""
-    from benchmark.fm.surrogate import answer
+    from benchmark.fm.standins import answer
 
     start = time.perf_counter()
     text = answer(model, role, messages, context)

@@ -23,6 +23,7 @@ from benchmark.fm.config import FMConfig
 from benchmark.fm.diff import describe_nearest
 from benchmark.fm.errors import FMBudgetExceeded, FMDamagedEntry, FMReplayMiss
 from benchmark.fm.request import attach_images, cache_key, key_request, sha256_hex, to_png
+from benchmark.fm.standins import standin_version
 from benchmark.fm.store import (
     CassetteLayer,
     Store,
@@ -31,7 +32,6 @@ from benchmark.fm.store import (
     open_store,
     parse_line,
 )
-from benchmark.fm.surrogate import standin_version
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ import numpy as np
 
 from benchmark.reward_code.extract import RewardCodeError
 from benchmark.reward_code.facade import LINALG, MATH, NUMPY
-from envs.base import RewardSignature
+from benchmark.reward_code.signature import RewardSignature
 
 
 def _words(text: str) -> frozenset[str]:

@@ -40,7 +40,7 @@ import numpy as np
 import numpy.ma  # noqa: F401
 
 from benchmark.reward_code.extract import RewardCodeError
-from envs.base import RewardSignature
+from benchmark.reward_code.signature import RewardSignature
 
 
 def _words(text: str) -> tuple[str, ...]:

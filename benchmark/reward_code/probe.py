@@ -51,7 +51,7 @@ import numpy as np
 
 from benchmark.reward_code.extract import RewardCodeError
 from benchmark.reward_code.facade import detect_mode, evaluate, load_function, program_failure
-from envs.base import RewardSignature
+from benchmark.reward_code.signature import RewardSignature
 
 _RESULT_FD = 3
 _MAX_RESULT_BYTES = 64 * 1024

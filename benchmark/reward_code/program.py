@@ -46,7 +46,7 @@ from benchmark.reward_code.facade import (
     load_function,
 )
 from benchmark.reward_code.probe import Limits, ProbeReport, run_probe
-from envs.base import RewardSignature, TaskSpec
+from benchmark.reward_code.signature import RewardSignature, RewardTask
 
 _ANSWER_TO_CODE = 5  # an answer may hold this many times the code limit (prose, drafts)
 
@@ -171,7 +171,7 @@ class RewardProgram:
         return f"<RewardProgram {self.signature.function} ({mode}, {len(self.source)} chars)>"
 
 
-def _probe_states(task: TaskSpec, states: dict[str, np.ndarray] | None,
+def _probe_states(task: RewardTask, states: dict[str, np.ndarray] | None,
                   limits: Limits) -> dict[str, np.ndarray]:
     names = task.reward_signature.array_args
     if states is None:
@@ -189,7 +189,7 @@ def _probe_states(task: TaskSpec, states: dict[str, np.ndarray] | None,
     return arrays
 
 
-def compile_reward(text: str, task: TaskSpec, states: dict[str, np.ndarray] | None = None,
+def compile_reward(text: str, task: RewardTask, states: dict[str, np.ndarray] | None = None,
                    limits: Limits | None = None) -> RewardProgram:
     """Turns a model's answer into an accepted, guarded reward program.
 
@@ -229,7 +229,7 @@ def compile_reward(text: str, task: TaskSpec, states: dict[str, np.ndarray] | No
                          api=api, probe=report, limits=limits)
 
 
-def check_file(path: str | Path, task: TaskSpec | str,
+def check_file(path: str | Path, task: RewardTask,
                limits: Limits | None = None) -> tuple[bool, str | None, str]:
     """Checks a reward program file (code or a saved model answer), for ``rsbench reward check``.
 
@@ -237,10 +237,6 @@ def check_file(path: str | Path, task: TaskSpec | str,
         ``(ok, category, message)``: category is None when the program is accepted; the
         message says what was wrong, or how the accepted program runs.
     """
-    if isinstance(task, str):
-        from envs.base import get_task  # imported here: registering tasks imports gym envs
-
-        task = get_task(task)
     text = Path(path).read_text(encoding="utf-8")
     try:
         program = compile_reward(text, task, limits=limits)

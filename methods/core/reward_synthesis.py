@@ -57,8 +57,7 @@ class RewardSynthesizer:
         self.sources: list[str] = []
 
     def _synthesize(self, text: str, version: int):
-        from benchmark.reward_code import synthesize
-        from benchmark.reward_code.repair import gateway_repairer
+        from methods.core.reward_repair import gateway_repairer, synthesize
 
         repairer = gateway_repairer(self.ctx.fm, self.task, version, self.role)
         return synthesize(text, self.task, repairer,

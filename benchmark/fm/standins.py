@@ -16,21 +16,74 @@ from __future__ import annotations
 import json
 import re
 import textwrap
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from benchmark.fm.errors import FMError
+from benchmark.registry import Registry
 
 SURROGATE_VERSION = 1
 TERM_MARK = re.compile(r"#\s*term:\s*(\w+)")
 
 
-def _knowledge(model: str, context: Any):
-    from envs import get_task
+STANDIN_TASKS: Registry[Any] = Registry("task")
+"""Every registered task, by name, as the stand-ins see it: ``envs.base.register_task`` adds
+each ``TaskSpec`` here, so the floor never imports ``envs`` (the stand-ins only read a task's
+name, instruction, reward signature, success threshold and ``standin`` knowledge)."""
 
+
+@dataclass(frozen=True)
+class DenseTerm:
+    """A reward term the offline stand-in coder can add when a diagnosis calls for it."""
+
+    name: str
+    """Identifier written into the program as ``# term: <name>`` (how refinements see it)."""
+    keywords: tuple[str, ...]
+    """Words of a critic diagnosis that call for this term (any one suffices)."""
+    expression: str
+    """A NumPy expression over the signature's arguments giving shape (N,)."""
+    weight: float
+    """Weight of the term in the reward sum."""
+    why: str
+    """One-line comment explaining the term, written above it."""
+
+
+@dataclass(frozen=True)
+class StandInKnowledge:
+    """What the offline stand-in models know about one task (kept next to the task).
+
+    The stand-ins are deterministic programs, not foundation models; results made with them
+    are labelled as such wherever they appear.
+    """
+
+    sparse_expression: str
+    """Expression of the first (version 1) reward: the sparse success signal."""
+    dense_terms: tuple[DenseTerm, ...]
+    """Terms refinements may add, in order of preference."""
+    diagnose: Callable[[dict[str, Any]], str]
+    """Critic: privileged episode summary -> one-or-two-sentence physical diagnosis."""
+    policy_action: Callable[[dict[str, Any]], list[float]] | None = None
+    """Code-as-policies stand-in: observation (dict of lists) -> action."""
+    next_waypoint: Callable[[dict[str, Any]], list[float]] | None = None
+    """Planner stand-in: observation (dict of lists) -> next waypoint (a subgoal)."""
+    version: int = 1
+    """Bump when the stand-ins' answers on this task change (it is part of their cache key)."""
+
+
+def _task(name: str) -> Any:
+    if name not in STANDIN_TASKS:
+        raise FMError(f"the offline stand-ins know no task '{name}' (tasks register with them "
+                      "when the envs package is imported; known: "
+                      f"{', '.join(STANDIN_TASKS.names()) or 'none'})")
+    return STANDIN_TASKS.get(name)
+
+
+def _knowledge(model: str, context: Any):
     if not isinstance(context, dict) or "task" not in context or "stage" not in context:
         raise FMError(f"the offline stand-in '{model}' needs context={{'task': ..., 'stage': ...}}"
                       " (and the stage's fields); live models ignore context")
-    task = get_task(context["task"])
+    task = _task(context["task"])
     if task.standin is None:
         raise FMError(f"task '{task.name}' has no stand-in knowledge (TaskSpec.standin)")
     return task, task.standin
@@ -64,9 +117,7 @@ def standin_version(task_name: str) -> str:
     Bump ``SURROGATE_VERSION`` (or a task's ``StandInKnowledge.version``) whenever what a
     stand-in answers changes, so caches and cassettes never replay a stale stand-in answer.
     """
-    from envs import get_task
-
-    task = get_task(task_name)
+    task = _task(task_name)
     return f"{SURROGATE_VERSION}.{task.standin.version if task.standin else 0}"
 
 

@@ -7,7 +7,7 @@ import time
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from benchmark.sweep import RunState
+    from benchmark.harness.sweep import RunState
 
 
 def _fmt_eta(seconds: float | None) -> str:

@@ -30,7 +30,7 @@ def git_commit(repo: Path | None = None) -> dict[str, Any]:
     """Returns the commit of the checkout the code runs from, and whether its code has
     changes (``results/``, where sweeps write, does not count: a sweep's first run would
     otherwise mark every later one dirty)."""
-    repo = repo or Path(__file__).resolve().parent.parent
+    repo = repo or Path(__file__).resolve().parents[2]
 
     def git(*args: str) -> str:
         return subprocess.run(

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from benchmark.errors import RsbenchError, RunError
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 def _die_with_parent() -> None:
@@ -29,7 +29,7 @@ def _die_with_parent() -> None:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from benchmark.config import PROFILE_DIR, load_profile
+    from benchmark.harness.config import PROFILE_DIR, load_profile
     from envs import TASKS
     from methods import METHODS
 
@@ -47,7 +47,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def _progress_printer(mode: str):
-    from benchmark.sweep import PROGRESS_PREFIX
+    from benchmark.harness.sweep import PROGRESS_PREFIX
 
     def jsonl(state: str, step: int, total: int) -> None:
         msg = json.dumps({"state": state, "step": step, "total": total})
@@ -60,8 +60,8 @@ def _progress_printer(mode: str):
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from benchmark.fm.commands import cli_models
-    from benchmark.runner import RunSpec, execute, plan
+    from benchmark.harness.cli_fm import cli_models
+    from benchmark.harness.runner import RunSpec, execute, plan
 
     _die_with_parent()
     spec = RunSpec(args.profile, args.task, args.method, args.seed, tuple(args.set or ()),
@@ -76,9 +76,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from benchmark.progress import make_display
-    from benchmark.results import final_success, load_manifests, load_results, markdown_table
-    from benchmark.sweep import log_tail, parse_names, parse_seeds, plan_sweep, run_local
+    from benchmark.harness.progress import make_display
+    from benchmark.harness.results import (
+        final_success,
+        load_manifests,
+        load_results,
+        markdown_table,
+    )
+    from benchmark.harness.sweep import log_tail, parse_names, parse_seeds, plan_sweep, run_local
     from envs import TASKS
     from methods import METHODS
 
@@ -86,12 +91,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     tasks = parse_names(args.tasks, TASKS.names(), "task")
     methods = parse_names(args.methods, METHODS.names(), "method")
     seeds = parse_seeds(args.seeds)
-    from benchmark.fm.commands import cli_models
+    from benchmark.harness.cli_fm import cli_models
 
     runs = plan_sweep(tasks, methods, seeds, args.profile, tuple(args.set or ()), args.results,
                       tuple(sorted(cli_models(args).items())))
     if args.executor == "ray":
-        from benchmark.ray_executor import RayOptions, run_ray
+        from benchmark.harness.ray_sweep import RayOptions, run_ray
 
         options = RayOptions(args.ray_address, args.ray_cpus, args.ray_gpus, args.ray_retries,
                              args.ray_sync_s, args.workers)
@@ -134,8 +139,13 @@ def _check_executor_options(args: argparse.Namespace) -> None:
 
 
 def cmd_results(args: argparse.Namespace) -> int:
-    from benchmark.results import final_success, load_manifests, load_results, markdown_table
-    from benchmark.runner import DEFAULT_RESULTS
+    from benchmark.harness.results import (
+        final_success,
+        load_manifests,
+        load_results,
+        markdown_table,
+    )
+    from benchmark.harness.runner import DEFAULT_RESULTS
 
     roots = args.roots or [DEFAULT_RESULTS]
     df = load_results(roots)
@@ -165,7 +175,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
-    from benchmark.fm.commands import add_fm_options
+    from benchmark.harness.cli_fm import add_fm_options
 
     add_fm_options(p)
     p.add_argument("--profile", default="quick",
@@ -234,11 +244,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(p)
     p.set_defaults(func=cmd_sweep)
 
-    from benchmark.fm.commands import add_parsers
-    from benchmark.latency import add_parsers as add_latency_parsers
-    from benchmark.reproduce import add_parsers as add_reproduce_parsers
-    from benchmark.reward_code.commands import add_parsers as add_reward_parsers
-    from benchmark.task_commands import add_parsers as add_task_parsers
+    from benchmark.harness.cli_fm import add_parsers
+    from benchmark.harness.cli_reward import add_parsers as add_reward_parsers
+    from benchmark.harness.cli_tasks import add_parsers as add_task_parsers
+    from benchmark.harness.latency import add_parsers as add_latency_parsers
+    from benchmark.harness.reproduce import add_parsers as add_reproduce_parsers
 
     add_parsers(sub)
     add_reward_parsers(sub)

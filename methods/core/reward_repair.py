@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from benchmark.fm.gateway import FMGateway
+from benchmark.fm.prompts import render
 from benchmark.reward_code.extract import RewardCodeError
 from benchmark.reward_code.probe import Limits
 from benchmark.reward_code.program import RewardProgram, compile_reward
@@ -145,7 +147,7 @@ def synthesize(
     return SynthesisResult(previous, attempts)
 
 
-def gateway_repairer(fm: Any, task: TaskSpec, version: int,
+def gateway_repairer(fm: FMGateway, task: TaskSpec, version: int,
                      role: str = "coder") -> Callable[[str, RewardCodeError], str]:
     """Returns an ``ask_repair`` that sends the checker's message to the model of ``role``
     (the coder; the single VLM of ``vlm_only``) via the gateway.
@@ -153,8 +155,6 @@ def gateway_repairer(fm: Any, task: TaskSpec, version: int,
     The request is the task's ``repair`` prompt; the offline stand-in coder reads the failing
     code from ``context`` (live models see it in the prompt).
     """
-    from benchmark.fm.prompts import render
-
     def ask(code: str, error: RewardCodeError) -> str:
         messages = render(task, "repair", code=code, category=error.category, error=error.message)
         context = {"task": task.name, "stage": "repair", "code": code, "version": version,

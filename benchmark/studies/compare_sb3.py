@@ -6,7 +6,7 @@ per environment step), discount, Polyak rate, fixed entropy temperature, HER "fu
 Prints, per task, success after the budget (fixed eval seeds, deterministic policy) and
 environment steps per second including updates, with the ratios suite/SB3.
 
-Usage: python -m benchmark.compare_sb3 [--steps 5000] [--tasks FetchReach-v4,FetchPush-v4]
+Usage: python -m benchmark.studies.compare_sb3 [--steps 5000] [--tasks FetchReach-v4,FetchPush-v4]
 Needs the optional extra: pip install 'rsbench[compare]' (stable-baselines3).
 """
 
@@ -41,7 +41,7 @@ def _task(env_id: str):
 def run_suite(env_id: str, steps: int, seed: int, episodes: int) -> dict[str, float]:
     """Trains the suite's sac for ``steps`` steps; returns success and steps/s."""
     from benchmark.context import RunContext
-    from benchmark.evaluation import evaluate
+    from benchmark.harness.evaluation import evaluate
     from benchmark.runlog import RunLog
     from methods.sac import SAC, SACConfig
 
@@ -70,7 +70,7 @@ def run_sb3(env_id: str, steps: int, seed: int, episodes: int) -> dict[str, floa
     import gymnasium as gym
     from stable_baselines3 import SAC, HerReplayBuffer
 
-    from benchmark.evaluation import evaluate
+    from benchmark.harness.evaluation import evaluate
 
     task = _task(env_id)
     env = gym.make(env_id)

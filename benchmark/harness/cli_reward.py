@@ -12,11 +12,12 @@ from benchmark.errors import RsbenchError
 
 def cmd_check(args: argparse.Namespace) -> int:
     from benchmark.reward_code.program import check_file
+    from envs import get_task
 
     path = Path(args.file)
     if not path.is_file():
         raise RsbenchError(f"no such file: {path}")
-    ok, category, message = check_file(path, args.task)
+    ok, category, message = check_file(path, get_task(args.task))
     if ok:
         print(f"{path}: {message}")
         return 0

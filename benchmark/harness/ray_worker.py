@@ -1,6 +1,6 @@
 """A run as a Ray task: its folder carried both ways, and what the task does on its worker.
 
-The driver (benchmark/ray_executor.py) sends a ``RunTask``: the planned run, its profile's
+The driver (benchmark/harness/ray_sweep.py) sends a ``RunTask``: the planned run, its profile's
 text and its folder's files. ``run_task`` unpacks them into a temporary folder, runs there
 the same child ``rsbench run`` process the local pool runs, and streams back progress and
 the files that changed; ``write_folder`` is how the driver puts them into the real run folder.
@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from benchmark.errors import RunError
-from benchmark.runner import CHECKPOINT, MANIFEST, PlannedRun
-from benchmark.sweep import PROGRESS_PREFIX, child_command
+from benchmark.harness.runner import CHECKPOINT, MANIFEST, PlannedRun
+from benchmark.harness.sweep import PROGRESS_PREFIX, child_command
 
 TMP_PREFIX = "rsbench-ray-"
 """Temporary run folders on workers are TMP_PREFIX<worker pid>-<random>."""

@@ -34,8 +34,8 @@ def stored_runs(root: Path, task: str, methods: list[str] | None = None,
 
 def replan(run_dir: Path, work: Path):
     """Plans a stored run again into ``work``; returns (planned, problem or None)."""
-    from benchmark.config import PROFILE_DIR
-    from benchmark.runner import RunSpec, plan
+    from benchmark.harness.config import PROFILE_DIR
+    from benchmark.harness.runner import RunSpec, plan
 
     m = json.loads((run_dir / "manifest.json").read_text())
     profile = m["profile"] if (PROFILE_DIR / f"{m['profile']}.toml").exists() else m[
@@ -65,8 +65,8 @@ def verdict(stored: Path, replayed: Path) -> str | None:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from benchmark.progress import make_display
-    from benchmark.sweep import log_tail, parse_seeds, run_local
+    from benchmark.harness.progress import make_display
+    from benchmark.harness.sweep import log_tail, parse_seeds, run_local
 
     methods = args.methods.split(",") if args.methods else None
     seeds = parse_seeds(args.seeds) if args.seeds else None

@@ -23,11 +23,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from benchmark import provenance
-from benchmark.config import Profile, ResolvedConfig, load_profile, resolve
 from benchmark.context import RunContext
 from benchmark.errors import RunError
-from benchmark.evaluation import evaluate
+from benchmark.harness import provenance
+from benchmark.harness.config import Profile, ResolvedConfig, load_profile, resolve
+from benchmark.harness.evaluation import evaluate
 from benchmark.runlog import RunLog
 
 DEFAULT_RESULTS = Path(os.environ.get("RSBENCH_RESULTS", "results/runs"))

@@ -1,4 +1,4 @@
-"""Measures what the sandbox costs: ``python -m benchmark.reward_code.bench``.
+"""Measures what the sandbox costs: ``python -m benchmark.harness.bench_sandbox``.
 
 Prints, measured side by side in one run on this machine:
 

@@ -3,31 +3,75 @@
 from __future__ import annotations
 
 import argparse
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
 
 from benchmark.errors import RsbenchError
+from benchmark.fm.request import to_png
+from benchmark.harness.evaluation import evaluate
+from envs import get_task
+
+
+def demo_success(task_name: str, episodes: int) -> tuple[float, float]:
+    """Returns (success rate, env steps per second) of the scripted demo on the eval seeds.
+
+    Uses the evaluation protocol of every method (``evaluate``); the
+    rate counts the policy's own time too.
+    """
+    task = get_task(task_name)
+    steps = 0
+
+    def act(obs: dict[str, np.ndarray]) -> np.ndarray:
+        nonlocal steps
+        steps += 1
+        return task.demo_policy(obs)
+
+    start = time.perf_counter()
+    result = evaluate(task, act, episodes)
+    return result.success_rate, steps / max(time.perf_counter() - start, 1e-9)
+
+
+def render_initial(task_name: str, seed: int, out_path: str | Path, size: int = 256,
+                   repeat: int = 1) -> tuple[Path, float]:
+    """Writes a PNG of the task's scene right after ``reset(seed=seed)``.
+
+    Returns the path and the median time (s) of ``repeat`` renders of the frame (the first,
+    which builds the GL context, not counted when ``repeat`` > 1).
+    """
+    task = get_task(task_name)
+    env = gym.make(task.env_id, max_episode_steps=task.episode_steps, render_mode="rgb_array",
+                   width=size, height=size)
+    try:
+        env.reset(seed=seed)
+        frame = np.asarray(env.render())
+        times = []
+        for _ in range(repeat - 1 if repeat > 1 else 0):
+            start = time.perf_counter()
+            env.render()
+            times.append(time.perf_counter() - start)
+    finally:
+        env.close()
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_bytes(to_png(frame))
+    return out, float(np.median(times)) if times else float("nan")
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """Prints the scripted demo's success rate on the eval seeds; optionally records it."""
-    from envs.demos import demo_success, record_demonstrations
-
+    """Prints the scripted demo's success rate on the eval seeds."""
     if args.episodes < 1:
         raise RsbenchError(f"--episodes must be at least 1 (got {args.episodes})")
     rate, steps_per_s = demo_success(args.task, args.episodes)
     print(f"{args.task}: scripted demo success {rate:.3f} over {args.episodes} eval episodes "
           f"({steps_per_s:.0f} env steps/s, policy included)")
-    if args.record:
-        demos = record_demonstrations(args.task, args.record_episodes or args.episodes,
-                                      args.record)
-        print(f"recorded {len(demos.episodes)} demonstrations (success "
-              f"{demos.success_rate:.3f}) to {args.record}")
     return 0
 
 
 def cmd_render(args: argparse.Namespace) -> int:
     """Writes a PNG of a task's initial scene."""
-    from envs.demos import render_initial
-
     if args.size < 16:
         raise RsbenchError(f"--size must be at least 16 pixels (got {args.size})")
     out, frame_s = render_initial(args.task, args.seed, args.out, args.size, args.repeat)
@@ -45,11 +89,6 @@ def add_parsers(sub) -> None:
     p.add_argument("--episodes", type=int, default=50,
                    help="evaluation episodes, played on the task's fixed eval seeds "
                         "(default: 50)")
-    p.add_argument("--record", default=None, metavar="FILE.npz",
-                   help="also record demonstrations to this .npz file (on demonstration "
-                        "seeds, away from the eval seeds)")
-    p.add_argument("--record-episodes", type=int, default=None, metavar="N",
-                   help="number of demonstrations to record (default: --episodes)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("render", help="write a PNG of a task's initial scene")

@@ -49,9 +49,9 @@ def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
     checkpoint (the state after the run's last evaluation)."""
     import torch
 
-    from benchmark.config import build_config
     from benchmark.context import RunContext
-    from benchmark.runner import CHECKPOINT, read_manifest
+    from benchmark.harness.config import build_config
+    from benchmark.harness.runner import CHECKPOINT, read_manifest
     from envs import get_task
     from methods import get_method
 
@@ -205,7 +205,7 @@ def _largest_difference(method, fast, observations: list[dict], episode_steps: i
 
 
 def _machine() -> dict[str, Any]:
-    from benchmark import provenance
+    from benchmark.harness import provenance
 
     return provenance.machine()
 
@@ -314,7 +314,7 @@ def measure_vla(calls: int = 3) -> dict[str, Any]:
 
 
 def _find_runs(paths: list[Path]) -> list[Path]:
-    from benchmark.runner import CHECKPOINT
+    from benchmark.harness.runner import CHECKPOINT
 
     runs = []
     for path in paths:

@@ -14,7 +14,7 @@ its folder as last synced: the run resumes from that checkpoint. Runs are determ
 resume exactly (runner.py), so a retried run writes the files an unbroken one writes, and as
 one task at a time holds a run (the driver keeps its folder lock), each run appears once.
 Finished runs are skipped before anything is submitted, as by the local pool. What a task
-does on its worker, and how folders travel, is benchmark/ray_task.py.
+does on its worker, and how folders travel, is benchmark/harness/ray_worker.py.
 """
 
 from __future__ import annotations
@@ -31,9 +31,9 @@ from pathlib import Path
 from typing import Any
 
 from benchmark.errors import RsbenchError, RunError
-from benchmark.ray_task import RunTask, read_folder, run_task, write_folder
-from benchmark.runner import PlannedRun, _FolderLock, run_status
-from benchmark.sweep import RunState
+from benchmark.harness.ray_worker import RunTask, read_folder, run_task, write_folder
+from benchmark.harness.runner import PlannedRun, _FolderLock, run_status
+from benchmark.harness.sweep import RunState
 
 LOOPBACK_HOSTS = ("localhost", "::1")
 

@@ -1,0 +1,1 @@
+"""The harness: profiles, runs, sweeps, executors, results and the command line (above methods)."""

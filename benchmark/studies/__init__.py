@@ -1,0 +1,1 @@
+"""Standalone measurements quoted in the README that are not runs (the layer above the harness)."""
