@@ -55,10 +55,11 @@ reproduce: $(STAMP)
 		$(if $(filter command line,$(origin SEEDS)),--seeds $(SEEDS))
 
 # Times the deployed policies of the runs under RUNS (folders with a local checkpoint) at
-# batch 1 on one core, and one forward pass of a VLA-sized transformer.
+# batch 1 on one core, then one forward pass of a VLA-sized transformer (benchmark/studies).
 RUNS ?= results/runs/quick/$(TASK)
 latency: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/rsbench latency --run $(RUNS) --vla
+	MUJOCO_GL=egl $(BIN)/rsbench latency --run $(RUNS)
+	$(BIN)/python -m benchmark.studies.vla_latency
 
 # The suite's sac against stable-baselines3 SAC+HER, side by side (installs the extra).
 STEPS ?= 5000

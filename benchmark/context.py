@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from benchmark.runlog import RunLog
+from benchmark.runlog import REWARD_VERSIONS, RunLog
 
 
 class RunContext:
@@ -49,6 +49,11 @@ class RunContext:
                 self._fm = self._fm_factory(lambda d: self.event("fm_call", **d))
             self._fm.load_state_dict(self._fm_state)
         return self._fm
+
+    @property
+    def reward_dir(self) -> Path:
+        """Returns the run's folder of reward-program attempts (``reward_versions/``)."""
+        return self.run_dir / REWARD_VERSIONS
 
     def episode_seed(self, episode: int) -> int:
         """Returns the env seed of training episode ``episode``, derived from the run seed.

@@ -14,6 +14,17 @@ import os
 from pathlib import Path
 from typing import Any
 
+# The files a run writes while it trains; benchmark/harness/run_folder.py names the rest of a
+# run folder and imports these.
+EVALS = "evals.csv"
+"""One row per evaluation: step, episodes, success_rate, return."""
+TRAIN = "train.csv"
+"""One row per training scalar: step, name, value."""
+EVENTS = "events.jsonl"
+"""One JSON event a line (reward versions, FM calls, evaluation paths, resumes)."""
+REWARD_VERSIONS = "reward_versions"
+"""Folder of every reward-program attempt, accepted or not (``RunContext.reward_dir``)."""
+
 EVALS_HEADER = ("step", "episodes", "success_rate", "return")
 TRAIN_HEADER = ("step", "name", "value")
 
@@ -21,7 +32,7 @@ TRAIN_HEADER = ("step", "name", "value")
 class RunLog:
     """The three append-only logs of one run folder."""
 
-    FILES = ("evals.csv", "train.csv", "events.jsonl")
+    FILES = (EVALS, TRAIN, EVENTS)
 
     def __init__(self, run_dir: Path) -> None:
         self.run_dir = Path(run_dir)
@@ -36,10 +47,10 @@ class RunLog:
             with open(path, "a+b") as f:
                 f.truncate(keep)
             self._handles[name] = open(path, "a", newline="", encoding="utf-8")  # noqa: SIM115
-        if not (sizes or {}).get("evals.csv"):
-            self._write_csv("evals.csv", EVALS_HEADER)
-        if not (sizes or {}).get("train.csv"):
-            self._write_csv("train.csv", TRAIN_HEADER)
+        if not (sizes or {}).get(EVALS):
+            self._write_csv(EVALS, EVALS_HEADER)
+        if not (sizes or {}).get(TRAIN):
+            self._write_csv(TRAIN, TRAIN_HEADER)
 
     def _write_csv(self, name: str, row: tuple[Any, ...]) -> None:
         buf = io.StringIO()
@@ -48,16 +59,16 @@ class RunLog:
 
     def eval_row(self, step: int, episodes: int, success_rate: float, ret: float) -> None:
         """Appends one evaluation to evals.csv."""
-        self._write_csv("evals.csv", (step, episodes, repr(float(success_rate)), repr(float(ret))))
+        self._write_csv(EVALS, (step, episodes, repr(float(success_rate)), repr(float(ret))))
 
     def train_row(self, step: int, name: str, value: float) -> None:
         """Appends one training scalar to train.csv."""
-        self._write_csv("train.csv", (step, name, repr(float(value))))
+        self._write_csv(TRAIN, (step, name, repr(float(value))))
 
     def event(self, step: int, kind: str, data: dict[str, Any]) -> None:
         """Appends one event to events.jsonl."""
         record = {"step": step, "kind": kind, **data}
-        self._handles["events.jsonl"].write(json.dumps(record, sort_keys=True, default=str) + "\n")
+        self._handles[EVENTS].write(json.dumps(record, sort_keys=True, default=str) + "\n")
 
     def sync(self) -> dict[str, int]:
         """Flushes every log to disk and returns their byte lengths (for the checkpoint)."""

@@ -4,7 +4,8 @@ The tasks build on Gymnasium-Robotics' ``MujocoFetchEnv`` (mocap-driven gripper,
 substeps of 2 ms per env step). This module holds what several of them need: loading an MJCF
 template from ``envs/assets/`` that includes the installed Fetch robot (Gymnasium-Robotics'
 assets, MIT licence), the object-task env whose achieved state is (object, gripper), the
-scripted grasping controller, and the summary and reward-API helpers of the object tasks.
+scripted grasping controller, the summary and reward-API helpers of the object tasks, and the
+gripper's control for closed-loop primitives (``fetch_robot``).
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ with contextlib.redirect_stderr(io.StringIO()):  # an unrelated Adroit notice on
     import gymnasium_robotics
 from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
 
+from envs.base import HandState, RobotControl
+
 FETCH_ASSETS = Path(gymnasium_robotics.__file__).resolve().parent / "envs" / "assets"
 """Installed Gymnasium-Robotics asset folder (robot.xml, shared.xml, meshes, textures)."""
 ASSET_DIR = Path(__file__).resolve().parent / "assets"
@@ -37,7 +40,8 @@ PICK_PLACE_QPOS = {
 
 TABLE_TOP_M = 0.40  # height of the table surface in every Fetch scene
 BLOCK_HALF_M = 0.025  # half the side of the 5 cm block
-ACTION_STEP_M = 0.05  # Fetch scales a unit position action to a 5 cm mocap offset
+OBJECT_FINGER_JOINTS = slice(9, 11)
+"""Where the object tasks' 25-entry observation has the two finger joints (m)."""
 
 # A closer view than Gymnasium-Robotics' default (2.5 m away), so the block and the gripper
 # fill a 256x256 frame.
@@ -136,7 +140,7 @@ def block_pos(obs: dict[str, Any]) -> np.ndarray:
 
 def finger_width(obs: dict[str, Any]) -> float:
     """Returns the opening between the fingers (m): the sum of both finger joints."""
-    return float(np.sum(np.asarray(obs["observation"], dtype=float)[9:11]))
+    return float(np.sum(np.asarray(obs["observation"], dtype=float)[OBJECT_FINGER_JOINTS]))
 
 
 GRASP_WIDTH_M = 0.055
@@ -183,6 +187,48 @@ def grasp_action(obs: dict[str, Any]) -> np.ndarray | None:
     return move_action(block, grip, open_f if finger_width(obs) < 0.03 else close_f)
 
 
+# --- the gripper as closed-loop primitives drive it ----------------------------------------
+
+PRIMITIVE_MOVE_M = 0.10
+"""``move_delta``: largest displacement (m) per axis."""
+PRIMITIVE_LIFT_M = 0.15
+"""``lift`` / ``drop``: largest height change (m)."""
+FINGER_SETTLE_M = 0.002
+"""Finger opening change (m) per step under which ``grasp`` / ``open`` stop."""
+PRIMITIVE_GAIN = 20.0
+"""A unit action moves the mocap 5 cm, so gain 20 commands the whole error at once
+(measured: a 15 cm move is within 1 cm after 4 steps, without overshoot)."""
+
+
+def fetch_robot(finger_joints: slice) -> RobotControl:
+    """Returns the Fetch gripper's control: mocap position steps, re-centred on the gripper.
+
+    Actions are (dx, dy, dz, fingers): a unit moves the mocap 5 cm; fingers +1 open, -1 close.
+
+    Args:
+        finger_joints: where the observation has the two finger joints (their sum is the
+            opening).
+    """
+
+    def read(obs: dict[str, Any]) -> HandState:
+        fingers = float(np.sum(np.asarray(obs["observation"], dtype=float)[finger_joints]))
+        return HandState(grip_pos(obs), fingers)
+
+    def command(obs: dict[str, Any], state: HandState, position: np.ndarray,
+                rotation: np.ndarray | None, closed: bool) -> np.ndarray:
+        return move_action(position, state.position, -1.0 if closed else 1.0, PRIMITIVE_GAIN)
+
+    return RobotControl(
+        act_dim=4, read=read, command=command,
+        primitives=(("move_delta", (PRIMITIVE_MOVE_M,) * 3), ("lift", (PRIMITIVE_LIFT_M,)),
+                    ("drop", (PRIMITIVE_LIFT_M,)), ("grasp", ()), ("open", ())),
+        finger_settle=FINGER_SETTLE_M)
+
+
+OBJECT_ROBOT = fetch_robot(OBJECT_FINGER_JOINTS)
+"""The gripper's control in the object tasks (pick_place, bin)."""
+
+
 # --- the reward API and summaries shared by the object tasks --------------------------------
 
 
@@ -217,7 +263,8 @@ class ObjectRewardAPI:
 def object_track(records: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     """Returns the block, gripper and finger-width tracks of an episode's records."""
     obs = np.array([r["observation"] for r in records])
-    return {"block": obs[:, 3:6], "grip": obs[:, 0:3], "width": obs[:, 9:11].sum(axis=1)}
+    return {"block": obs[:, 3:6], "grip": obs[:, 0:3],
+            "width": obs[:, OBJECT_FINGER_JOINTS].sum(axis=1)}
 
 
 def every(track: np.ndarray, n: int = 6) -> list[list[float]]:

@@ -18,6 +18,8 @@ between calls and recovers if a grasp slips:
 The knob is pushed, not grasped and twisted: a fingertip resting on the knob's base disk
 holds it still through the fingers' large torsional friction (MJCF ``condim=6``), so the
 fingers stay ``PUSH_DEPTH_M`` short of the disk.
+
+The same kinematics drive the arm for closed-loop primitives (``ROBOT``).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import mujoco
 import numpy as np
 
 from envs import _kitchen_scene as scene
+from envs.base import HandState, RobotControl
 
 STEP_S = 0.08
 """Control period of the kitchen (40 MuJoCo steps of 2 ms)."""
@@ -237,3 +240,55 @@ def demo_phase(kitchen_obs: np.ndarray) -> tuple[str, np.ndarray]:
         return "release handle", _ik_step(arm, q, back, _FACING_DOOR, 1.0,
                                           (arm.low + arm.high) / 2)
     return _knob_phase(arm, q, knob)
+
+
+# --- the arm as closed-loop primitives drive it ----------------------------------------------
+
+PRIMITIVE_MOVE_M = 0.15
+"""``move_delta``: largest displacement (m) per axis."""
+PRIMITIVE_LIFT_M = 0.15
+"""``lift`` / ``drop``: largest height change (m)."""
+PRIMITIVE_FORWARD_M = 0.15
+"""``angled_forward``: largest distance (m)."""
+PRIMITIVE_ANGLE_RAD = np.pi / 4
+"""``angled_forward``: largest yaw (rad) away from the hand's heading."""
+PRIMITIVE_ROTATE_RAD = np.pi / 4
+"""``rotate``: largest wrist turn (rad); the IK turns the hand ~0.09 rad a step."""
+FINGER_SETTLE_M = 0.002
+"""Finger opening change (m) per step under which ``grasp`` / ``open`` stop."""
+
+
+def _read_hand(obs: dict[str, np.ndarray]) -> HandState:
+    flat = np.asarray(obs["observation"], dtype=float)
+    arm = _arm()  # the demo's; set from each observation
+    arm.update(flat[:59])  # the kitchen's own 59 values (the env appends 2 flags)
+    return HandState(arm.position, float(flat[7] + flat[8]), arm.rotation)
+
+
+def _command(obs: dict[str, np.ndarray], state: HandState, position: np.ndarray,
+             rotation: np.ndarray | None, closed: bool) -> np.ndarray:
+    arm = _arm()  # set to this observation by the ``_read_hand`` that gave ``state``
+    q = np.asarray(obs["observation"], dtype=float)[:7]
+    target_rotation = state.rotation if rotation is None else rotation
+    action = _ik_step(arm, q, position, target_rotation, -1.0 if closed else 1.0,
+                      (arm.low + arm.high) / 2)
+    return action.astype(np.float32)
+
+
+def _rotation_angle(rotation: np.ndarray, target: np.ndarray) -> float:
+    """Returns the angle (rad) between two hand orientations."""
+    return float(np.linalg.norm(rotation_error(rotation, target)))
+
+
+ROBOT = RobotControl(
+    act_dim=9, read=_read_hand, command=_command,
+    primitives=(("move_delta", (PRIMITIVE_MOVE_M,) * 3), ("lift", (PRIMITIVE_LIFT_M,)),
+                ("drop", (PRIMITIVE_LIFT_M,)),
+                ("angled_forward", (PRIMITIVE_FORWARD_M, PRIMITIVE_ANGLE_RAD)),
+                ("rotate", (PRIMITIVE_ROTATE_RAD,)), ("grasp", ()), ("open", ())),
+    finger_settle=FINGER_SETTLE_M, rotation_error=_rotation_angle)
+"""The Franka arm's Cartesian control: hand targets turned into the 9 joint velocities (7
+arm, 2 fingers; +1 opens the fingers) by the demo's IK (a private model copy set to the
+observed joints, the ``end_effector`` site Jacobian, damped least squares with the null space
+pulled to mid-range, gravity compensation). The hand's orientation is always commanded:
+translations hold the orientation the primitive started with."""

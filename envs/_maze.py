@@ -1,4 +1,4 @@
-"""The maze scene shared by ``maze`` and ``maze_wall``: grid, layouts, env and planner.
+"""The maze scene shared by ``maze`` and ``maze_wall``: grid, layouts, env, planner, control.
 
 Grid: 10x10 cells of 5 cm over the table (x 1.05-1.55 m, y 0.50-1.00 m). Directions are as
 seen in the top-down frames, which have the robot at the bottom edge: row 0 is the top row
@@ -32,6 +32,7 @@ from envs._fetch import (
     load_template,
     site_id,
 )
+from envs.base import HandState, RobotControl
 
 GRID_N = 10  # cells per side (W = H = 10, as in the paper)
 CELL_M = 0.05  # cell side
@@ -378,3 +379,27 @@ def demo_action(walls: np.ndarray, xy: np.ndarray, goal_xy: np.ndarray) -> np.nd
     if abs(line - xy[across]) > 0.006 and np.linalg.norm(error) > SUCCESS_M / 2:
         action[along] = 0.0
     return action.astype(np.float32)
+
+
+# --- the gripper as closed-loop primitives drive it ------------------------------------------
+
+PRIMITIVE_MOVE_M = 0.10  # two cells
+"""``move_delta``: largest displacement (m) per axis."""
+PRIMITIVE_GAIN = 50.0
+"""Full speed until 2 cm from the target (the demo's gain; the 2 cm leash bounds the lead, so
+a 10 cm move takes about 9 steps)."""
+
+
+def _read_hand(obs: dict[str, Any]) -> HandState:
+    return HandState(np.asarray(obs["observation"], dtype=float)[:2], float("nan"))
+
+
+def _command(obs: dict[str, Any], state: HandState, position: np.ndarray,
+             rotation: np.ndarray | None, closed: bool) -> np.ndarray:
+    return np.clip(PRIMITIVE_GAIN * (position - state.position), -1.0, 1.0).astype(np.float32)
+
+
+MAZE_ROBOT = RobotControl(act_dim=2, read=_read_hand, command=_command,
+                          primitives=(("move_delta", (PRIMITIVE_MOVE_M,) * 2),))
+"""The maze gripper's control: (dx, dy) only, a unit moving 3 cm on a 2 cm leash; the height
+and the (closed) fingers are held by the env, so ``move_delta`` in the plane is all it has."""

@@ -15,8 +15,8 @@ from benchmark.reward_code.signature import RewardSignature
 
 TASKS: Registry[TaskSpec] = Registry("task")
 
-__all__ = ["TASKS", "DenseTerm", "RewardSignature", "StandInKnowledge", "SubgoalSpace", "TaskSpec",
-           "get_task", "register_task"]
+__all__ = ["TASKS", "DenseTerm", "HandState", "RewardSignature", "RobotControl",
+           "StandInKnowledge", "SubgoalSpace", "TaskSpec", "get_task", "register_task"]
 
 # Eval episode seeds are fixed per task and far from any training seed, so every method is
 # evaluated on the same start states (DESIGN.md section 5).
@@ -33,6 +33,50 @@ class SubgoalSpace:
     """Lower bound of each addressed entry (metres or radians)."""
     high: tuple[float, ...]
     """Upper bound of each addressed entry."""
+
+
+@dataclass(frozen=True)
+class HandState:
+    """A robot hand as closed-loop controllers see it in one observation."""
+
+    position: np.ndarray
+    """Hand position (m): (x, y, z), or (x, y) where the hand moves in the plane."""
+    fingers: float
+    """Finger opening (the robot's units: metres, or a normalised 0-1); nan if none."""
+    rotation: np.ndarray | None = None
+    """Hand orientation (3x3, columns: the hand's axes in the world frame) where the robot
+    commands one, else None."""
+
+
+@dataclass(frozen=True)
+class RobotControl:
+    """How closed-loop controllers (parameterised action primitives) read and drive a hand.
+
+    A controller plans a target (a hand position, an orientation where the robot has one, a
+    finger state) and asks ``command`` for one action toward it every env step, reading the
+    hand again with ``read`` after each.
+    """
+
+    act_dim: int
+    """Size of the env's action vector that ``command`` fills."""
+    read: Callable[[dict[str, np.ndarray]], HandState]
+    """Observation dict -> the hand's state."""
+    command: Callable[[dict[str, np.ndarray], HandState, np.ndarray, np.ndarray | None, bool],
+                      np.ndarray]
+    """(observation, its ``read``, target position (m), target orientation (3x3) or None,
+    fingers closed) -> one action (float32, in [-1, 1]) toward the target."""
+    primitives: tuple[tuple[str, tuple[float, ...]], ...]
+    """The primitives the hand supports, each with the largest magnitude (m or rad) of each of
+    its arguments: ``move_delta`` (one displacement per axis of ``HandState.position``),
+    ``lift`` / ``drop`` (a height), ``angled_forward`` (a distance, a yaw), ``rotate`` (a
+    wrist turn; needs ``rotation_error``), ``grasp`` / ``open`` (none; need
+    ``finger_settle``)."""
+    finger_settle: float = 0.0
+    """Change of ``HandState.fingers`` per step under which the fingers count as settled
+    (``grasp`` / ``open`` stop); 0 for a hand without fingers."""
+    rotation_error: Callable[[np.ndarray, np.ndarray], float] | None = None
+    """(orientation, target orientation) -> the angle (rad) between them, where the hand's
+    orientation is commanded; else None."""
 
 
 @dataclass(frozen=True)
@@ -70,6 +114,9 @@ class TaskSpec:
     """Camera name (or description) used for frames."""
     tags: tuple[str, ...] = field(default_factory=tuple)
     """Free-form tags ("sanity", "long-horizon", ...)."""
+    robot: RobotControl | None = None
+    """How closed-loop primitive controllers read and drive the task's robot; None where the
+    task has none (methods that act through primitives then refuse the task)."""
 
     def make_env(self, render_mode: str | None = None, size: int = 0) -> gym.Env:
         """Creates the task's env with its time limit (frames of ``size`` pixels, if given)."""

@@ -30,6 +30,7 @@ import numpy as np
 from envs._fetch import (
     ASSET_DIR,
     BLOCK_HALF_M,
+    OBJECT_ROBOT,
     TABLE_TOP_M,
     FetchObjectEnv,
     ObjectRewardAPI,
@@ -298,5 +299,6 @@ TASK = register_task(
         episode_summary=episode_summary,
         camera="free camera 1.25 m from the table centre, azimuth 150 deg, elevation -30 deg",
         tags=("manipulation", "fetch"),
+        robot=OBJECT_ROBOT,
     )
 )

@@ -309,5 +309,6 @@ TASK = register_task(
         episode_summary=critic.episode_summary,
         camera="free camera behind the robot's right shoulder (kitchen.CAMERA)",
         tags=("long-horizon", "paper"),
+        robot=demo.ROBOT,
     )
 )

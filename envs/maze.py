@@ -31,7 +31,16 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from envs._maze import GRID_HIGH, GRID_LOW, GRID_N, SUCCESS_M, cell_centre, cell_of, four_rooms
+from envs._maze import (
+    GRID_HIGH,
+    GRID_LOW,
+    GRID_N,
+    MAZE_ROBOT,
+    SUCCESS_M,
+    cell_centre,
+    cell_of,
+    four_rooms,
+)
 from envs._maze_api import (
     DENSE_TERMS,
     GOAL_CELL,
@@ -217,5 +226,6 @@ TASK = register_task(
         episode_summary=episode_summary,
         camera="top-down free camera over the grid (robot at the bottom edge, row 0 at the top)",
         tags=("long-horizon", "navigation", "fetch"),
+        robot=MAZE_ROBOT,
     )
 )

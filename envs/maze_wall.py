@@ -24,6 +24,7 @@ from envs._maze import (
     GRID_HIGH,
     GRID_LOW,
     GRID_N,
+    MAZE_ROBOT,
     SUCCESS_M,
     WALL_ROW,
     cell_centre,
@@ -141,5 +142,6 @@ TASK = register_task(
         episode_summary=episode_summary,
         camera="top-down free camera over the grid (robot at the bottom edge, row 0 at the top)",
         tags=("case-study", "navigation", "fetch"),
+        robot=MAZE_ROBOT,
     )
 )

@@ -36,7 +36,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.base import DenseTerm, StandInKnowledge, SubgoalSpace, TaskSpec, register_task
+from envs.base import (
+    DenseTerm,
+    HandState,
+    RobotControl,
+    StandInKnowledge,
+    SubgoalSpace,
+    TaskSpec,
+    register_task,
+)
 
 EPISODE_STEPS = 500  # Meta-World's max_path_length
 SUCCESS_DISTANCE_M = 0.05  # SawyerXYZEnv.TARGET_RADIUS; tasks may use their own
@@ -146,6 +154,45 @@ class MetaWorldGoalEnv(gym.Env):
 
     def close(self) -> None:
         self._mw.close()
+
+
+# --- the Sawyer hand as closed-loop primitives drive it ----------------------------------------
+
+PRIMITIVE_MOVE_M = 0.06
+"""``move_delta``: largest displacement (m) per axis."""
+PRIMITIVE_LIFT_M = 0.10
+"""``lift`` / ``drop``: largest height change (m)."""
+FINGER_SETTLE = 0.005
+"""Change of the normalised finger opening obs[3] (1 = open) per step under which ``grasp``
+/ ``open`` stop."""
+HAND_KP, HAND_KD = 25.0, 40.0
+"""PD gains on the hand. The mocap integrates the actions and the hand lags it, so a
+proportional command alone overshoots; the damping term uses the hand's previous position,
+which Meta-World's observation carries (obs[18:21]). Measured: 8 cm in 10 steps, within 1 cm."""
+
+
+def _read_hand(obs: dict[str, np.ndarray]) -> HandState:
+    flat = np.asarray(obs["observation"], dtype=float)
+    return HandState(flat[:3], float(flat[3]))
+
+
+def _command(obs: dict[str, np.ndarray], state: HandState, position: np.ndarray,
+             rotation: np.ndarray | None, closed: bool) -> np.ndarray:
+    flat = np.asarray(obs["observation"], dtype=float)
+    velocity = state.position - flat[18:21]
+    action = np.empty(4, dtype=np.float32)
+    action[:3] = np.clip(HAND_KP * (position - state.position) - HAND_KD * velocity, -1, 1)
+    action[3] = 1.0 if closed else -1.0
+    return action
+
+
+ROBOT = RobotControl(
+    act_dim=4, read=_read_hand, command=_command,
+    primitives=(("move_delta", (PRIMITIVE_MOVE_M,) * 3), ("lift", (PRIMITIVE_LIFT_M,)),
+                ("drop", (PRIMITIVE_LIFT_M,)), ("grasp", ()), ("open", ())),
+    finger_settle=FINGER_SETTLE)
+"""The Sawyer hand's control: a persistent mocap moved 1 cm per unit action
+(``action_scale``); actions (dx, dy, dz, grip), grip +1 closes, -1 opens."""
 
 
 class MetaWorldRewardAPI:
@@ -259,6 +306,7 @@ def _register(env_name: str) -> None:
         episode_summary=partial(episode_summary, tracked=mover.removeprefix("task's ")),
         camera=CAMERA_NAME,
         tags=tags,
+        robot=ROBOT,
     ))
 
 

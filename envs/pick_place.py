@@ -28,6 +28,7 @@ import numpy as np
 from envs._fetch import (
     BLOCK_HALF_M,
     FETCH_ASSETS,
+    OBJECT_ROBOT,
     TABLE_TOP_M,
     FetchObjectEnv,
     ObjectRewardAPI,
@@ -231,5 +232,6 @@ TASK = register_task(
         episode_summary=episode_summary,
         camera="free camera 1.25 m from the table centre, azimuth 150 deg, elevation -30 deg",
         tags=("manipulation", "fetch"),
+        robot=OBJECT_ROBOT,
     )
 )

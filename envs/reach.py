@@ -17,6 +17,7 @@ import numpy as np
 with contextlib.redirect_stderr(io.StringIO()):
     import gymnasium_robotics  # noqa: F401
 
+from envs._fetch import fetch_robot
 from envs.base import DenseTerm, StandInKnowledge, SubgoalSpace, TaskSpec, register_task
 
 ENV_ID = "rsbench/Reach-v0"
@@ -134,5 +135,8 @@ TASK = register_task(
         episode_summary=episode_summary,
         camera="external",
         tags=("sanity",),
+        # FetchReach's 10-entry observation has the finger joints at 3:5; its fingers are
+        # blocked there, so the finger primitives do nothing.
+        robot=fetch_robot(slice(3, 5)),
     )
 )

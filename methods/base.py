@@ -77,6 +77,18 @@ class Method(abc.ABC):
         """Restores what ``state_dict`` returned."""
 
     @classmethod
+    def supports(cls, task: TaskSpec) -> str | None:
+        """Returns None when the method runs on ``task``, else why not (one phrase).
+
+        The harness refuses other (task, method) pairs with that reason before any folder is
+        made, a sweep over ``all`` methods leaves them out, and the contract tests run a
+        method only on the tasks it supports. The default is every task; a method written
+        for goal-dict Fetch tasks would return, e.g., "needs a Fetch arm" unless
+        ``"fetch" in task.tags``.
+        """
+        return None
+
+    @classmethod
     def summary(cls) -> str:
         """Returns the first line of the class docstring (shown by ``rsbench list``)."""
         return (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""

@@ -34,9 +34,13 @@ from typing import Any
 import numpy as np
 
 from benchmark.context import RunContext
+from benchmark.fm.prompts import declare_stage
 from envs.base import TaskSpec
 from methods.base import Method, register_method
-from methods.core.fm_control import ModelAnswerError, ask_vector
+from methods.core.model_in_loop import ModelAnswerError, ask_vector
+
+POLICY = declare_stage("policy", "policy")
+"""The policy model's next action, from the instruction and the state, every step."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +87,7 @@ class CodeAsPolicies(Method):
         """Asks the policy model for this step's action (clipped to the action box)."""
         self.calls += 1
         try:
-            answer = ask_vector(self.ctx, self.task, "policy", obs, (self.act_dim,),
+            answer = ask_vector(self.ctx, self.task, POLICY, obs, (self.act_dim,),
                                 self.cfg.state_decimals)
         except ModelAnswerError as exc:
             self.bad_answers += 1

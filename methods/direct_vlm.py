@@ -11,7 +11,8 @@ Deviations and decisions:
 
 - The low level is trained on the planner's own waypoints: every training episode queries
   the planner every ``k`` steps, as deployment does, so the low level learns the subgoals
-  it will be given. No high-level network exists (``TwoLevelLearner.planner``).
+  it will be given. No high-level network is used or trained (the planner is the learner's
+  ``TwoLevelHooks.propose``).
 - A waypoint is an absolute point of the task's subgoal space, clipped to its bounds; a
   planner that answers a full achieved-goal vector (the kitchen prompt asks for door, knob
   and hand) has its subgoal entries taken. Each call sends one ``frame_size`` frame of the
@@ -32,16 +33,81 @@ from typing import Any
 import numpy as np
 
 from benchmark.context import RunContext
+from benchmark.fm.prompts import declare_stage
 from envs.base import TaskSpec
-from methods.base import register_method
-from methods.core.fm_control import ModelAnswerError, ask_vector
-from methods.core.hierarchy import HierConfig, TwoLevelMethod
+from methods.base import Method, register_method
+from methods.core.hierarchy import (
+    TwoLevelConfig,
+    TwoLevelHooks,
+    TwoLevelLearner,
+    load_two_level_state,
+    two_level_state,
+)
+from methods.core.model_in_loop import ModelAnswerError, ask_vector
+from methods.core.sac import config_part
+
+PLANNER = declare_stage("planner", "planner")
+"""The planner model's next waypoint, from a frame and the state, every k steps."""
 
 
 @dataclass(frozen=True)
-class DirectVLMConfig(HierConfig):
+class DirectVLMConfig:
     """A planner model proposes every k-step waypoint; the low level is goal-conditioned SAC."""
 
+    # SAC, at both levels: the fields of methods/core/sac.py's AgentConfig (a test checks
+    # that every copy agrees with them).
+    hidden: int = 256
+    """Units per hidden layer (paper: 512)."""
+    layers: int = 3
+    """Hidden layers of actors and critics (paper: 3)."""
+    activation: str = "relu"
+    """Hidden activation: relu, tanh or elu (paper: tanh)."""
+    lr: float = 1e-3
+    """Adam learning rate (paper: 1e-3)."""
+    batch_size: int = 256
+    """Transitions per gradient step (paper: 1024)."""
+    gamma: float = 0.98
+    """Discount factor."""
+    tau: float = 0.05
+    """Polyak rate of the target critics."""
+    alpha: float = 0.05
+    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
+    future_p: float = 0.8
+    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
+    random_eps: float = 0.2
+    """Probability of a uniformly random action while training (paper: 0.2)."""
+    noise_eps: float = 0.05
+    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
+    update_ratio: float = 1.0
+    """Gradient steps per environment step."""
+    buffer_episodes: int = 5_000
+    """Replay capacity in episodes."""
+    warmup_episodes: int = 2
+    """Episodes of random actions before learning starts."""
+
+    # The two-level learner: the fields of methods/core/hierarchy.py's TwoLevelConfig.
+    k: int = 10
+    """Low-level steps per subgoal."""
+    subgoal_eps: float = 0.05
+    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
+    subgoal_reach: float = 0.3
+    """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
+    where the window starts of at most f times each subgoal entry's range (relative subgoals
+    as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
+    demo_episodes: int = 0
+    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
+    and kitchen)."""
+    bc_weight: float = 1.0
+    """Weight of the behaviour-cloning term when demonstrations are used."""
+    high_future_p: float = 0.8
+    """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
+    the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
+    the window's return and the program's reward are computed for that goal."""
+    hindsight_actions: bool = False
+    """Must stay false: hindsight action transitions are HAC's (methods/hac.py); the field
+    is kept so that this method's run ids stay as they were."""
+
+    # The planner in the loop.
     frame_size: int = 128
     """Width and height (pixels) of the frame sent with each planner call; 0: no frame."""
     state_decimals: int = 4
@@ -50,7 +116,10 @@ class DirectVLMConfig(HierConfig):
     """Unreadable answers logged as events, at most (all of them are counted)."""
 
     def __post_init__(self) -> None:
-        super().__post_init__()
+        config_part(TwoLevelConfig, self)  # the shared fields' checks
+        if self.hindsight_actions:
+            raise ValueError("hindsight_actions must be false: hindsight action transitions "
+                             "are HAC's (method 'hac')")
         if self.frame_size < 0:
             raise ValueError(f"frame_size must be >= 0, got {self.frame_size}")
         if not 0 <= self.state_decimals <= 8:
@@ -58,7 +127,7 @@ class DirectVLMConfig(HierConfig):
 
 
 @register_method("direct_vlm")
-class DirectVLM(TwoLevelMethod):
+class DirectVLM(Method):
     """A VLM planner returns the next waypoint every k steps; a learned low level reaches it."""
 
     Config = DirectVLMConfig
@@ -67,8 +136,9 @@ class DirectVLM(TwoLevelMethod):
     def __init__(self, task: TaskSpec, cfg: DirectVLMConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         env = task.make_env("rgb_array", cfg.frame_size) if cfg.frame_size else None
-        self._build_learner(lambda *batch: batch[3], env)  # no high level is trained
-        self.learner.planner = self._waypoint
+        # The planner replaces the high level, which is never trained: no high-level reward.
+        hooks = TwoLevelHooks(propose=self._waypoint)
+        self.learner = TwoLevelLearner(task, cfg, ctx, lambda *batch: batch[3], hooks, env)
         self.sub = self.learner.sub
         self.goal_dim = self.learner.goal_dim
         self.scene: Any = None  # the env whose frames the planner sees
@@ -83,7 +153,7 @@ class DirectVLM(TwoLevelMethod):
         fallback = self.last_waypoint if self.last_waypoint is not None else \
             self.sub.project(obs["achieved_goal"])
         try:
-            answer = ask_vector(self.ctx, self.task, "planner", obs,
+            answer = ask_vector(self.ctx, self.task, PLANNER, obs,
                                 (self.sub.dim, self.goal_dim), self.cfg.state_decimals, frames)
         except ModelAnswerError as exc:
             self.bad_answers += 1
@@ -105,8 +175,12 @@ class DirectVLM(TwoLevelMethod):
         if self.latencies:
             self.ctx.log("train/planner_latency_s", float(np.median(self.latencies)))
 
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Deployment: the planner's waypoint every k calls, the low level's MLP between."""
+        return self.learner.act(obs)
+
     def reset_episode(self) -> None:
-        super().reset_episode()
+        self.learner.reset_episode()
         self.last_waypoint = None
 
     def eval_render_size(self) -> int:
@@ -115,14 +189,14 @@ class DirectVLM(TwoLevelMethod):
     def watch(self, env: Any) -> None:
         self.scene = env
 
-    def deployed(self):
+    def deployed(self) -> None:
         return None  # the planner model stays in the loop: there is no model-free form
 
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "calls": self.calls, "bad_answers": self.bad_answers,
-                "latencies": list(self.latencies)}
+        return {**two_level_state(self.learner), "calls": self.calls,
+                "bad_answers": self.bad_answers, "latencies": list(self.latencies)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
+        load_two_level_state(self.learner, state)
         self.calls, self.bad_answers = int(state["calls"]), int(state["bad_answers"])
         self.latencies = [float(x) for x in state["latencies"]]

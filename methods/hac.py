@@ -23,39 +23,104 @@ only; subgoals are relative to the window's start (``subgoal_reach``, the suite'
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from benchmark.context import RunContext
 from envs.base import TaskSpec
-from methods.base import register_method
-from methods.core.hierarchy import HierConfig, TwoLevelMethod
+from methods.base import Method, register_method
+from methods.core.deploy import TwoLevelPolicy
+from methods.core.hierarchy import (
+    HighBatch,
+    HighTargets,
+    RewardOf,
+    TwoLevelConfig,
+    TwoLevelHooks,
+    TwoLevelLearner,
+    load_two_level_state,
+    two_level_state,
+)
+from methods.core.sac import config_part
 
 
 @dataclass(frozen=True)
-class HACConfig(HierConfig):
+class HACConfig:
     """HAC: hindsight actions and goals, and subgoal testing."""
 
+    # SAC, at both levels: the fields of methods/core/sac.py's AgentConfig (a test checks
+    # that every copy agrees with them).
+    hidden: int = 256
+    """Units per hidden layer (paper: 512)."""
+    layers: int = 3
+    """Hidden layers of actors and critics (paper: 3)."""
+    activation: str = "relu"
+    """Hidden activation: relu, tanh or elu (paper: tanh)."""
+    lr: float = 1e-3
+    """Adam learning rate (paper: 1e-3)."""
+    batch_size: int = 256
+    """Transitions per gradient step (paper: 1024)."""
+    gamma: float = 0.98
+    """Discount factor."""
+    tau: float = 0.05
+    """Polyak rate of the target critics."""
+    alpha: float = 0.05
+    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
+    future_p: float = 0.8
+    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
+    random_eps: float = 0.2
+    """Probability of a uniformly random action while training (paper: 0.2)."""
+    noise_eps: float = 0.05
+    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
+    update_ratio: float = 1.0
+    """Gradient steps per environment step."""
+    buffer_episodes: int = 5_000
+    """Replay capacity in episodes."""
+    warmup_episodes: int = 2
+    """Episodes of random actions before learning starts."""
+
+    # The two-level learner: the fields of methods/core/hierarchy.py's TwoLevelConfig.
+    k: int = 10
+    """Low-level steps per subgoal."""
+    subgoal_eps: float = 0.05
+    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
+    subgoal_reach: float = 0.3
+    """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
+    where the window starts of at most f times each subgoal entry's range (relative subgoals
+    as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
+    demo_episodes: int = 0
+    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
+    and kitchen)."""
+    bc_weight: float = 1.0
+    """Weight of the behaviour-cloning term when demonstrations are used."""
+    high_future_p: float = 0.8
+    """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
+    the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
+    the window's return and the program's reward are computed for that goal."""
+
+    # HAC's own.
     hindsight_actions: bool = True
-    """Hindsight action transitions (HAC's own mechanism, on by default here)."""
+    """Hindsight action transitions (section 4.2): half the sampled windows take the subgoal
+    the low level reached as their action."""
     test_rate: float = 0.3
     """Fraction of training windows played as subgoal tests (paper: 0.3)."""
 
     def __post_init__(self) -> None:
-        super().__post_init__()
+        config_part(TwoLevelConfig, self)  # the shared fields' checks
         if not 0.0 <= self.test_rate <= 1.0:
             raise ValueError(f"test_rate must be in [0, 1], got {self.test_rate}")
 
 
 @register_method("hac")
-class HAC(TwoLevelMethod):
+class HAC(Method):
     """Hierarchical Actor-Critic: hindsight actions and goals, subgoal testing (penalty -k)."""
 
     Config = HACConfig
 
     def __init__(self, task: TaskSpec, cfg: HACConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
-        self._build_learner(self.high_reward)
+        hooks = TwoLevelHooks(test_window=self.test_window, high_targets=self.high_targets)
+        self.learner = TwoLevelLearner(task, cfg, ctx, self.high_reward, hooks)
         self.env_reward = self.learner.env_reward
 
     def high_reward(self, next_achieved: np.ndarray, subgoal: np.ndarray, goal: np.ndarray,
@@ -63,5 +128,47 @@ class HAC(TwoLevelMethod):
         """0 if the window ends at the goal, else -1 (the task's sparse reward)."""
         return self.env_reward(next_achieved, goal, None)
 
+    def test_window(self, warm: bool) -> bool:
+        """Subgoal testing (section 4.3): a ``test_rate`` fraction of windows after warm-up.
+
+        Drawn only when testing is on, so with ``test_rate`` 0 the learner's stream draws
+        what it draws without the hook."""
+        rate = self.cfg.test_rate
+        return rate > 0 and not warm and self.learner.rng.random() < rate
+
+    def high_targets(self, h: HighBatch, reward_of: RewardOf) -> HighTargets:
+        """Hindsight actions on half the batch, then the missed tests' penalty."""
+        action, swap = h.action, np.zeros(len(h.action), bool)
+        if self.cfg.hindsight_actions:
+            # Hindsight action transitions (section 4.2): as if the high level had proposed
+            # the state the low level reached.
+            sub = self.learner.sub
+            origin = sub.project(h.start_achieved)
+            reached = sub.to_action(sub.project(h.next_achieved), origin)
+            swap = self.learner.rng.random(len(action)) < 0.5
+            action = np.where(swap[:, None], reached, action).astype(np.float32)
+        reward = reward_of(action)
+        # Subgoal-testing transitions (section 4.3): a tested subgoal the low level missed,
+        # with the action the high level proposed, is penalised -k and not bootstrapped.
+        penalised = h.missed_test & ~swap
+        reward = np.where(penalised, -float(self.cfg.k), reward).astype(np.float32)
+        return HighTargets(action, reward, penalised)
+
     def learn(self, env_steps: int) -> None:
         self.learner.learn_chunk(env_steps)
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Deployment: the two MLPs only, a new subgoal every k calls."""
+        return self.learner.act(obs)
+
+    def reset_episode(self) -> None:
+        self.learner.reset_episode()
+
+    def deployed(self) -> TwoLevelPolicy | None:
+        return self.learner.deployed()
+
+    def state_dict(self) -> dict[str, Any]:
+        return two_level_state(self.learner)
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        load_two_level_state(self.learner, state)

@@ -49,10 +49,12 @@ import numpy as np
 
 from benchmark.context import RunContext
 from benchmark.errors import RunError
+from benchmark.fm.prompts import ask_stage, declare_stage, render
+from benchmark.fm.standins import mentions
 from envs.base import DenseTerm, TaskSpec
 from methods.base import Method, register_method
 from methods.core.flat import FlatGoalLearner
-from methods.core.sac import AgentConfig
+from methods.core.sac import AgentConfig, config_part
 
 WEIGHT_RANGE = (0.0, 5.0)
 """Bounds of a term's weight in the coder's answer."""
@@ -188,15 +190,11 @@ def term_list(task: TaskSpec, details: bool) -> str:
 
 def motion_prompt(task: TaskSpec) -> list[dict[str, str]]:
     """Returns the motion descriptor's messages (stage ``l2r_motion``)."""
-    from benchmark.fm.prompts import render
-
     return render(task, "l2r_motion", terms=term_list(task, False))
 
 
 def params_prompt(task: TaskSpec, description: str) -> list[dict[str, str]]:
     """Returns the reward coder's messages (stage ``l2r_params``) for a motion description."""
-    from benchmark.fm.prompts import render
-
     low, high = target_bounds(task)
     if target_applies(task):
         note = f"success_distance replaces {DISTANCE} in the success term."
@@ -209,15 +207,80 @@ def params_prompt(task: TaskSpec, description: str) -> list[dict[str, str]]:
                   target_high=f"{high:g}", max_weight=f"{WEIGHT_RANGE[1]:g}")
 
 
+def standin_motion(task: TaskSpec, context: dict[str, Any]) -> str:
+    """The offline stand-in's motion descriptor: the instruction, then the terms that shape
+    the motion in the task's order, each with its purpose. Terms over the subgoal follow a
+    plan, not the motion itself, so they are left out (and not named, so no weight goes to
+    them)."""
+    terms = [t for t in task.standin.dense_terms if not mentions("subgoal", t.expression)]
+    steps = [f"{i}. {t.why} (term: {t.name})" for i, t in enumerate(terms, 1)]
+    body = "\n".join([f"Instruction: {task.instruction}", "Motion:", *steps,
+                      "Done when: the task's success condition holds.",
+                      "Terms that matter: " + (", ".join(t.name for t in terms) or "none")])
+    return ("Stand-in motion descriptor: the instruction broken into the steps the task's "
+            f"terms describe.\n\n```text\n{body}\n```\n")
+
+
+def standin_params(task: TaskSpec, context: dict[str, Any]) -> str:
+    """The offline stand-in's reward coder: the default weight for every term the
+    description names (or one of whose keywords it uses), and the task's own success
+    threshold as the target."""
+    text = str(context.get("description", "")).lower()
+    weights = {t.name: t.weight for t in task.standin.dense_terms
+               if mentions(t.name, text) or any(k.lower() in text for k in t.keywords)}
+    # Rounded so a threshold such as 0.06 - 0.025 reads 0.035, not 0.034999999999999996.
+    params = {"weights": weights, "success_distance": round(task.success_threshold, 6)}
+    return ("Stand-in coder: default weights for the terms the description names.\n\n"
+            f"```json\n{json.dumps(params, indent=2)}\n```\n")
+
+
+# L2R's two stages, each answered offline by the stand-in above.
+MOTION = declare_stage("l2r_motion", "coder", standin_motion)
+"""Stage 1: the motion descriptor describes the motion the instruction asks for."""
+PARAMS = declare_stage("l2r_params", "coder", standin_params)
+"""Stage 2: the reward coder sets the weights and target of the fixed term API."""
+
+
 @dataclass(frozen=True)
-class L2RConfig(AgentConfig):
+class L2RConfig:
     """Config of L2R: reward parameters set once by the coder, then flat SAC+HER."""
+
+    # SAC+HER: the fields of methods/core/sac.py's AgentConfig (a test checks that every
+    # copy agrees with them).
+    hidden: int = 256
+    """Units per hidden layer (paper: 512)."""
+    layers: int = 3
+    """Hidden layers of actors and critics (paper: 3)."""
+    activation: str = "relu"
+    """Hidden activation: relu, tanh or elu (paper: tanh)."""
+    lr: float = 1e-3
+    """Adam learning rate (paper: 1e-3)."""
+    batch_size: int = 256
+    """Transitions per gradient step (paper: 1024)."""
+    gamma: float = 0.98
+    """Discount factor."""
+    tau: float = 0.05
+    """Polyak rate of the target critics."""
+    alpha: float = 0.05
+    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
+    future_p: float = 0.8
+    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
+    random_eps: float = 0.2
+    """Probability of a uniformly random action while training (paper: 0.2)."""
+    noise_eps: float = 0.05
+    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
+    update_ratio: float = 1.0
+    """Gradient steps per environment step."""
+    buffer_episodes: int = 5_000
+    """Replay capacity in episodes."""
+    warmup_episodes: int = 2
+    """Episodes of random actions before learning starts."""
 
     max_repairs: int = 2
     """Refused parameter answers sent back to the coder before the run fails."""
 
     def __post_init__(self) -> None:
-        super().__post_init__()
+        config_part(AgentConfig, self)  # the shared fields' checks
         if self.max_repairs < 0:
             raise ValueError(f"max_repairs must be >= 0, got {self.max_repairs}")
 
@@ -243,25 +306,20 @@ class L2R(Method):
 
     def _describe_motion(self) -> str:
         """Stage 1: the motion descriptor's structured description of the motion."""
-        stage = "l2r_motion"
-        answer = self.ctx.fm.complete("coder", motion_prompt(self.task),
-                                      context={"task": self.task.name, "stage": stage},
-                                      meta={"task": self.task.name, "stage": stage})
+        answer = ask_stage(self.ctx.fm, MOTION, self.task, messages=motion_prompt(self.task))
         description = answer.text.strip()
         self.ctx.event("l2r_motion", description=description)
         return description
 
     def _ask_params(self, description: str) -> RewardParams:
         """Stage 2: the coder sets the API's parameters; refusals go back as chat turns."""
-        stage, task = "l2r_params", self.task
+        task = self.task
         messages = params_prompt(task, description)
         for attempt in range(self.cfg.max_repairs + 1):
-            context = {"task": task.name, "stage": stage, "description": description,
-                       "attempt": attempt}
+            context: dict[str, Any] = {"description": description, "attempt": attempt}
             if attempt:
                 context["error"] = messages[-1]["content"]
-            text = self.ctx.fm.complete("coder", messages, context=context,
-                                        meta={"task": task.name, "stage": stage}).text
+            text = ask_stage(self.ctx.fm, PARAMS, task, messages=messages, context=context).text
             try:
                 return parse_params(text, task)
             except ParamsError as exc:
@@ -286,7 +344,7 @@ class L2R(Method):
 
         result = synthesize(compose_reward(self.task, params), self.task, no_repair,
                             max_repairs=0, version=1,
-                            save_dir=self.ctx.run_dir / "reward_versions", log_event=self.ctx.event)
+                            save_dir=self.ctx.reward_dir, log_event=self.ctx.event)
         if result.program is None:
             raise RunError(f"the sandbox refused the composed reward program "
                            f"({result.attempts[-1].category}): {result.attempts[-1].message}")

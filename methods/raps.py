@@ -3,7 +3,8 @@
 Reference: Dalal, Pathak and Salakhutdinov, "Accelerating Robotic Reinforcement Learning via
 Parameterized Action Primitives", NeurIPS 2021. The agent acts in the space of primitives run
 by closed-loop controllers (methods/core/primitives.py: ``move_delta``, ``lift``, ``drop``,
-``grasp``, ``open``, and the kitchen's ``angled_forward`` and ``rotate``). Its action vector
+``grasp``, ``open``, ``angled_forward`` and ``rotate``, each where the task's robot supports
+it; ``TaskSpec.robot`` says how its hand is read and driven). Its action vector
 is [one score per primitive, then every primitive's arguments]; the primitive executed is the
 argmax of the scores, with its own slice of the arguments (the paper's parameterisation).
 One high-level transition per primitive call: its reward is the sum of the environment's
@@ -52,8 +53,9 @@ from benchmark.context import RunContext
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.normalizer import Normalizer
-from methods.core.primitives import PrimitiveExecutor, library_for
+from methods.core.primitives import PrimitiveExecutor, PrimitiveLibrary
 from methods.core.sac import AgentConfig, SACAgent, explore
+from methods.core.schedule import due_updates
 
 
 @dataclass(frozen=True)
@@ -171,11 +173,15 @@ class RAPS(Method):
 
     def __init__(self, task: TaskSpec, cfg: RAPSConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
+        if task.robot is None:
+            raise ValueError(f"raps drives a robot hand through primitives, but task "
+                             f"'{task.name}' has no TaskSpec.robot; give its TaskSpec a "
+                             f"RobotControl (envs/base.py) or pick another method")
         self.env = task.make_env()
         self.compute_reward = self.env.unwrapped.compute_reward
         space = self.env.observation_space
         obs_dim, goal_dim = space["observation"].shape[0], space["desired_goal"].shape[0]
-        self.library = library_for(task.name, self.env.action_space.shape[0])
+        self.library = PrimitiveLibrary(task.robot, self.env.action_space.shape[0])
         self.act_dim = self.library.action_dim
         self.runner = PrimitiveExecutor(self.library, cfg.primitive_steps, cfg.position_tol_m)
         self.deploy = PrimitiveExecutor(self.library, cfg.primitive_steps, cfg.position_tol_m)
@@ -246,10 +252,10 @@ class RAPS(Method):
 
     def _train(self, units: int) -> list[dict[str, float]]:
         """Takes ``update_ratio`` gradient steps per unit (env step or primitive call)."""
-        self.update_debt += units * self.cfg.update_ratio
+        due, self.update_debt = due_updates(self.update_debt, units, self.cfg.update_ratio,
+                                            self.episodes >= self.cfg.warmup_episodes)
         losses = []
-        while self.update_debt >= 1.0 and self.episodes >= self.cfg.warmup_episodes:
-            self.update_debt -= 1.0
+        for _ in range(due):
             b = self.buffer.sample(self.cfg.batch_size, self.rng, self.cfg.future_p,
                                    self.compute_reward)
             losses.append(self.agent.update(self._input(b.obs, b.goal), b.action, b.reward,

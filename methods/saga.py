@@ -52,16 +52,79 @@ import torch.nn.functional as F
 
 from benchmark.context import RunContext
 from envs.base import TaskSpec
-from methods.base import register_method
+from methods.base import Method, register_method
+from methods.core.deploy import TwoLevelPolicy
 from methods.core.discriminator import Discriminator
-from methods.core.hierarchy import EpisodeLog, HierConfig, TwoLevelMethod
+from methods.core.hierarchy import (
+    EpisodeLog,
+    TwoLevelConfig,
+    TwoLevelHooks,
+    TwoLevelLearner,
+    load_two_level_state,
+    two_level_state,
+)
 from methods.core.nets import LOG_STD_MAX, LOG_STD_MIN
+from methods.core.sac import config_part
 
 
 @dataclass(frozen=True)
-class SAGAConfig(HierConfig):
+class SAGAConfig:
     """SAGA: HIER plus a subgoal discriminator and an adversarial term on the high level."""
 
+    # SAC, at both levels: the fields of methods/core/sac.py's AgentConfig (a test checks
+    # that every copy agrees with them).
+    hidden: int = 256
+    """Units per hidden layer (paper: 512)."""
+    layers: int = 3
+    """Hidden layers of actors and critics (paper: 3)."""
+    activation: str = "relu"
+    """Hidden activation: relu, tanh or elu (paper: tanh)."""
+    lr: float = 1e-3
+    """Adam learning rate (paper: 1e-3)."""
+    batch_size: int = 256
+    """Transitions per gradient step (paper: 1024)."""
+    gamma: float = 0.98
+    """Discount factor."""
+    tau: float = 0.05
+    """Polyak rate of the target critics."""
+    alpha: float = 0.05
+    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
+    future_p: float = 0.8
+    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
+    random_eps: float = 0.2
+    """Probability of a uniformly random action while training (paper: 0.2)."""
+    noise_eps: float = 0.05
+    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
+    update_ratio: float = 1.0
+    """Gradient steps per environment step."""
+    buffer_episodes: int = 5_000
+    """Replay capacity in episodes."""
+    warmup_episodes: int = 2
+    """Episodes of random actions before learning starts."""
+
+    # The two-level learner: the fields of methods/core/hierarchy.py's TwoLevelConfig.
+    k: int = 10
+    """Low-level steps per subgoal."""
+    subgoal_eps: float = 0.05
+    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
+    subgoal_reach: float = 0.3
+    """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
+    where the window starts of at most f times each subgoal entry's range (relative subgoals
+    as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
+    demo_episodes: int = 0
+    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
+    and kitchen)."""
+    bc_weight: float = 1.0
+    """Weight of the behaviour-cloning term when demonstrations are used."""
+    high_future_p: float = 0.8
+    """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
+    the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
+    the window's return and the program's reward are computed for that goal."""
+    hindsight_actions: bool = False
+    """Must stay false: hindsight action transitions are HAC's (methods/hac.py); the field
+    is kept so that this method's run ids stay as they were."""
+
+    # SAGA's own.
     adv_weight: float = 5.0
     """Weight of the adversarial term -log sigmoid D(x, pi(x)) in the high-level actor's
     loss (0: no term, D is still trained and logged). Measured after 3k steps of maze and
@@ -80,7 +143,10 @@ class SAGAConfig(HierConfig):
     """Discriminator steps, of ``batch_size`` windows each, after every training episode."""
 
     def __post_init__(self) -> None:
-        super().__post_init__()
+        config_part(TwoLevelConfig, self)  # the shared fields' checks
+        if self.hindsight_actions:
+            raise ValueError("hindsight_actions must be false: hindsight action transitions "
+                             "are HAC's (method 'hac')")
         if self.adv_weight < 0:
             raise ValueError(f"adv_weight must be >= 0, got {self.adv_weight}")
         if self.disc_lr <= 0:
@@ -94,15 +160,16 @@ class SAGAConfig(HierConfig):
 
 
 @register_method("saga")
-class SAGA(TwoLevelMethod):
+class SAGA(Method):
     """HIER with an adversarial subgoal discriminator: proposals pushed toward reachable ones."""
 
     Config = SAGAConfig
 
     def __init__(self, task: TaskSpec, cfg: SAGAConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
-        self._build_learner(self.high_reward)
-        learner = self.learner
+        # The adversarial term joins every high-level actor loss (none at weight 0).
+        hooks = TwoLevelHooks(actor_term=self.adversarial_term if cfg.adv_weight > 0 else None)
+        self.learner = learner = TwoLevelLearner(task, cfg, ctx, self.high_reward, hooks)
         # Built after the learner, so both agents start from the same weights as HIER's.
         self.disc = Discriminator(learner.obs_dim + learner.goal_dim + learner.sub.dim,
                                   cfg.hidden, cfg.layers, cfg.activation, cfg.disc_lr,
@@ -110,8 +177,6 @@ class SAGA(TwoLevelMethod):
         # A stream of its own (D's batches, proposal noise, penalty interpolation), so the
         # learner's stream draws what it would draw in HIER.
         self.disc_rng = ctx.child_rng(2)
-        if cfg.adv_weight > 0:
-            learner.high_actor_term = self.adversarial_term
         self._disc_stats: list[dict[str, float]] = []
         self._adv_terms: list[torch.Tensor] = []
 
@@ -145,7 +210,7 @@ class SAGA(TwoLevelMethod):
         """
         learner, sub = self.learner, self.learner.sub
         h = learner.high_buffer.sample(batch, self.disc_rng, self.cfg.high_future_p)
-        x = learner._high_in(h.obs, h.goal)
+        x = learner.high_input(h.obs, h.goal)
         reached = sub.to_action(sub.project(h.next_achieved), sub.project(h.start_achieved))
         positive = np.concatenate([x, reached], -1).astype(np.float32)
         negative = np.concatenate([x, self.proposals(x)], -1).astype(np.float32)
@@ -191,11 +256,21 @@ class SAGA(TwoLevelMethod):
         if self._adv_terms:
             self.ctx.log("train/adv_term", float(torch.stack(self._adv_terms).mean()))
 
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Deployment: the two MLPs only, a new subgoal every k calls (D is not needed)."""
+        return self.learner.act(obs)
+
+    def reset_episode(self) -> None:
+        self.learner.reset_episode()
+
+    def deployed(self) -> TwoLevelPolicy | None:
+        return self.learner.deployed()
+
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "disc": self.disc.state_dict(),
+        return {**two_level_state(self.learner), "disc": self.disc.state_dict(),
                 "disc_rng": self.disc_rng.bit_generator.state}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
+        load_two_level_state(self.learner, state)
         self.disc.load_state_dict(state["disc"])
         self.disc_rng.bit_generator.state = state["disc_rng"]

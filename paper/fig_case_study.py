@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 from _curves import save_figure  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
+from benchmark.harness.run_folder import EVALS, EVENTS, find_runs, read_manifest  # noqa: E402
 from envs._maze import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M  # noqa: E402
 from envs.maze_wall import LAYOUT, OPENING_CELL  # noqa: E402
 
@@ -34,18 +35,18 @@ TASK = "maze_wall"
 
 
 def _run_dirs(results: Path, method: str) -> list[Path]:
-    found = [(json.loads(p.read_text()), p.parent) for p in results.rglob("manifest.json")]
-    runs = [(m["seed"], d) for m, d in found if m.get("task") == TASK and m.get("method") == method]
-    return [d for _, d in sorted(runs)]
+    """The runs of ``method`` on the case-study task under ``results``, lowest seed first."""
+    runs = find_runs(results, task=TASK, method=method)
+    return sorted(runs, key=lambda d: read_manifest(d)["seed"])
 
 
 def _events(run_dir: Path, kind: str) -> list[dict]:
-    lines = (run_dir / "events.jsonl").read_text().splitlines()
+    lines = (run_dir / EVENTS).read_text().splitlines()
     return [e for e in map(json.loads, lines) if e["kind"] == kind]
 
 
 def _success(run_dir: Path) -> dict[int, float]:
-    with open(run_dir / "evals.csv") as f:
+    with open(run_dir / EVALS) as f:
         return {int(r["step"]): float(r["success_rate"]) for r in csv.DictReader(f)}
 
 
@@ -56,7 +57,7 @@ def panels(run_dir: Path, method: str) -> list[dict]:
         return []
     success = _success(run_dir)
     versions = [(e["step"], e["version"]) for e in _events(run_dir, "reward_version")]
-    seed = json.loads((run_dir / "manifest.json").read_text())["seed"]
+    seed = read_manifest(run_dir)["seed"]
 
     def version_at(step: int) -> int:
         return max((v for s, v in versions if s <= step), default=0)
@@ -108,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         runs = _run_dirs(args.results, method)
         if runs:
             todo += panels(runs[0], method)
-            manifest = json.loads((runs[0] / "manifest.json").read_text())
+            manifest = read_manifest(runs[0])
             models |= {f"{role}: {m}" + (" (offline stand-in)" if m.startswith("surrogate/")
                                          else "")
                        for role, m in manifest.get("fm_models", {}).items()}

@@ -6,7 +6,8 @@ code-as-policies and the direct VLM planner from the per-call latencies their ru
 recorded (``model_calls`` in their ``latency.json``: one policy call per control step, one
 planner call per k steps, the low level's compute left out, so an upper bound); and one
 forward pass of a VLA-sized transformer (SmolVLA's dimensions, random weights: its rate is
-measured, its success is not) from ``results/latency/vla.json`` (``rsbench latency --vla``).
+measured, its success is not) from ``results/latency/vla.json``
+(``python -m benchmark.studies.vla_latency``).
 Each bar is labelled with its median rate and the mean evaluation success of the runs behind
 it. Reads stored results only.
 
@@ -27,6 +28,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _curves import save_figure  # noqa: E402
 
+from benchmark.harness.run_folder import LATENCY, find_runs  # noqa: E402
+
 METHODS = ("vgrs", "cap", "direct_vlm")
 FORMS = {"numpy": "NumPy", "torch": "PyTorch"}
 
@@ -34,8 +37,10 @@ FORMS = {"numpy": "NumPy", "torch": "PyTorch"}
 def _bars(results: Path) -> list[dict]:
     """One bar per (task, method, form) over the seeds measured, plus the VLA-sized model."""
     groups: dict[tuple[str, str, str], list[dict]] = {}
-    for path in sorted(results.rglob("latency.json")):
-        record = json.loads(path.read_text())
+    for run_dir in find_runs(results):
+        if not (run_dir / LATENCY).exists():
+            continue
+        record = json.loads((run_dir / LATENCY).read_text())
         if record.get("method") not in METHODS:
             continue
         for form in (*FORMS, "model_calls"):
@@ -83,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     bars = _bars(args.results)
     if not bars:
-        print(f"fig_latency: no latency.json under {args.results}; nothing drawn "
+        print(f"fig_latency: no {LATENCY} under {args.results}; nothing drawn "
               "(run `rsbench latency --run RUN_DIR`)")
         return 0
     fig, ax = plt.subplots(figsize=(1.9 * len(bars) + 1.5, 4.2))

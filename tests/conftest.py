@@ -16,6 +16,14 @@ from envs import TASKS  # noqa: E402
 from methods.base import METHODS, Method  # noqa: E402
 
 
+def contract_pairs() -> list[tuple[str, str]]:
+    """(method, task) for every registered method on each contract task it supports."""
+    from methods import METHODS
+
+    return [(m, t) for m in METHODS.names() for t in contract_tasks()
+            if METHODS.get(m).supports(TASKS.get(t)) is None]
+
+
 def contract_tasks() -> list[str]:
     """The suite's own tasks plus the Meta-World adapter's representative ones.
 

@@ -14,6 +14,8 @@ def test_builtin_profiles_resolve_for_every_task_and_method(name):
     profile = load_profile(name)
     for task in TASKS:
         for method in METHODS:
+            if METHODS.get(method).supports(TASKS.get(task)) is not None:
+                continue
             cfg = resolve(profile, task, method)
             assert cfg.run.total_steps >= cfg.run.eval_every or cfg.run.total_steps == 0
 
@@ -96,3 +98,26 @@ def test_values_are_validated():
 
 def test_profiles_live_in_the_package():
     assert {p.stem for p in PROFILE_DIR.glob("*.toml")} >= {"smoke", "quick", "paper"}
+
+
+def test_a_method_runs_only_on_the_tasks_it_supports(monkeypatch):
+    from conftest import contract_pairs
+
+    from envs import TASKS
+    from methods import METHODS
+    from methods.random import RandomPolicy
+
+    class FetchOnly(RandomPolicy):
+        """Random actions, declared for Fetch tasks only (a test double)."""
+
+        @classmethod
+        def supports(cls, task):
+            return None if task.name in ("reach", "pick_place") else "needs a Fetch arm"
+
+    FetchOnly.name = "fetch_only"
+    monkeypatch.setitem(METHODS._items, "fetch_only", FetchOnly)
+    assert resolve(load_profile("smoke"), "reach", "fetch_only").method is not None
+    with pytest.raises(ConfigError, match="does not run on task 'kitchen': needs a Fetch arm"):
+        resolve(load_profile("smoke"), "kitchen", "fetch_only")
+    tasks = {t for m, t in contract_pairs() if m == "fetch_only"}
+    assert tasks == {"reach", "pick_place"} and "kitchen" in TASKS

@@ -1,12 +1,23 @@
 """Unit tests of the shared RL pieces in methods/core/."""
 
+import ast
+import dataclasses
+import inspect
+import textwrap
+import typing
+
 import numpy as np
+import pytest
 import torch
 
+from methods import METHODS
 from methods.core.buffers import EpisodeBuffer
+from methods.core.hierarchy import TwoLevelConfig
 from methods.core.nets import SquashedGaussianActor, TwinQ
 from methods.core.normalizer import Normalizer
-from methods.core.sac import SACAgent, SACParams, polyak_update
+from methods.core.reward_synthesis import FeedbackConfig
+from methods.core.sac import AgentConfig, SACAgent, config_part, polyak_update
+from methods.core.schedule import due_updates
 
 
 def _filled_buffer(episodes=5, horizon=10):
@@ -80,7 +91,7 @@ def test_squashed_actor_log_prob_matches_a_numerical_density():
 
 def test_sac_update_reduces_the_critic_error_and_polyak_moves_targets():
     torch.manual_seed(0)
-    agent = SACAgent(4, 2, SACParams(hidden=32, layers=2, tau=0.5))
+    agent = SACAgent(4, 2, AgentConfig(hidden=32, layers=2, tau=0.5).sac_params())
     rng = np.random.default_rng(0)
     x, a = rng.normal(size=(256, 4)), rng.uniform(-1, 1, (256, 2))
     reward = -np.ones(256)
@@ -92,3 +103,86 @@ def test_sac_update_reduces_the_critic_error_and_polyak_moves_targets():
     expected = 0.75 * target.weight.detach() + 0.25 * source.weight.detach()
     polyak_update(target, source, 0.25)
     assert torch.allclose(target.weight, expected)
+
+
+def test_due_updates_repeats_the_learners_old_float_arithmetic():
+    # Stored runs replay only if the debt sees the same float operations as the loops the
+    # learners had: add steps * ratio, then subtract 1.0 per step paid, while ready.
+    def old_loop(debt, steps, ratio, ready):
+        debt += steps * ratio
+        due = 0
+        while debt >= 1.0 and ready:
+            debt -= 1.0
+            due += 1
+        return due, debt
+
+    rng = np.random.default_rng(0)
+    for ratio in (0.1, 0.25, 1.0, 1 / 3, 2.5):
+        old = new = 0.0
+        for i in range(200):
+            steps, ready = int(rng.integers(1, 60)), i > 3
+            due, new = due_updates(new, steps, ratio, ready)
+            old_due, old = old_loop(old, steps, ratio, ready)
+            assert due == old_due and new == old
+    assert due_updates(0.0, 10, 0.25, ready=False) == (0, 2.5)  # warming up: it only grows
+
+
+# The field groups the shared learners read; a method's Config spells their fields out.
+SHARED_PARTS = (AgentConfig, TwoLevelConfig, FeedbackConfig)
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    """Returns the docstring under each field declared in ``cls``'s own body."""
+    body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
+    return {stmt.target.id: nxt.value.value for stmt, nxt in zip(body, body[1:])
+            if isinstance(stmt, ast.AnnAssign) and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)}
+
+
+@pytest.mark.parametrize("method", METHODS.names())
+def test_a_configs_copies_of_the_shared_fields_agree_with_their_definition(method):
+    # One fact, one place: a method's Config that copies a shared group's fields (most of
+    # them: another method may have a field of the same name, e.g. DAC's demo_episodes)
+    # copies all of them, with the group's type, default and docstring.
+    config = METHODS.get(method).Config
+    fields = {f.name: f for f in dataclasses.fields(config)}
+    hints, docs = typing.get_type_hints(config), _field_docs(config)
+    for part in SHARED_PARTS:
+        own = _field_docs(part)  # the fields the group itself declares (not inherited)
+        present = [name for name in own if name in fields]
+        if 2 * len(present) <= len(own):
+            continue
+        assert present == list(own), f"{method} lacks {set(own) - set(present)}"
+        part_fields, part_hints = {f.name: f for f in dataclasses.fields(part)}, \
+            typing.get_type_hints(part)
+        for name in own:
+            assert hints[name] == part_hints[name], (method, name)
+            assert fields[name].default == part_fields[name].default, (method, name)
+            if name in docs:  # spelled out here, not inherited
+                assert docs[name] == own[name], (method, name)
+        config_part(part, config())  # and the group builds from the method's defaults
+
+
+def test_a_spelled_out_config_documents_every_field():
+    for method in METHODS.names():
+        config = METHODS.get(method).Config
+        if config.__bases__ == (object,):
+            assert set(_field_docs(config)) == {f.name for f in dataclasses.fields(config)}
+
+
+
+def test_two_level_configs_agree_on_every_field_they_share():
+    # Fields outside the groups copied between two-level methods (hindsight_actions,
+    # max_repairs, ...) agree too; only HAC turns hindsight actions on, as its own mechanism.
+    configs = [METHODS.get(m).Config for m in METHODS.names()]
+    configs = [c for c in configs if {f.name for f in dataclasses.fields(c)} >= set(
+        _field_docs(TwoLevelConfig))]
+    seen: dict[str, tuple] = {}
+    for config in configs:
+        hints, docs = typing.get_type_hints(config), _field_docs(config)
+        for f in dataclasses.fields(config):
+            if f.name == "hindsight_actions" and f.default:
+                continue
+            fact = (hints[f.name], f.default, docs[f.name])
+            assert seen.setdefault(f.name, fact) == fact, (config.__name__, f.name)
+    assert len(configs) >= 7 and "max_repairs" in seen and "hindsight_actions" in seen

@@ -11,7 +11,7 @@ from benchmark.harness.runner import RunSpec, execute, plan
 from benchmark.runlog import RunLog
 from envs import get_task
 from methods import get_method
-from methods.core.fm_control import ModelAnswerError, parse_vector
+from methods.core.model_in_loop import ModelAnswerError, parse_vector
 
 TRIGGER = ("method.window=2", "method.level=1.0", "method.slope_eps=1.0",
            "run.total_steps=300", "run.eval_every=100")

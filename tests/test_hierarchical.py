@@ -1,13 +1,19 @@
 """The two-level learner, the stagnation trigger, and VGRS / llm_static / hier runs."""
 
+import copy
 import json
 
 import numpy as np
 import pytest
+import torch
 
+from benchmark.context import RunContext
 from benchmark.errors import RunError
 from benchmark.harness.runner import RunSpec, execute, plan
-from methods.core.hierarchy import HighBuffer, SubgoalMap
+from envs.base import get_task
+from methods import METHODS
+from methods.core.deploy import SubgoalMap
+from methods.core.hierarchy import HighBuffer, TwoLevelConfig, TwoLevelHooks, TwoLevelLearner
 from methods.core.stagnation import StagnationDetector
 
 TRIGGER = ("method.window=2", "method.level=1.0", "method.slope_eps=1.0",
@@ -89,10 +95,6 @@ def test_high_level_goals_are_relabelled_with_states_reached_later():
 def test_old_high_level_windows_are_rewarded_by_the_current_program(tmp_path):
     # DESIGN.md 1.3: windows collected under version m are rewarded by version m+1 as soon
     # as it exists; the window's env return is recomputed for the sampled goal.
-    from benchmark.context import RunContext
-    from envs.base import get_task
-    from methods.core.hierarchy import HierConfig, TwoLevelLearner
-
     seen = {}
 
     def program(next_achieved, subgoal, goal, env_return):
@@ -100,9 +102,9 @@ def test_old_high_level_windows_are_rewarded_by_the_current_program(tmp_path):
         return np.full(len(goal), program.value)
 
     program.value = -1.0
-    cfg = HierConfig(hidden=16, layers=1, batch_size=32, warmup_episodes=1, high_future_p=0.5)
-    ctx = RunContext(0, tmp_path, log=None)
-    learner = TwoLevelLearner(get_task("reach"), cfg, ctx, np.random.default_rng(0), program)
+    cfg = TwoLevelConfig(hidden=16, layers=1, batch_size=32, warmup_episodes=1,
+                         high_future_p=0.5)
+    learner = TwoLevelLearner(get_task("reach"), cfg, RunContext(0, tmp_path, log=None), program)
     learner.rollout()
     assert learner._high_update()[1].tolist() == [-1.0] * 32
     program.value = 0.25  # a new version: the same stored windows, the new reward
@@ -161,7 +163,7 @@ def test_hier_logs_the_mean_high_level_reward(tmp_path):
 
 
 def test_a_method_without_an_accepted_first_program_fails_clearly(tmp_path, monkeypatch):
-    from benchmark.fm import surrogate
+    from benchmark.fm import standins as surrogate
 
     monkeypatch.setattr(surrogate, "compose_program",
                         lambda *a, **k: "import os\ndef compute_reward(a, s, g, api):\n    "
@@ -173,8 +175,6 @@ def test_a_method_without_an_accepted_first_program_fails_clearly(tmp_path, monk
 
 
 def _hac_learner(tmp_path, test_rate):
-    from benchmark.context import RunContext
-    from envs.base import get_task
     from methods.hac import HAC, HACConfig
 
     cfg = HACConfig(hidden=16, layers=1, batch_size=512, warmup_episodes=0, test_rate=test_rate)
@@ -209,3 +209,93 @@ def test_two_level_methods_train_with_a_demonstration(tmp_path, method):
     planned = plan(RunSpec("smoke", "pick_place", method, 0,
                            ("method.demo_episodes=1", "run.total_steps=100")), tmp_path)
     assert execute(planned)["status"] == "finished"
+
+
+def test_a_propose_hook_replaces_the_high_level(tmp_path):
+    # A fixed proposer (direct_vlm's planner) sets every window's subgoal, in training and
+    # deployment; the high level is never trained and there is no two-MLP deployed form.
+    task = get_task("maze")
+    point = np.array([9.0, 0.6])  # outside the subgoal space: clipped to its bounds
+    cfg = TwoLevelConfig(hidden=16, layers=1, batch_size=32, warmup_episodes=0)
+    learner = TwoLevelLearner(task, cfg, RunContext(0, tmp_path, log=None), lambda *b: b[3],
+                              TwoLevelHooks(propose=lambda obs: point))
+    high = [p.detach().clone() for p in learner.high.actor.parameters()]
+    episode = learner.rollout()
+    losses = learner.train(episode.steps)
+    clipped = np.clip(point, task.subgoal_space.low, task.subgoal_space.high)
+    assert np.allclose(learner.low_buffer.goal[0, : episode.steps], clipped)
+    assert losses and all(set(x) == {"low_critic"} for x in losses)
+    assert all(torch.equal(a, b) for a, b in zip(high, learner.high.actor.parameters()))
+    obs, _ = task.make_env().reset(seed=0)
+    learner.act(obs)
+    assert np.allclose(learner._deploy[1], clipped) and learner.deployed() is None
+
+
+TWO_LEVEL_ONLY = ["hier", "saga", "vgrs", "llm_static", "vlm_only", "direct_vlm"]
+
+
+@pytest.mark.parametrize("method", TWO_LEVEL_ONLY)
+def test_hindsight_actions_are_refused_outside_hac(method):
+    # The field stays in every two-level config (its run ids hash it), but the mechanism is
+    # HAC's alone: turning it on elsewhere would do nothing, so it is an error.
+    config = METHODS.get(method).Config
+    assert config().hindsight_actions is False
+    with pytest.raises(ValueError, match="hindsight_actions must be false"):
+        config(hindsight_actions=True)
+
+
+# The key names of a two-level learner's checkpoint, as every stored run has them.
+LEARNER_KEYS = ["low", "high", "low_buffer", "high_buffer", "norms", "episodes", "update_debt"]
+HIGH_BUFFER_KEYS = ["obs", "goal", "action", "achieved", "length", "missed_test", "size",
+                    "next_slot"]
+METHOD_KEYS = {"hier": ["learner", "rng"], "hac": ["learner", "rng"],
+               "saga": ["learner", "rng", "disc", "disc_rng"],
+               "llm_static": ["learner", "rng", "reward"],
+               "vgrs": ["learner", "rng", "reward", "stagnation", "last_failure"],
+               "vlm_only": ["learner", "rng", "reward", "stagnation", "last_failure"],
+               "direct_vlm": ["learner", "rng", "calls", "bad_answers", "latencies"]}
+
+
+@pytest.mark.parametrize("method", sorted(METHOD_KEYS))
+def test_checkpoints_keep_the_key_names_of_stored_runs(tmp_path, method):
+    # Resuming a stored run reads its checkpoint's keys by name.
+    config = METHODS.get(method).Config
+    values = {"frame_size": 0} if method == "direct_vlm" else {}
+    agent = METHODS.get(method)(get_task("reach"), config(hidden=16, layers=1, **values),
+                                RunContext(0, tmp_path, log=None))
+    state = agent.state_dict()
+    assert list(state) == METHOD_KEYS[method]
+    assert list(state["learner"]) == LEARNER_KEYS
+    assert list(state["learner"]["high_buffer"]) == HIGH_BUFFER_KEYS
+
+
+def test_a_checkpoint_in_the_stored_layout_resumes_identically(tmp_path):
+    # A state written with the stored layout's names, down to the high buffer, loads into a
+    # fresh method, and training then continues as the original's does.
+    a = _hac_learner(tmp_path / "a", test_rate=0.5)
+    learner = a.learner
+    buffer = learner.high_buffer
+    old = {"learner": {
+        "low": learner.low.state_dict(), "high": learner.high.state_dict(),
+        "low_buffer": learner.low_buffer.state_dict(),
+        "high_buffer": {"obs": buffer.obs[:3], "goal": buffer.goal[:3],
+                        "action": buffer.action[:3], "achieved": buffer.achieved[:3],
+                        "length": buffer.length[:3], "missed_test": buffer.missed_test[:3],
+                        "size": 3, "next_slot": 3},
+        "norms": [n.state_dict() for n in (learner.obs_norm, learner.goal_norm,
+                                           learner.sub_norm)],
+        "episodes": 3, "update_debt": learner.update_debt},
+        "rng": learner.rng.bit_generator.state}
+    old = copy.deepcopy(old)
+    b = _hac_learner(tmp_path / "b", test_rate=0.5)
+    b.load_state_dict(old)
+    assert np.array_equal(b.learner.high_buffer.missed_test[:3], buffer.missed_test[:3])
+    torch.manual_seed(0)
+    first = a.learner._high_update()[1]
+    torch.manual_seed(0)
+    assert np.array_equal(b.learner._high_update()[1], first)
+    # Checkpoints from before subgoal testing have no flags: none of their windows missed.
+    del old["learner"]["high_buffer"]["missed_test"]
+    b.load_state_dict(old)
+    assert not b.learner.high_buffer.missed_test.any()
+

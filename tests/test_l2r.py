@@ -1,13 +1,16 @@
 """L2R: reward parameters asked for once, the parameter parser, the composed program, replay."""
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
 from benchmark.errors import RunError
+from benchmark.fm.prompts import STAGES
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs import TASKS, get_task
+from methods import l2r
 from methods.l2r import ParamsError, RewardParams, compose_reward, parse_params
 
 pytestmark = pytest.mark.usefixtures("isolated_fm_cache")
@@ -86,11 +89,15 @@ def test_the_composed_program_gives_the_expected_rewards():
     assert np.allclose(dense(achieved, goal, goal), [0.0, -1.0 - 0.14, -1.0 - 0.6 - 0.15])
 
 
-def test_a_refused_answer_goes_back_to_the_coder_with_its_reason(tmp_path, monkeypatch):
-    from benchmark.fm import surrogate
+def _standin_answers_params(monkeypatch, answer) -> None:
+    """Makes the offline stand-in answer L2R's parameter stage with ``answer``."""
+    patched = dataclasses.replace(l2r.PARAMS, standin=answer)
+    monkeypatch.setitem(STAGES._items, "l2r_params", patched)
 
-    valid = surrogate._l2r_params
-    monkeypatch.setattr(surrogate, "_l2r_params", lambda task, context: (
+
+def test_a_refused_answer_goes_back_to_the_coder_with_its_reason(tmp_path, monkeypatch):
+    valid = l2r.standin_params
+    _standin_answers_params(monkeypatch, lambda task, context: (
         _answer({"reach_it": 1.0}) if context["attempt"] == 0 else valid(task, context)))
     planned = plan(RunSpec("smoke", "reach", "l2r", 0), tmp_path)
     execute(planned)
@@ -102,9 +109,7 @@ def test_a_refused_answer_goes_back_to_the_coder_with_its_reason(tmp_path, monke
 
 
 def test_a_coder_that_never_answers_usable_parameters_stops_the_run(tmp_path, monkeypatch):
-    from benchmark.fm import surrogate
-
-    monkeypatch.setattr(surrogate, "_l2r_params", lambda task, context: "no idea")
+    _standin_answers_params(monkeypatch, lambda task, context: "no idea")
     planned = plan(RunSpec("smoke", "reach", "l2r", 0), tmp_path)
     with pytest.raises(RunError, match="no usable reward parameters after 2 repairs"):
         execute(planned)

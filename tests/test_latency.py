@@ -105,3 +105,26 @@ def test_models_in_the_loop_are_reported_from_the_latencies_their_run_recorded(t
     assert "torch" not in record  # a model in the loop is not timed through the cache
     assert main(["latency", "--run", str(planned.run_dir)]) == 0
     assert "offline stand-in: no model inference" in capsys.readouterr().out
+
+
+def test_the_vla_study_times_the_model_and_writes_its_record(tmp_path, monkeypatch, capsys):
+    from benchmark.studies import vla_latency
+
+    # The same architecture at toy width, so the test takes milliseconds, not seconds.
+    tiny = {"image": 32, "patch": 16, "vision_layers": 1, "vision_width": 8, "vision_heads": 2,
+            "vision_mlp": 16, "visual_tokens": 1, "text_tokens": 2, "lm_layers": 1,
+            "lm_width": 8, "lm_heads": 2, "lm_mlp": 16, "expert_layers": 1, "expert_width": 8,
+            "expert_heads": 2, "expert_mlp": 16, "chunk": 5, "flow_steps": 2}
+    monkeypatch.setattr(vla_latency, "VLA_DIMS", tiny)
+    out = tmp_path / "latency" / "vla.json"
+    assert vla_latency.main(["--calls", "2", "--out", str(out)]) == 0
+    record = json.loads(out.read_text())
+    assert record["calls"] == 2 and record["chunk_actions"] == 5 and record["dims"] == tiny
+    assert record["machine"]["cores"] >= 1 and record["parameters"] > 0
+    assert f"one forward = a chunk of 5 actions) -> {out}" in capsys.readouterr().out
+
+
+def test_the_latency_command_no_longer_times_the_vla(capsys):
+    with pytest.raises(SystemExit):
+        main(["latency", "--run", ".", "--vla"])
+    assert "unrecognized arguments: --vla" in capsys.readouterr().err

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import contract_tasks
+from conftest import contract_pairs
 
 from benchmark.context import RunContext
 from benchmark.harness.config import load_profile, resolve
@@ -12,7 +12,7 @@ from benchmark.runlog import RunLog
 from envs import TASKS
 from methods import METHODS
 
-PAIRS = [(m, t) for m in METHODS.names() for t in contract_tasks()]
+PAIRS = contract_pairs()
 
 
 def _make(method: str, task: str, tmp_path: Path, seed: int = 0):

@@ -1,27 +1,30 @@
-"""RAPS: the primitive library's controllers per task family, the argmax parameterisation,
-the primitive-level replay, deployment and a harness run."""
+"""RAPS: the primitive controllers on each task's robot, the argmax parameterisation, the
+primitive-level replay, deployment and a harness run."""
+
+import dataclasses
 
 import numpy as np
 import pytest
+from conftest import contract_tasks
 
 from benchmark.context import RunContext
 from benchmark.harness.runner import RunSpec, execute, plan
-from envs import get_task
-from methods.core.primitives import (
-    FetchRobot,
-    KitchenRobot,
-    MazeRobot,
-    MetaWorldRobot,
-    PrimitiveExecutor,
-    library_for,
-)
+from envs import TASKS, get_task
+from methods.core.primitives import PrimitiveExecutor, PrimitiveLibrary
 from methods.raps import RAPS, PrimitiveBuffer, RAPSConfig
+
+FETCH_PRIMITIVES = ("move_delta", "lift", "drop", "grasp", "open")
+
+
+def _library(task_name):
+    robot = get_task(task_name).robot
+    return PrimitiveLibrary(robot, robot.act_dim)
 
 
 def _start(task_name, seed=0):
     env = get_task(task_name).make_env()
     obs, _ = env.reset(seed=seed)
-    library = library_for(task_name, env.action_space.shape[0])
+    library = PrimitiveLibrary(get_task(task_name).robot, env.action_space.shape[0])
     executor = PrimitiveExecutor(library, max_steps=15, tol_m=0.01)
     executor.reset()
     return env, obs, library, executor
@@ -54,8 +57,8 @@ def test_lift_raises_the_gripper_and_keeps_x_y(task):
                                        ("pick_place", [0.6, -0.4, 0.3])])
 def test_move_delta_moves_the_gripper_by_the_commanded_offset(task, args):
     env, obs, library, executor = _start(task)
-    dims = library.robot.DIMS
-    assert dims == len(args) and library.primitives[0].n_args == dims
+    dims = library.primitives[0].n_args  # move_delta: one displacement per axis
+    assert dims == len(args) == len(library.robot.read(obs).position)
     before = obs["observation"][:dims].copy()
     obs, offset, _ = _run(env, obs, library, executor, "move_delta", args)
     assert np.linalg.norm(offset) > 0.05
@@ -64,8 +67,8 @@ def test_move_delta_moves_the_gripper_by_the_commanded_offset(task, args):
 
 
 def test_the_maze_library_is_move_delta_only():
-    assert library_for("maze", 2).names == ("move_delta",)
-    assert library_for("maze_wall", 2).action_dim == 1 + 2
+    assert _library("maze").names == ("move_delta",)
+    assert _library("maze_wall").action_dim == 1 + 2
 
 
 def test_grasp_closes_and_open_opens_the_fetch_fingers():
@@ -111,9 +114,9 @@ def test_kitchen_angled_forward_moves_along_the_turned_heading():
 
 
 def test_the_argmax_of_the_scores_picks_the_primitive_and_its_own_arguments():
-    library = library_for("pick_place", 4)
+    library = _library("pick_place")
     names = library.names
-    assert names == ("move_delta", "lift", "drop", "grasp", "open")
+    assert names == FETCH_PRIMITIVES
     assert library.action_dim == 5 + 3 + 1 + 1
     action = np.zeros(library.action_dim)
     action[:5] = [0.1, 0.3, 0.7, -0.2, 0.69]  # drop has the largest score
@@ -154,13 +157,48 @@ def test_a_primitive_stops_at_its_step_limit_and_takes_at_least_one_step():
     assert executor.step(env.step(np.zeros(4, np.float32))[0]) is None and executor.reached
 
 
-def test_families_are_found_from_the_task_name_and_checked_against_the_env():
-    assert isinstance(library_for("bin", 4).robot, FetchRobot)
-    assert isinstance(library_for("maze_wall", 2).robot, MazeRobot)
-    assert isinstance(library_for("mw/drawer-open-v3", 4).robot, MetaWorldRobot)
-    assert isinstance(library_for("kitchen", 9).robot, KitchenRobot)
+def test_each_task_spec_gives_its_robots_library():
+    assert _library("bin").names == _library("reach").names == FETCH_PRIMITIVES
+    assert _library("mw/drawer-open-v3").names == FETCH_PRIMITIVES
+    assert _library("kitchen").names == ("move_delta", "lift", "drop", "angled_forward",
+                                         "rotate", "grasp", "open")
+    assert get_task("maze").robot is get_task("maze_wall").robot
+    assert get_task("pick_place").robot is get_task("bin").robot
+    kitchen = _library("kitchen").primitives
+    forward = kitchen[3]
+    assert forward.low == (0.0, -forward.high[1])  # a distance from 0, a yaw either way
+    assert kitchen[0].low == tuple(-b for b in kitchen[0].high)
+
+
+@pytest.mark.parametrize("task", [t for t in contract_tasks() if TASKS.get(t).robot])
+def test_a_robot_control_matches_its_env(task):
+    spec = get_task(task)
+    env = spec.make_env()
+    obs, _ = env.reset(seed=0)
+    assert spec.robot.act_dim == env.action_space.shape[0]
+    library = PrimitiveLibrary(spec.robot, env.action_space.shape[0])
+    state = spec.robot.read(obs)
+    assert len(state.position) == library.primitives[0].n_args
+    action = spec.robot.command(obs, state, state.position, state.rotation, False)
+    assert env.action_space.contains(action)
+
+
+def test_a_robot_control_is_checked_against_the_env_and_the_library():
+    maze = get_task("maze").robot
     with pytest.raises(ValueError, match="drives 2 action entries, but the env has 4"):
-        library_for("maze", 4)
+        PrimitiveLibrary(maze, 4)
+    waving = dataclasses.replace(maze, primitives=maze.primitives + (("wave", ()),))
+    with pytest.raises(ValueError, match="unknown primitive 'wave'"):
+        PrimitiveLibrary(waving, 2)
+    grasping = dataclasses.replace(maze, primitives=maze.primitives + (("grasp", ()),))
+    with pytest.raises(ValueError, match="finger_settle"):
+        PrimitiveLibrary(grasping, 2)
+
+
+def test_raps_refuses_a_task_without_a_robot(tmp_path):
+    task = dataclasses.replace(get_task("reach"), robot=None)
+    with pytest.raises(ValueError, match="'reach' has no TaskSpec.robot"):
+        RAPS(task, RAPSConfig(hidden=16, layers=1), RunContext(0, tmp_path, log=None))
 
 
 def test_relabelled_calls_are_rewarded_over_every_step_of_the_primitive():

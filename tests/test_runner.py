@@ -3,7 +3,8 @@ import json
 import pytest
 
 from benchmark.errors import RunError
-from benchmark.harness.runner import CHECKPOINT, RunSpec, execute, plan
+from benchmark.harness.run_folder import CHECKPOINT
+from benchmark.harness.runner import RunSpec, execute, plan
 
 
 def _files(run_dir):
@@ -34,6 +35,8 @@ def test_manifest_records_config_versions_and_machine(tmp_path):
     assert on_disk["versions"]["torch"].startswith("2.")
     assert on_disk["machine"]["cores"] >= 1
     assert "commit" in on_disk["git"]
+    # Every atomic write (manifest, checkpoint) renamed its temporary file into place.
+    assert not [p.name for p in planned.run_dir.iterdir() if ".tmp" in p.name]
 
 
 class _Interrupt(Exception):

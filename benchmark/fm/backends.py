@@ -9,8 +9,12 @@ from typing import Any
 
 from benchmark.fm.config import FMConfig
 from benchmark.fm.errors import FMProviderError
+from benchmark.fm.standins import answer
 
-SURROGATE_PREFIX = "surrogate/"
+STANDIN_PREFIX = "surrogate/"
+"""How a model string names an offline stand-in ("surrogate/coder", ...). The prefix is part
+of every cache key, so it changes only with the stand-ins' redesign, which re-records the
+committed cassettes; everywhere else the suite calls them stand-ins."""
 
 
 @dataclass(frozen=True)
@@ -24,9 +28,9 @@ class Answer:
     cost_usd: float | None
 
 
-def is_surrogate(model: str) -> bool:
+def is_standin(model: str) -> bool:
     """Returns whether ``model`` names an offline stand-in."""
-    return model.startswith(SURROGATE_PREFIX)
+    return str(model).startswith(STANDIN_PREFIX)
 
 
 def _litellm():
@@ -77,10 +81,8 @@ def call_litellm(model: str, messages: list[dict], cfg: FMConfig, sleep=time.sle
     return Answer(text, str(getattr(response, "model", model)), tokens, latency, cost)
 
 
-def call_surrogate(model: str, role: str, messages: list[dict], context: Any) -> Answer:
+def call_standin(model: str, role: str, messages: list[dict], context: Any) -> Answer:
     """Answers with an offline stand-in (deterministic, no network)."""
-    from benchmark.fm.standins import answer
-
     start = time.perf_counter()
     text = answer(model, role, messages, context)
     words = sum(len(str(m.get("content", "")).split()) for m in messages)

@@ -18,13 +18,14 @@ from benchmark.errors import RsbenchError
 from benchmark.fm.errors import FMDamagedEntry
 from benchmark.fm.request import canonical_json
 from benchmark.fm.store import CassetteLayer, Store, check_entry, parse_line
+from benchmark.runlog import EVENTS
 
 
 def run_keys(run_dir: Path) -> set[str]:
     """Returns the cache keys a run used (its ``fm_call`` events)."""
-    path = Path(run_dir) / "events.jsonl"
+    path = Path(run_dir) / EVENTS
     if not path.exists():
-        raise RsbenchError(f"{run_dir} has no events.jsonl; is it a run folder?")
+        raise RsbenchError(f"{run_dir} has no {EVENTS}; is it a run folder?")
     keys = set()
     for line in path.read_text(encoding="utf-8").splitlines():
         try:
@@ -39,7 +40,8 @@ def run_keys(run_dir: Path) -> set[str]:
 def _sources(store: Store, layer: CassetteLayer | None) -> list[tuple[str, str]]:
     """Returns (JSON text, where) of every cassette line, then of every local entry."""
     sources = [(line, where) for _, line, where in layer.items()] if layer else []
-    sources += [(store.get_raw(k), f"local store {store.path}") for k in store.iter_keys()]
+    sources += [(text, f"local store {store.path}") for k in store.iter_keys()
+                if (text := store.get_raw(k)) is not None]
     return sources
 
 

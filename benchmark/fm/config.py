@@ -71,13 +71,14 @@ class FMConfig:
 
 def with_model_overrides(cfg: FMConfig, cli: dict[str, str | None]) -> FMConfig:
     """Applies ``RSBENCH_<ROLE>_MODEL`` and then command-line models (which win)."""
-    changes = {}
+    changes: dict[str, Any] = {}
     for role in ROLES:
         env = os.environ.get(f"RSBENCH_{role.upper()}_MODEL")
         if env:
             changes[f"{role}_model"] = env
-        if cli.get(role):
-            changes[f"{role}_model"] = cli[role]
+        chosen = cli.get(role)
+        if chosen:
+            changes[f"{role}_model"] = chosen
     return dataclasses.replace(cfg, **changes)
 
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmark.fm.backends import Answer, call_litellm, call_surrogate, is_surrogate
+from benchmark.fm.backends import Answer, call_litellm, call_standin, is_standin
 from benchmark.fm.config import FMConfig
 from benchmark.fm.diff import describe_nearest
 from benchmark.fm.errors import FMBudgetExceeded, FMDamagedEntry, FMReplayMiss
@@ -98,7 +98,7 @@ class FMGateway:
         pngs = [to_png(i) for i in images]
         params: dict[str, Any] = {"temperature": self.cfg.temperature,
                                   "max_tokens": self.cfg.max_tokens}
-        if is_surrogate(model) and isinstance(context, dict) and "task" in context:
+        if is_standin(model) and isinstance(context, dict) and "task" in context:
             params["standin_version"] = standin_version(context["task"])
         request = key_request(model, messages, params, sample, context,
                               [sha256_hex(p) for p in pngs])
@@ -144,7 +144,7 @@ class FMGateway:
 
     def _all_requests(self) -> list[dict[str, Any]]:
         requests = []
-        texts = [self.store.get_raw(k) for k in self.store.iter_keys()]
+        texts = [t for k in self.store.iter_keys() if (t := self.store.get_raw(k)) is not None]
         texts += [line for _, line, _ in self.cassettes.items()]
         for text in texts:
             try:
@@ -154,8 +154,8 @@ class FMGateway:
         return requests
 
     def _call(self, model: str, role: str, messages: list[dict], context: Any) -> Answer:
-        if is_surrogate(model):
-            return call_surrogate(model, role, messages, context)
+        if is_standin(model):
+            return call_standin(model, role, messages, context)
         cfg = self.cfg
         if self.live_calls >= cfg.max_calls or self.live_tokens >= cfg.max_tokens_total:
             raise FMBudgetExceeded(

@@ -10,18 +10,46 @@ from __future__ import annotations
 import inspect
 import re
 import string
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from benchmark.errors import RsbenchError, UnknownNameError, unknown_name_message
+from benchmark.registry import Registry
+
+if TYPE_CHECKING:
+    from benchmark.fm.gateway import FMGateway, FMResponse
 
 PROMPT_DIR = Path(__file__).resolve().parents[2] / "prompts"
-STAGES = ("initial", "critic", "refine", "vlm_only", "repair", "policy", "planner",
-          "l2r_motion", "l2r_params")
-STAGE_ROLE = {"initial": "coder", "critic": "critic", "refine": "coder", "vlm_only": "critic",
-              "repair": "coder", "policy": "policy", "planner": "planner",
-              # L2R (methods/l2r.py): the motion descriptor and the reward-parameter coder.
-              "l2r_motion": "coder", "l2r_params": "coder"}
+
+
+@dataclass(frozen=True)
+class PromptStage:
+    """One kind of request a method makes: its template ``prompts/<task>/<name>.md`` and the
+    role whose model answers it. Declared by the file that asks it (``declare_stage``)."""
+
+    name: str
+    """The template's file stem and the ``stage`` of every request's context."""
+    role: str
+    """The FM role that answers (``coder``, ``critic``, ``policy``, ``planner``)."""
+    standin: Callable[[Any, dict[str, Any]], str] | None = None
+    """How the offline stand-in answers this stage, (task, context) -> answer text, for a
+    stage the stand-ins' own roles do not cover (benchmark/fm/standins.py)."""
+
+
+STAGES: Registry[PromptStage] = Registry("prompt stage")
+"""Every declared stage; filled when the modules that ask them are imported."""
+
+
+def declare_stage(name: str, role: str,
+                  standin: Callable[[Any, dict[str, Any]], str] | None = None) -> PromptStage:
+    """Declares (registers) a prompt stage and returns it."""
+    stage = PromptStage(name, role, standin)
+    STAGES.add(name, stage)
+    return stage
 
 
 def describe_api(api: Any) -> str:
@@ -57,7 +85,7 @@ def base_vars(task) -> dict[str, str]:
 def template_path(task_name: str, stage: str) -> Path:
     """Returns the template file of (task, stage), raising a clear error when missing."""
     if stage not in STAGES:
-        raise UnknownNameError(unknown_name_message("prompt stage", stage, STAGES))
+        raise UnknownNameError(unknown_name_message("prompt stage", stage, STAGES.names()))
     path = PROMPT_DIR / task_name / f"{stage}.md"
     if not path.is_file() and task_name.startswith("mw/"):
         # Meta-World adapter tasks share one generic set of templates.
@@ -85,3 +113,16 @@ def render(task, stage: str, **values: Any) -> list[dict[str, str]]:
                 raise RsbenchError(f"prompt {path} needs a value for ${exc.args[0]}") from None
             messages.append({"role": role, "content": content})
     return messages
+
+
+def ask_stage(fm: FMGateway, stage: PromptStage, task: Any, images: Sequence[np.ndarray] = (),
+              *, messages: list[dict[str, str]] | None = None, role: str | None = None,
+              context: dict[str, Any] | None = None, **values: Any) -> FMResponse:
+    """Asks one stage: renders its template with ``values`` (unless ``messages`` are given, as
+    in a repair conversation), and sends it to the stage's role (or ``role``) with the
+    stand-in context ``{"task", "stage", **context}`` and the task and stage as labels."""
+    if messages is None:
+        messages = render(task, stage.name, **values)
+    fields = {"task": task.name, "stage": stage.name, **(context or {})}
+    return fm.complete(role or stage.role, messages, images, context=fields,
+                       meta={"task": task.name, "stage": stage.name})

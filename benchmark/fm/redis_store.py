@@ -94,7 +94,8 @@ class RedisStore:
 
     def get_raw(self, key: str) -> str | None:
         """Returns the stored JSON text of ``key``, or None."""
-        return self._client.get(self._entry(key))
+        value = self._client.get(self._entry(key))
+        return value.decode() if isinstance(value, bytes) else value
 
     def put(self, entry: dict[str, Any]) -> None:
         """Stores (or overwrites) an entry."""

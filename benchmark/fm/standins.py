@@ -21,9 +21,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from benchmark.fm.errors import FMError
+from benchmark.fm.prompts import STAGES
 from benchmark.registry import Registry
 
-SURROGATE_VERSION = 1
+STANDIN_VERSION = 1
 TERM_MARK = re.compile(r"#\s*term:\s*(\w+)")
 
 
@@ -114,11 +115,11 @@ def compose_program(task, terms: list[str], version: int, notes: str = "") -> st
 def standin_version(task_name: str) -> str:
     """Returns the version of the stand-ins' behaviour on a task (part of their cache keys).
 
-    Bump ``SURROGATE_VERSION`` (or a task's ``StandInKnowledge.version``) whenever what a
+    Bump ``STANDIN_VERSION`` (or a task's ``StandInKnowledge.version``) whenever what a
     stand-in answers changes, so caches and cassettes never replay a stale stand-in answer.
     """
     task = _task(task_name)
-    return f"{SURROGATE_VERSION}.{task.standin.version if task.standin else 0}"
+    return f"{STANDIN_VERSION}.{task.standin.version if task.standin else 0}"
 
 
 def _pick_term(task, used: list[str], diagnosis: str) -> str | None:
@@ -134,69 +135,58 @@ def _code_answer(lead: str, code: str) -> str:
     return f"{lead}\n\n```python\n{code}```\n"
 
 
-def _mentions(name: str, text: str) -> bool:
+def mentions(name: str, text: str) -> bool:
     """True where ``name`` appears in ``text`` as a whole word (goal_distance is not in
     subgoal_distance)."""
     return re.search(rf"\b{re.escape(name.lower())}\b", text) is not None
 
 
-def _l2r_motion(task) -> str:
-    """L2R's motion descriptor: the instruction, then the terms that shape the motion in the
-    task's order, each with its purpose. Terms over the subgoal follow a plan, not the
-    motion itself, so they are left out (and not named, so no weight goes to them)."""
-    terms = [t for t in task.standin.dense_terms if not _mentions("subgoal", t.expression)]
-    steps = [f"{i}. {t.why} (term: {t.name})" for i, t in enumerate(terms, 1)]
-    body = "\n".join([f"Instruction: {task.instruction}", "Motion:", *steps,
-                      "Done when: the task's success condition holds.",
-                      "Terms that matter: " + (", ".join(t.name for t in terms) or "none")])
-    return ("Stand-in motion descriptor: the instruction broken into the steps the task's "
-            f"terms describe.\n\n```text\n{body}\n```\n")
+def refine_answer(task: Any, context: dict[str, Any], diagnosis: str,
+                  show_diagnosis: bool = False) -> str:
+    """The stand-in coder's version m+1: the current program's terms plus the one the
+    diagnosis calls for (``show_diagnosis``: the answer opens with the diagnosis, as a single
+    VLM that diagnoses and rewrites in one answer would)."""
+    version = int(context.get("version", 1))
+    used = TERM_MARK.findall(str(context.get("program", context.get("code", ""))))
+    term = _pick_term(task, used, diagnosis)
+    terms = used + ([term] if term else [])
+    why = f"added term '{term}'" if term else "no further terms to add; program kept"
+    lead = (f"Diagnosis: {diagnosis}\n" if show_diagnosis else "") + f"Stand-in coder: {why}."
+    return _code_answer(lead, compose_program(task, terms, version, notes=diagnosis))
 
 
-def _l2r_params(task, context: dict) -> str:
-    """L2R's reward coder: the default weight for every term the description names (or
-    one of whose keywords it uses), and the task's own success threshold as the target."""
-    text = str(context.get("description", "")).lower()
-    weights = {t.name: t.weight for t in task.standin.dense_terms
-               if _mentions(t.name, text) or any(k.lower() in text for k in t.keywords)}
-    # Rounded so a threshold such as 0.06 - 0.025 reads 0.035, not 0.034999999999999996.
-    params = {"weights": weights, "success_distance": round(task.success_threshold, 6)}
-    return ("Stand-in coder: default weights for the terms the description names.\n\n"
-            f"```json\n{json.dumps(params, indent=2)}\n```\n")
+def _declared_standin(stage: str) -> Any:
+    """Returns the stand-in answer a method declared with its stage, or None."""
+    return STAGES.get(stage).standin if stage in STAGES else None
 
 
 def _coder(model: str, context: dict) -> str:
     task, _ = _knowledge(model, context)
     stage, version = context["stage"], int(context.get("version", 1))
-    if stage == "l2r_motion":
-        return _l2r_motion(task)
-    if stage == "l2r_params":
-        return _l2r_params(task, context)
+    declared = _declared_standin(stage)
+    if declared is not None:
+        return declared(task, context)
     if stage == "initial":
         return _code_answer("Stand-in coder: a first, sparse reward from the instruction.",
                             compose_program(task, [], version))
-    used = TERM_MARK.findall(str(context.get("program", context.get("code", ""))))
     if stage == "repair":
+        used = TERM_MARK.findall(str(context.get("program", context.get("code", ""))))
         return _code_answer("Stand-in coder: the program rewritten from its terms.",
                             compose_program(task, used, version))
-    if stage == "vlm_only":
-        diagnosis = task.standin.diagnose(context["summary"])
-    elif stage == "refine":
-        diagnosis = str(context.get("diagnosis", ""))
-    else:
-        raise FMError(f"stand-in coder: unknown stage '{stage}'")
-    term = _pick_term(task, used, diagnosis)
-    terms = used + ([term] if term else [])
-    why = f"added term '{term}'" if term else "no further terms to add; program kept"
-    lead = (f"Diagnosis: {diagnosis}\n" if stage == "vlm_only" else "") + f"Stand-in coder: {why}."
-    return _code_answer(lead, compose_program(task, terms, version, notes=diagnosis))
+    if stage == "refine":
+        return refine_answer(task, context, str(context.get("diagnosis", "")))
+    raise FMError(f"stand-in coder: unknown stage '{stage}'")
 
 
 def answer(model: str, role: str, messages: list[dict], context: Any) -> str:
     """Returns the stand-in's answer text for ``role``."""
     task, knowledge = _knowledge(model, context)
-    # The single VLM of vlm_only answers the code-writing stages as the coder would.
-    if role == "coder" or context.get("stage") in ("initial", "refine", "vlm_only", "repair"):
+    # A stage a method declared with its own stand-in answer is answered by it; a single VLM
+    # (a critic-role model writing programs) answers the code-writing stages as the coder would.
+    declared = _declared_standin(str(context.get("stage")))
+    if declared is not None:
+        return declared(task, context)
+    if role == "coder" or context.get("stage") in ("initial", "refine", "repair"):
         return _coder(model, context)
     if role == "critic":
         return knowledge.diagnose(context["summary"])

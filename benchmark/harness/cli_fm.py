@@ -115,12 +115,12 @@ def make_gateway(args: argparse.Namespace, cfg: FMConfig | None = None):
 
 
 def cmd_ask(args: argparse.Namespace) -> int:
-    from benchmark.fm.prompts import STAGE_ROLE, render
+    from benchmark.fm.prompts import STAGES, render
     from envs import get_task
 
     task = get_task(args.task)
     gateway = make_gateway(args)
-    role = STAGE_ROLE.get(args.stage, "coder")
+    role = STAGES.get(args.stage).role
     if args.stage in ("l2r_motion", "l2r_params"):
         messages, context, images = _l2r_request(task, args.stage, gateway)
     else:
@@ -213,13 +213,15 @@ def cache_bench(n: int) -> int:
 
 def add_parsers(sub) -> None:
     """Registers ``fm`` and ``cache`` under the main parser's subcommands."""
+    import methods  # noqa: F401  (methods declare the prompt stages they ask)
     from benchmark.fm.prompts import STAGES
 
     fm = sub.add_parser("fm", help="talk to the foundation-model gateway")
     fm_sub = fm.add_subparsers(dest="fm_command", required=True, metavar="COMMAND")
     ask = fm_sub.add_parser("ask", help="render one stage's prompt, ask its model, print both")
     ask.add_argument("--task", required=True, help="task whose prompts are used")
-    ask.add_argument("--stage", required=True, choices=STAGES, help="prompt stage")
+    ask.add_argument("--stage", required=True, choices=STAGES.names(),
+                     help="prompt stage (declared by the methods that ask it)")
     ask.add_argument("--program", default=None,
                      help="file with the current program (refine, vlm_only, repair; default: the "
                           "coder's answer to the initial stage)")

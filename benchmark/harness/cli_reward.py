@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from benchmark.errors import RsbenchError
+from benchmark.harness.run_folder import REWARD_VERSIONS
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -27,7 +28,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def read_attempts(run_dir: Path) -> list[dict]:
     """Returns every saved synthesis attempt of a run, in order."""
-    index = Path(run_dir) / "reward_versions" / "attempts.jsonl"
+    index = Path(run_dir) / REWARD_VERSIONS / "attempts.jsonl"
     if not index.exists():
         raise RsbenchError(f"{run_dir} has no reward_versions/attempts.jsonl (no reward "
                            "programs were synthesized in this run)")

@@ -305,8 +305,10 @@ def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...]
     from envs import get_task
     from methods import METHODS, get_method
 
-    get_task(task)
     method_cls = get_method(method)
+    why_not = method_cls.supports(get_task(task))
+    if why_not is not None:
+        raise ConfigError(f"method '{method}' does not run on task '{task}': {why_not}")
     config_cls = method_cls.Config
     data = profile.data
     fm_values = dict(data.get("fm", {}))

@@ -13,9 +13,8 @@ For a two-level policy each call is one control step: the high level runs every 
 so the median is a low-level step and the p99 and the mean rate include the high level.
 A method with a model in the loop (cap, direct_vlm) is reported from the per-call latencies
 its run's cache recorded instead (``model_calls``).
-``--vla`` also times one forward pass of a transformer with SmolVLA's published dimensions
-(random weights), the size of model a vision-language-action policy runs per action chunk.
-Results go to ``latency.json`` in the run folder; ``paper/fig_latency.py`` reads them.
+Results go to ``latency.json`` in the run folder; ``paper/fig_latency.py`` reads them. The
+VLA-sized transformer drawn beside them is timed by ``python -m benchmark.studies.vla_latency``.
 """
 
 from __future__ import annotations
@@ -30,8 +29,15 @@ from typing import Any
 import numpy as np
 
 from benchmark.errors import RunError
-
-LATENCY_FILE = "latency.json"
+from benchmark.harness import provenance
+from benchmark.harness.run_folder import (
+    CHECKPOINT,
+    EVENTS,
+    LATENCY,
+    MANIFEST,
+    find_runs,
+    read_manifest,
+)
 
 
 def pin_to_one_core() -> int:
@@ -51,14 +57,11 @@ def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
 
     from benchmark.context import RunContext
     from benchmark.harness.config import build_config
-    from benchmark.harness.runner import CHECKPOINT, read_manifest
     from envs import get_task
     from methods import get_method
 
     run_dir = Path(run_dir)
     manifest = read_manifest(run_dir)
-    if manifest is None:
-        raise RunError(f"{run_dir} is not a run folder (no manifest.json)")
     ckpt_path = run_dir / CHECKPOINT
     if not ckpt_path.exists():
         raise RunError(f"{run_dir} has no {CHECKPOINT} (checkpoints are not committed; "
@@ -70,7 +73,7 @@ def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
     task = get_task(manifest["task"])
     method_cls = get_method(manifest["method"])
     cfg = build_config(method_cls.Config, manifest["config"]["method"], "[methods]",
-                       run_dir / "manifest.json")
+                       run_dir / MANIFEST)
     method = method_cls(task, cfg, RunContext(manifest["seed"], run_dir, log=None))
     method.load_state_dict(ckpt["method"])
     return method, task, manifest
@@ -134,12 +137,12 @@ def recorded_model_latency(run_dir: Path, manifest: dict[str, Any],
     if not roles:
         return None
     latencies = []
-    for line in (Path(run_dir) / "events.jsonl").read_text().splitlines():
+    for line in (Path(run_dir) / EVENTS).read_text().splitlines():
         event = json.loads(line)
         if event.get("kind") == "fm_call" and event.get("role") in roles:
             latencies.append(float(event["latency_s"]))
     if not latencies:
-        raise RunError(f"{run_dir}: no recorded {'/'.join(roles)} calls in events.jsonl")
+        raise RunError(f"{run_dir}: no recorded {'/'.join(roles)} calls in {EVENTS}")
     record = summarise(np.array(latencies))
     steps_per_call = 1 if roles == ["policy"] else (k or 1)
     models = {r: manifest["fm_models"][r] for r in roles}
@@ -163,7 +166,7 @@ def measure_run(run_dir: Path, calls: int = 20_000, episodes: int = 5) -> dict[s
                 "seed": manifest["seed"], "step": (manifest.get("final") or {}).get("step"),
                 "eval_success": (manifest.get("final") or {}).get("success_rate"),
                 "fm_models": manifest.get("fm_models", {}), "model_calls": in_loop,
-                "machine": _machine()}
+                "machine": provenance.machine()}
     observations, success = visited_observations(task, method.act, method.reset_episode,
                                                  episodes)
     forms: dict[str, tuple[Any, Any]] = {"torch": (method.act, method.reset_episode)}
@@ -176,7 +179,7 @@ def measure_run(run_dir: Path, calls: int = 20_000, episodes: int = 5) -> dict[s
         "eval_success": success, "observations": len(observations),
         "k": getattr(method.cfg, "k", None), "hidden": getattr(method.cfg, "hidden", None),
         "layers": getattr(method.cfg, "layers", None),
-        "fm_models": manifest.get("fm_models", {}), "machine": _machine(),
+        "fm_models": manifest.get("fm_models", {}), "machine": provenance.machine(),
     }
     # Alternate the forms in rounds so a slow spell of the machine hits both alike.
     rounds, samples = 4, {name: [] for name in forms}
@@ -204,136 +207,25 @@ def _largest_difference(method, fast, observations: list[dict], episode_steps: i
     return worst
 
 
-def _machine() -> dict[str, Any]:
-    from benchmark.harness import provenance
+def runs_with_checkpoint(paths: list[Path]) -> list[Path]:
+    """Returns the run folders under ``paths`` that hold a checkpoint (only those can be timed).
 
-    return provenance.machine()
-
-
-# SmolVLA (Shukor et al., "SmolVLA: A Vision-Language-Action Model for Affordable and
-# Efficient Robotics", 2025, arXiv 2506.01844) as we read its published dimensions: the
-# SmolVLM2-500M backbone, i.e. a SigLIP encoder (12 layers, width 768, 12 heads, MLP 3072)
-# on 512x512 images in 16x16 patches, pixel-shuffled to 64 visual tokens; the first 16 of
-# SmolLM2's 32 layers (width 960, 15 heads, MLP 2560) over the visual, language (up to 48)
-# and state tokens; an action expert at 0.75 of the width (720) with 16 layers, attending
-# to the cached prefix, that denoises a chunk of 50 actions in 10 flow-matching steps.
-VLA_DIMS = {
-    "image": 512, "patch": 16, "vision_layers": 12, "vision_width": 768, "vision_heads": 12,
-    "vision_mlp": 3072, "visual_tokens": 64, "text_tokens": 48, "lm_layers": 16,
-    "lm_width": 960, "lm_heads": 15, "lm_mlp": 2560, "expert_layers": 16,
-    "expert_width": 720, "expert_heads": 12, "expert_mlp": 1920, "chunk": 50,
-    "flow_steps": 10,
-}
-
-
-def _vla_model():
-    """A randomly initialised transformer of VLA_DIMS; returns (forward callable, params)."""
-    import torch
-    from torch import nn
-
-    d = VLA_DIMS
-    torch.manual_seed(0)
-
-    def stack(layers, width, heads, mlp):
-        layer = nn.TransformerEncoderLayer(width, heads, mlp, dropout=0.0, batch_first=True,
-                                           norm_first=True, activation="gelu")
-        return nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
-
-    class Expert(nn.Module):
-        """Action tokens attend to themselves and to the cached prefix."""
-
-        def __init__(self) -> None:
-            super().__init__()
-            w = d["expert_width"]
-            self.attn = nn.ModuleList(nn.MultiheadAttention(w, d["expert_heads"],
-                                                            batch_first=True)
-                                      for _ in range(d["expert_layers"]))
-            self.mlp = nn.ModuleList(nn.Sequential(nn.LayerNorm(w), nn.Linear(w, d["expert_mlp"]),
-                                                   nn.GELU(), nn.Linear(d["expert_mlp"], w))
-                                     for _ in range(d["expert_layers"]))
-            self.norm = nn.ModuleList(nn.LayerNorm(w) for _ in range(d["expert_layers"]))
-
-        def forward(self, x, prefix):
-            for attn, mlp, norm in zip(self.attn, self.mlp, self.norm):
-                h = norm(x)
-                kv = torch.cat([prefix, h], 1)
-                x = x + attn(h, kv, kv, need_weights=False)[0]
-                x = x + mlp(x)
-            return x
-
-    patches = (d["image"] // d["patch"]) ** 2
-    model = nn.ModuleDict({
-        "patchify": nn.Conv2d(3, d["vision_width"], d["patch"], d["patch"]),
-        "vision": stack(d["vision_layers"], d["vision_width"], d["vision_heads"],
-                        d["vision_mlp"]),
-        # pixel shuffle: 16 neighbouring patches become one token of 16x the width
-        "connector": nn.Linear(d["vision_width"] * patches // d["visual_tokens"],
-                               d["lm_width"]),
-        "lm": stack(d["lm_layers"], d["lm_width"], d["lm_heads"], d["lm_mlp"]),
-        "to_expert": nn.Linear(d["lm_width"], d["expert_width"]),
-        "expert": Expert(),
-        "action_in": nn.Linear(32, d["expert_width"]),
-        "action_out": nn.Linear(d["expert_width"], 32),
-    }).eval()
-    params = sum(p.numel() for p in model.parameters())
-
-    @torch.inference_mode()
-    def forward(image, text):
-        m = model
-        x = m["patchify"](image).flatten(2).transpose(1, 2)
-        x = m["vision"](x)
-        x = m["connector"](x.reshape(1, d["visual_tokens"], -1))
-        prefix = m["to_expert"](m["lm"](torch.cat([x, text], 1)))
-        actions = torch.zeros(1, d["chunk"], 32)
-        for _ in range(d["flow_steps"]):
-            velocity = m["action_out"](m["expert"](m["action_in"](actions), prefix))
-            actions = actions + velocity / d["flow_steps"]
-        return actions
-
-    return forward, params
-
-
-def measure_vla(calls: int = 3) -> dict[str, Any]:
-    """Times forward passes (one action chunk each) of the VLA-sized model at batch 1."""
-    import torch
-
-    d = VLA_DIMS
-    forward, params = _vla_model()
-    image = torch.randn(1, 3, d["image"], d["image"])
-    text = torch.randn(1, d["text_tokens"] + 1, d["lm_width"])  # language + state tokens
-    forward(image, text)  # warm-up
-    durations = []
-    for _ in range(calls):
-        start = time.perf_counter()
-        forward(image, text)
-        durations.append(time.perf_counter() - start)
-    out = summarise(np.array(durations))
-    out.update({"parameters": params, "dims": d, "chunk_actions": d["chunk"],
-                "machine": _machine()})
-    return out
-
-
-def _find_runs(paths: list[Path]) -> list[Path]:
-    from benchmark.harness.runner import CHECKPOINT
-
-    runs = []
-    for path in paths:
-        if (path / "manifest.json").exists():
-            runs.append(path)
-        else:
-            runs += sorted(p.parent for p in path.rglob("manifest.json"))
-    with_ckpt = [r for r in runs if (r / CHECKPOINT).exists()]
+    Raises:
+        RunError: there is none.
+    """
+    with_ckpt = [r for r in find_runs(paths) if (r / CHECKPOINT).exists()]
     if not with_ckpt:
         raise RunError(f"no run folder with a checkpoint under {', '.join(map(str, paths))}")
     return with_ckpt
 
 
 def cmd_latency(args: argparse.Namespace) -> int:
+    """``rsbench latency``: times each run's deployment policy and writes its latency.json."""
     cpu = pin_to_one_core()
     print(f"pinned to CPU {cpu}; torch threads 1; batch 1")
-    for run_dir in _find_runs([Path(p) for p in args.run]):
+    for run_dir in runs_with_checkpoint([Path(p) for p in args.run]):
         record = measure_run(run_dir, args.calls, args.episodes)
-        (run_dir / LATENCY_FILE).write_text(json.dumps(record, indent=1) + "\n")
+        (run_dir / LATENCY).write_text(json.dumps(record, indent=1) + "\n")
         line = f"{record['task']}/{record['method']}/seed{record['seed']}:"
         for name in ("torch", "numpy"):
             if name in record:
@@ -350,15 +242,6 @@ def cmd_latency(args: argparse.Namespace) -> int:
             line += (f" numpy/torch {record['speedup']:.1f}x, largest action difference "
                      f"{record['max_action_difference']:.1e}")
         print(line)
-    if args.vla:
-        vla = measure_vla(args.vla_calls)
-        out = Path(args.vla_out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(vla, indent=1) + "\n")
-        print(f"VLA-sized transformer ({vla['parameters'] / 1e6:.0f}M parameters, random "
-              f"weights): median {vla['median_us'] / 1e6:.2f} s per forward "
-              f"({vla['median_hz']:.2f} Hz; one forward = a chunk of {vla['chunk_actions']} "
-              f"actions) -> {out}")
     return 0
 
 
@@ -370,9 +253,4 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--calls", type=int, default=20_000, help="timed calls per form")
     p.add_argument("--episodes", type=int, default=5,
                    help="evaluation episodes whose observations are timed")
-    p.add_argument("--vla", action="store_true",
-                   help="also time the VLA-sized transformer (a few seconds per forward)")
-    p.add_argument("--vla-calls", type=int, default=3, help="timed VLA forward passes")
-    p.add_argument("--vla-out", default="results/latency/vla.json",
-                   help="where the VLA timing is written")
     p.set_defaults(func=cmd_latency)

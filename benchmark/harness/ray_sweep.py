@@ -32,7 +32,8 @@ from typing import Any
 
 from benchmark.errors import RsbenchError, RunError
 from benchmark.harness.ray_worker import RunTask, read_folder, run_task, write_folder
-from benchmark.harness.runner import PlannedRun, _FolderLock, run_status
+from benchmark.harness.run_folder import RUN_LOG, FolderLock
+from benchmark.harness.runner import PlannedRun, run_status
 from benchmark.harness.sweep import RunState
 
 LOOPBACK_HOSTS = ("localhost", "::1")
@@ -60,7 +61,7 @@ class RayOptions:
 def _note(run_dir: Path, text: str) -> None:
     """Adds a line to the run's run.log (where a failed run's report looks) and to stderr."""
     print(f"ray: {text}", file=sys.stderr, flush=True)
-    with open(run_dir / "run.log", "a", encoding="utf-8") as log:
+    with open(run_dir / RUN_LOG, "a", encoding="utf-8") as log:
         log.write(f"[ray executor] {text}\n")
 
 
@@ -147,7 +148,7 @@ class _Flight:
     """A run submitted to Ray: its state, its folder lock, its generator and its tries."""
 
     state: RunState
-    lock: _FolderLock
+    lock: FolderLock
     gen: Any = None
     tries: int = 0
     synced_step: int | None = None
@@ -315,7 +316,7 @@ def _drive(driver: RayDriver, states: list[RunState], pending: list[RunState], d
         while pending or driver.flights:
             while pending and len(driver.flights) < window:
                 state = pending.pop(0)
-                lock = _FolderLock(state.planned.run_dir)
+                lock = FolderLock(state.planned.run_dir)
                 try:
                     state.planned.run_dir.mkdir(parents=True, exist_ok=True)
                     lock.__enter__()

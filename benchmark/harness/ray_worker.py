@@ -22,7 +22,16 @@ from pathlib import Path
 from typing import Any
 
 from benchmark.errors import RunError
-from benchmark.harness.runner import CHECKPOINT, MANIFEST, PlannedRun
+from benchmark.harness.run_folder import (
+    CHECKPOINT,
+    MANIFEST,
+    RUN_LOG,
+    atomic_write,
+    fsync_folder,
+    is_temporary,
+    manifest_bytes,
+)
+from benchmark.harness.runner import PlannedRun
 from benchmark.harness.sweep import PROGRESS_PREFIX, child_command
 
 TMP_PREFIX = "rsbench-ray-"
@@ -55,7 +64,7 @@ def _listed(run_dir: Path) -> list[Path]:
     the run goes on, so they are at least as long as the checkpoint records (runlog.py).
     """
     files = [p for p in run_dir.rglob("*") if p.is_file()
-             and not any(part.startswith(".") or ".tmp" in part
+             and not any(part.startswith(".") or is_temporary(part)
                          for part in p.relative_to(run_dir).parts)]
     return sorted(files, key=lambda p: (p.name != CHECKPOINT, p.as_posix()))
 
@@ -141,7 +150,7 @@ def run_task(task: RunTask) -> Iterator[dict[str, Any]]:
         threads = str(planned.config.run.torch_threads)
         env = {**os.environ, **task.env, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
                "RSBENCH_PARENT_PID": str(os.getpid())}
-        with open(planned.run_dir / "run.log", "ab") as log:
+        with open(planned.run_dir / RUN_LOG, "ab") as log:
             log.write(f"[ray executor] node {socket.gethostname()}, worker pid {os.getpid()}: "
                       f"{planned.run_dir} here stands for the driver's "
                       f"{task.planned.run_dir}\n".encode())
@@ -185,23 +194,13 @@ def write_folder(run_dir: Path, files: dict[str, bytes], planned: PlannedRun) ->
                 f"driver {planned.run_id}: install the same rsbench (and its dependencies) on "
                 "every node; nothing of this run was written")
         manifest["profile_file"] = str(planned.profile.path)
-        files = {**files, MANIFEST: (json.dumps(manifest, indent=2, sort_keys=True, default=str)
-                                     + "\n").encode()}
+        files = {**files, MANIFEST: manifest_bytes(manifest)}
     order = sorted(files, key=lambda rel: (rel == MANIFEST, rel == CHECKPOINT, rel))
     dirs = set()
     for rel in order:
         path = _safe_path(run_dir, rel)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-        with open(tmp, "wb") as f:
-            f.write(files[rel])
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        atomic_write(path, files[rel], sync_folder=False)
         dirs.add(path.parent)
     for folder in dirs:
-        fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        fsync_folder(folder)

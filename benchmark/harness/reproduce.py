@@ -11,38 +11,37 @@ on any difference, failure or changed configuration.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from benchmark.errors import RsbenchError
+from benchmark.harness.run_folder import EVALS, find_runs, read_manifest, run_path
+
+if TYPE_CHECKING:
+    from benchmark.harness.runner import PlannedRun
 
 
 def stored_runs(root: Path, task: str, methods: list[str] | None = None,
                 seeds: list[int] | None = None) -> list[Path]:
     """Returns the finished run folders of ``task`` under ``root`` (any profile), optionally
     only those of some methods or seeds."""
-    runs = []
-    for path in sorted(root.glob(f"*/{task}/*/seed*/manifest.json")):
-        m = json.loads(path.read_text())
-        if (m.get("status") == "finished" and (methods is None or m["method"] in methods)
-                and (seeds is None or m["seed"] in seeds)):
-            runs.append(path.parent)
-    return runs
+    return find_runs(root, status="finished", task=task, method=methods, seed=seeds)
 
 
-def replan(run_dir: Path, work: Path):
+def replan(run_dir: Path, work: Path) -> tuple[PlannedRun, str | None]:
     """Plans a stored run again into ``work``; returns (planned, problem or None)."""
+    # Imported here so that building the CLI's parser does not import torch.
     from benchmark.harness.config import PROFILE_DIR
     from benchmark.harness.runner import RunSpec, plan
 
-    m = json.loads((run_dir / "manifest.json").read_text())
+    m = read_manifest(run_dir)
     profile = m["profile"] if (PROFILE_DIR / f"{m['profile']}.toml").exists() else m[
         "profile_file"]
     spec = RunSpec(profile, m["task"], m["method"], m["seed"], tuple(m["overrides"]),
                    tuple(sorted(m.get("fm_models", {}).items())))
-    out = work / m["profile"] / m["task"] / m["method"] / f"seed{m['seed']}"
+    out = run_path(work, m["profile"], m["task"], m["method"], m["seed"])
     planned = plan(spec, out=out)
     if planned.run_id != m["run_id"]:
         return planned, (f"its configuration resolves differently now (run id {planned.run_id}, "
@@ -52,16 +51,16 @@ def replan(run_dir: Path, work: Path):
 
 def verdict(stored: Path, replayed: Path) -> str | None:
     """Returns None when the evaluations match, else what differs."""
-    new = replayed / "evals.csv"
+    new = replayed / EVALS
     if not new.exists():
-        return "the replay wrote no evals.csv"
-    a, b = (stored / "evals.csv").read_text().splitlines(), new.read_text().splitlines()
+        return f"the replay wrote no {EVALS}"
+    a, b = (stored / EVALS).read_text().splitlines(), new.read_text().splitlines()
     if a == b:
         return None
     for i, (x, y) in enumerate(zip(a, b)):
         if x != y:
-            return f"evals.csv line {i + 1}: stored '{x}', replayed '{y}'"
-    return f"evals.csv has {len(a)} lines stored, {len(b)} replayed"
+            return f"{EVALS} line {i + 1}: stored '{x}', replayed '{y}'"
+    return f"{EVALS} has {len(a)} lines stored, {len(b)} replayed"
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
@@ -101,7 +100,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     for run_dir in runs:
         print(f"{'DIFFERS' if run_dir in failures else 'same   '}  {run_dir}"
               + (f": {failures[run_dir]}" if run_dir in failures else ""))
-    print(f"{len(runs) - len(failures)} of {len(runs)} runs reproduced their evals.csv exactly")
+    print(f"{len(runs) - len(failures)} of {len(runs)} runs reproduced their {EVALS} exactly")
     return 1 if failures else 0
 
 

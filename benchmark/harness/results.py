@@ -7,25 +7,16 @@ scalars keep the name the method logged (``train/...``).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from benchmark.errors import RsbenchError
+from benchmark.harness.run_folder import EVALS, TRAIN, find_runs, read_manifest
 
 COLUMNS = ["profile", "task", "method", "seed", "run_id", "step", "metric", "value"]
 SUCCESS = "eval/success_rate"
-
-
-def find_runs(root: Path | str) -> list[Path]:
-    """Returns every run folder (one holding manifest.json) under ``root``, sorted."""
-    root = Path(root)
-    if (root / "manifest.json").exists():
-        return [root]
-    return sorted(p.parent for p in root.rglob("manifest.json"))
 
 
 def _read_csv(path: Path) -> pd.DataFrame:
@@ -39,20 +30,17 @@ def _read_csv(path: Path) -> pd.DataFrame:
 def load_run(run_dir: Path | str, include_unfinished: bool = False) -> pd.DataFrame:
     """Returns one run's evaluations and training scalars as a tidy DataFrame."""
     run_dir = Path(run_dir)
-    try:
-        manifest = json.loads((run_dir / "manifest.json").read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise RsbenchError(f"cannot read {run_dir / 'manifest.json'}: {exc}") from None
+    manifest = read_manifest(run_dir)
     if manifest.get("status") != "finished" and not include_unfinished:
         return pd.DataFrame(columns=COLUMNS)
     frames = []
-    evals = _read_csv(run_dir / "evals.csv")
+    evals = _read_csv(run_dir / EVALS)
     if not evals.empty:
         long = evals.melt(id_vars=["step"], value_vars=["success_rate", "return"],
                           var_name="metric", value_name="value")
         long["metric"] = "eval/" + long["metric"]
         frames.append(long)
-    train = _read_csv(run_dir / "train.csv")
+    train = _read_csv(run_dir / TRAIN)
     if not train.empty:
         frames.append(train.rename(columns={"name": "metric"}))
     if not frames:
@@ -66,10 +54,7 @@ def load_run(run_dir: Path | str, include_unfinished: bool = False) -> pd.DataFr
 def load_results(paths: Iterable[Path | str] | Path | str,
                  include_unfinished: bool = False) -> pd.DataFrame:
     """Loads any set of run folders (or roots holding them) into one tidy DataFrame."""
-    if isinstance(paths, (str, Path)):
-        paths = [paths]
-    run_dirs = [run for p in paths for run in find_runs(p)]
-    frames = [load_run(d, include_unfinished) for d in run_dirs]
+    frames = [load_run(d, include_unfinished) for d in find_runs(paths)]
     frames = [f for f in frames if not f.empty]
     if not frames:
         return pd.DataFrame(columns=COLUMNS)
@@ -93,11 +78,9 @@ def describe_models(fm_models: dict[str, str]) -> str:
 
 def load_manifests(paths: Iterable[Path | str] | Path | str) -> pd.DataFrame:
     """Returns one row per run folder: identity, status, FM models and final success."""
-    if isinstance(paths, (str, Path)):
-        paths = [paths]
     rows = []
-    for run_dir in (run for p in paths for run in find_runs(p)):
-        m = json.loads((run_dir / "manifest.json").read_text(encoding="utf-8"))
+    for run_dir in find_runs(paths):
+        m = read_manifest(run_dir)
         rows.append({
             "profile": m["profile"], "task": m["task"], "method": m["method"], "seed": m["seed"],
             "run_id": m["run_id"], "status": m.get("status"), "run_dir": str(run_dir),

@@ -1,14 +1,13 @@
 """One run: resolve its config, seed everything, train in chunks, evaluate, checkpoint, resume.
 
-Run folder (DESIGN.md section 4): ``manifest.json``, ``evals.csv``, ``train.csv``,
-``events.jsonl`` and a git-ignored ``checkpoint.pt``. The checkpoint is written atomically
-after every evaluation and records the byte length of every log, so a relaunched run resumes
-exactly where the checkpoint left it, whatever was half-written after it.
+The run folder's layout (DESIGN.md section 4) is benchmark/harness/run_folder.py. The
+checkpoint is written atomically after every evaluation and records the byte length of every
+log, so a relaunched run resumes exactly where the checkpoint left it, whatever was
+half-written after it.
 """
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
 import os
@@ -28,11 +27,17 @@ from benchmark.errors import RunError
 from benchmark.harness import provenance
 from benchmark.harness.config import Profile, ResolvedConfig, load_profile, resolve
 from benchmark.harness.evaluation import evaluate
+from benchmark.harness.run_folder import (
+    CHECKPOINT,
+    DEFAULT_RESULTS,
+    FolderLock,
+    is_run,
+    read_manifest,
+    run_path,
+    temporary_path,
+    write_manifest,
+)
 from benchmark.runlog import RunLog
-
-DEFAULT_RESULTS = Path(os.environ.get("RSBENCH_RESULTS", "results/runs"))
-MANIFEST = "manifest.json"
-CHECKPOINT = "checkpoint.pt"
 
 # progress(state, step, total): state is "running", "finished" or "skipped".
 Progress = Callable[[str, int, int], None]
@@ -78,26 +83,15 @@ def plan(spec: RunSpec, results_root: Path | None = None, out: Path | None = Non
     config = resolve(profile, spec.task, spec.method, spec.overrides, dict(spec.fm_models))
     rid = run_id(profile.name, spec.task, spec.method, spec.seed, config)
     root = Path(results_root) if results_root is not None else DEFAULT_RESULTS
-    run_dir = out or root / profile.name / spec.task / spec.method / f"seed{spec.seed}"
+    run_dir = out or run_path(root, profile.name, spec.task, spec.method, spec.seed)
     return PlannedRun(spec, profile, config, rid, Path(run_dir))
-
-
-def read_manifest(run_dir: Path) -> dict[str, Any] | None:
-    """Returns a run folder's manifest, or None when it has none."""
-    path = Path(run_dir) / MANIFEST
-    if not path.exists():
-        return None
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise RunError(f"manifest {path} is unreadable ({exc}); move the folder aside") from None
 
 
 def run_status(planned: PlannedRun) -> str:
     """Returns "new", "finished", "running", "failed", or raises if the folder is foreign."""
-    manifest = read_manifest(planned.run_dir)
-    if manifest is None:
+    if not is_run(planned.run_dir):
         return "new"
+    manifest = read_manifest(planned.run_dir)
     if manifest.get("run_id") != planned.run_id:
         raise RunError(
             f"results folder {planned.run_dir} belongs to another configuration "
@@ -105,26 +99,6 @@ def run_status(planned: PlannedRun) -> str:
             "changed. Use --out (or --results) to write elsewhere, or move that folder aside."
         )
     return str(manifest.get("status", "running"))
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-
-
-def write_manifest(run_dir: Path, manifest: dict[str, Any]) -> None:
-    """Writes manifest.json atomically."""
-    text = json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n"
-    _atomic_write(Path(run_dir) / MANIFEST, text.encode())
 
 
 def _seed_everything(seed: int, threads: int, device: str) -> None:
@@ -147,26 +121,6 @@ def _set_rng_state(state: dict[str, Any]) -> None:
     random.setstate(state["python"])
     np.random.set_state(state["numpy"])
     torch.set_rng_state(state["torch"])
-
-
-class _FolderLock:
-    """An exclusive flock on the run folder, so two processes never write one run."""
-
-    def __init__(self, run_dir: Path) -> None:
-        self.path = Path(run_dir) / ".lock"
-
-    def __enter__(self) -> _FolderLock:
-        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(self.fd)
-            raise RunError(f"run folder {self.path.parent} is in use by another process") from None
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        fcntl.flock(self.fd, fcntl.LOCK_UN)
-        os.close(self.fd)
 
 
 def _new_manifest(planned: PlannedRun, old: dict[str, Any] | None) -> dict[str, Any]:
@@ -206,16 +160,17 @@ def execute(planned: PlannedRun, progress: Progress | None = None,
         RunError: the folder belongs to another configuration, is in use, or the run failed.
     """
     planned.run_dir.mkdir(parents=True, exist_ok=True)
-    with _FolderLock(planned.run_dir):
+    with FolderLock(planned.run_dir):
         status = run_status(planned)
         if status == "finished":
             total = planned.config.run.total_steps
             if progress:
                 progress("skipped", total, total)
-            return read_manifest(planned.run_dir) or {}
+            return read_manifest(planned.run_dir)
         from benchmark.fm.config import fm_mode as resolve_mode
 
-        manifest = _new_manifest(planned, read_manifest(planned.run_dir))
+        old = read_manifest(planned.run_dir) if status != "new" else None
+        manifest = _new_manifest(planned, old)
         manifest["fm_mode"] = resolve_mode(fm_mode)
         write_manifest(planned.run_dir, manifest)
         try:
@@ -300,8 +255,12 @@ def _checkpoint(path: Path, rid: str, method: Any, ctx: RunContext, log: RunLog,
     state = {"run_id": rid, "method": method.state_dict(), "ctx": ctx.state_dict(),
              "rng": _rng_state(), "log_sizes": log.sync(), "next_eval": next_eval,
              "last_eval": last}
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    torch.save(state, tmp)
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    tmp = temporary_path(path)
+    try:
+        torch.save(state, tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

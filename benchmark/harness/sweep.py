@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from benchmark.errors import RsbenchError
+from benchmark.harness.run_folder import RUN_LOG
 from benchmark.harness.runner import PlannedRun, RunSpec, plan, run_status
 
 PROGRESS_PREFIX = "@@rsbench-progress "
@@ -126,7 +127,7 @@ def _start(run: RunState, fm_mode: str | None) -> None:
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
            "RSBENCH_PARENT_PID": str(os.getpid())}
     run.planned.run_dir.mkdir(parents=True, exist_ok=True)
-    with open(run.planned.run_dir / "run.log", "ab") as log:
+    with open(run.planned.run_dir / RUN_LOG, "ab") as log:
         run.proc = subprocess.Popen(child_command(run.planned, fm_mode), stdout=subprocess.PIPE,
                                     stderr=log, env=env, text=True)
     run.state, run.started = "running", time.monotonic()
@@ -183,7 +184,7 @@ def run_local(runs: list[PlannedRun], workers: int, display,
 
 def log_tail(run_dir: Path, lines: int = 5) -> str:
     """Returns the last lines of a run's run.log (the child's stderr)."""
-    path = Path(run_dir) / "run.log"
+    path = Path(run_dir) / RUN_LOG
     if not path.exists():
         return ""
     text = path.read_text(encoding="utf-8", errors="replace").strip().splitlines()

@@ -1,6 +1,6 @@
 """Deployment without PyTorch: a trained policy as a few NumPy matrix products.
 
-DESIGN.md section 1, step 5: a deployed VGRS policy is only its two MLPs. At batch 1 a
+DESIGN.md section 1, step 5: a deployed two-level policy is only its two MLPs. At batch 1 a
 PyTorch forward pass spends most of its time in per-operator dispatch, not in arithmetic,
 so the deployed form keeps the arithmetic and drops the framework:
 
@@ -12,7 +12,9 @@ so the deployed form keeps the arithmetic and drops the framework:
 - every weight is a contiguous float32 array, and activations are applied in place.
 
 The result equals the PyTorch policy's action up to float32 rounding (``rsbench latency``
-checks the largest difference on the observations it times).
+checks the largest difference on the observations it times). ``SubgoalMap``, the two-level
+learner's map between high-level actions and subgoals (methods/core/hierarchy.py), is NumPy
+only and lives here, where both the learner and its deployed form find it.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from envs.base import SubgoalSpace
 from methods.core.nets import SquashedGaussianActor
 from methods.core.normalizer import Normalizer
 
@@ -86,6 +89,52 @@ class FlatPolicy:
         return self.actor(np.concatenate((obs["observation"], obs["desired_goal"])))
 
 
+class SubgoalMap:
+    """Maps high-level actions in [-1, 1] to subgoals and subgoals into achieved-goal vectors.
+
+    With ``reach`` 0 an action addresses the whole subgoal space; with ``reach`` f > 0 it is
+    an offset from ``origin`` (the subgoal-space state where the window starts) of at most
+    f times each entry's range. Either way the subgoal is a point of the space, clipped to
+    its bounds.
+    """
+
+    def __init__(self, space: SubgoalSpace, reach: float = 0.0) -> None:
+        self.idx = np.asarray(space.indices)
+        self.low, self.high = np.asarray(space.low), np.asarray(space.high)
+        self.relative = reach > 0
+        self.radius = reach * (self.high - self.low)
+
+    @property
+    def dim(self) -> int:
+        """Number of subgoal entries (the high level's action size)."""
+        return len(self.idx)
+
+    def from_action(self, action: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
+        """Returns the subgoals of high-level actions (relative ones offset from ``origin``)."""
+        action = np.asarray(action)
+        if self.relative:
+            return np.clip(np.asarray(origin) + self.radius * action, self.low, self.high)
+        return self.low + (action + 1.0) * 0.5 * (self.high - self.low)
+
+    def to_action(self, subgoal: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
+        """Returns the high-level actions that propose ``subgoal``, clipped to [-1, 1]."""
+        if self.relative:
+            scaled = (np.asarray(subgoal) - np.asarray(origin)) / self.radius
+        else:
+            scaled = 2.0 * (np.asarray(subgoal) - self.low) / (self.high - self.low) - 1.0
+        return np.clip(scaled, -1.0, 1.0)
+
+    def project(self, achieved: np.ndarray) -> np.ndarray:
+        """Returns the subgoal-space entries of achieved-goal vectors."""
+        return np.asarray(achieved)[..., self.idx]
+
+    def embed(self, subgoal: np.ndarray, achieved: np.ndarray) -> np.ndarray:
+        """Returns achieved-goal vectors with the subgoal's entries written in."""
+        full = np.array(achieved, dtype=np.float64, copy=True)
+        full[..., self.idx] = subgoal
+        return full
+
+
 class TwoLevelPolicy:
     """A deployed two-level policy: a new subgoal every ``k`` calls, then the low level.
 
@@ -95,7 +144,8 @@ class TwoLevelPolicy:
     """
 
     def __init__(self, high: SquashedGaussianActor, low: SquashedGaussianActor,
-                 norms: tuple[Normalizer, Normalizer, Normalizer], subgoal_map, k: int) -> None:
+                 norms: tuple[Normalizer, Normalizer, Normalizer], subgoal_map: SubgoalMap,
+                 k: int) -> None:
         obs_norm, goal_norm, sub_norm = norms
         self.high = NumpyActor(high, (obs_norm, goal_norm))
         self.low = NumpyActor(low, (obs_norm, sub_norm))

@@ -1,4 +1,4 @@
-"""Single-level goal-conditioned SAC with HER, shared by the flat methods (sac, l2r).
+"""Single-level goal-conditioned SAC with HER, shared by the flat methods.
 
 Whole episodes go into an EpisodeBuffer; a sampled batch is relabelled with future goals
 (HER) and rewarded **at sampling time** by the method's reward (the task's sparse reward,
@@ -13,10 +13,13 @@ from typing import Any
 
 import numpy as np
 
+from benchmark.context import RunContext
 from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer, play_episode
+from methods.core.deploy import FlatPolicy
 from methods.core.normalizer import Normalizer
-from methods.core.sac import AgentConfig, SACAgent, explore
+from methods.core.sac import AgentConfig, SACAgent, config_part, explore
+from methods.core.schedule import due_updates
 
 # (next_achieved (N, D), goal (N, D)) -> rewards (N,)
 FlatReward = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -27,18 +30,19 @@ class FlatGoalLearner:
 
     Args:
         task: the task.
-        cfg: the method's config (AgentConfig or a subclass).
+        cfg: the method's config; the learner reads its ``AgentConfig`` fields.
         ctx: the run context (episode seeds, step counting, logging, device).
         reward: rewards of a sampled batch; None: the task's own sparse reward.
         target_clip: bounds of the critic's targets (None: unclipped).
         learn_alpha: learn the temperature toward entropy -|A|.
     """
 
-    def __init__(self, task: TaskSpec, cfg: AgentConfig, ctx: Any,
+    def __init__(self, task: TaskSpec, cfg: object, ctx: RunContext,
                  reward: FlatReward | None = None,
                  target_clip: tuple[float, float] | None = None,
                  learn_alpha: bool = False) -> None:
-        self.cfg, self.ctx = cfg, ctx
+        self.cfg = part = config_part(AgentConfig, cfg)
+        self.ctx = ctx
         self.env = task.make_env()
         env_reward = self.env.unwrapped.compute_reward
         self.reward = reward or (lambda achieved, goal: env_reward(achieved, goal, None))
@@ -46,10 +50,10 @@ class FlatGoalLearner:
         obs_dim, goal_dim = space["observation"].shape[0], space["desired_goal"].shape[0]
         self.act_dim = self.env.action_space.shape[0]
         self.obs_norm, self.goal_norm = Normalizer(obs_dim), Normalizer(goal_dim)
-        self.buffer = EpisodeBuffer(cfg.buffer_episodes, task.episode_steps, obs_dim,
+        self.buffer = EpisodeBuffer(part.buffer_episodes, task.episode_steps, obs_dim,
                                     goal_dim, self.act_dim)
         self.agent = SACAgent(obs_dim + goal_dim, self.act_dim,
-                              cfg.sac_params(learn_alpha, target_clip), ctx.device)
+                              part.sac_params(learn_alpha, target_clip), ctx.device)
         self.rng = ctx.child_rng(0)
         self.episodes, self.update_debt = 0, 0.0
 
@@ -74,10 +78,10 @@ class FlatGoalLearner:
     def train(self, steps: int) -> list[dict[str, float]]:
         """Takes ``update_ratio`` gradient steps per environment step, once warmed up."""
         cfg = self.cfg
-        self.update_debt += steps * cfg.update_ratio
+        due, self.update_debt = due_updates(self.update_debt, steps, cfg.update_ratio,
+                                            self.episodes >= cfg.warmup_episodes)
         losses = []
-        while self.update_debt >= 1.0 and self.episodes >= cfg.warmup_episodes:
-            self.update_debt -= 1.0
+        for _ in range(due):
             b = self.buffer.sample(cfg.batch_size, self.rng, cfg.future_p)
             reward = np.asarray(self.reward(b.next_achieved, b.goal), dtype=np.float32)
             out = self.agent.update(self._input(b.obs, b.goal), b.action, reward,
@@ -103,19 +107,19 @@ class FlatGoalLearner:
         """Returns the deterministic policy's action (tanh of the Gaussian mean)."""
         return self.agent.act(self._input(obs["observation"], obs["desired_goal"]), True)
 
-    def deployed(self):
+    def deployed(self) -> FlatPolicy:
         """Returns the policy as NumPy matrix products (methods/core/deploy.py)."""
-        from methods.core.deploy import FlatPolicy
-
         return FlatPolicy(self.agent.actor, self.obs_norm, self.goal_norm)
 
     def state_dict(self) -> dict[str, Any]:
+        """Returns the agent, replay, normalisers, generator and counters."""
         return {"agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(),
                 "obs_norm": self.obs_norm.state_dict(), "goal_norm": self.goal_norm.state_dict(),
                 "rng": self.rng.bit_generator.state, "episodes": self.episodes,
                 "update_debt": self.update_debt}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores what ``state_dict`` returned."""
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_state_dict(state["buffer"])
         self.obs_norm.load_state_dict(state["obs_norm"])

@@ -6,6 +6,9 @@ High-level transitions keep what a reward needs (the achieved state after the wi
 subgoal, the goal, the window's environment return), and their reward is computed **when a
 batch is sampled**, by the method's ``high_reward``: so transitions collected under reward
 version m are relabelled with version m+1 as soon as it exists (step 3).
+
+A method holds a ``TwoLevelLearner`` and joins its own mechanism to it through the named
+hooks of ``TwoLevelHooks``; nothing here knows which method it serves.
 """
 
 from __future__ import annotations
@@ -16,57 +19,16 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from envs.base import SubgoalSpace, TaskSpec
-from methods.base import Method
+from benchmark.context import RunContext
+from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer
+from methods.core.deploy import SubgoalMap, TwoLevelPolicy
 from methods.core.normalizer import Normalizer
-from methods.core.sac import AgentConfig, SACAgent, explore
+from methods.core.sac import ActorTerm, AgentConfig, SACAgent, config_part, explore
+from methods.core.schedule import due_updates
 
 # (next_achieved (N, D), subgoal (N, D), goal (N, D), env_return (N,)) -> rewards (N,)
 HighReward = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-
-
-class SubgoalMap:
-    """Maps high-level actions in [-1, 1] to subgoals and subgoals into achieved-goal vectors.
-
-    With ``reach`` 0 an action addresses the whole subgoal space; with ``reach`` f > 0 it is
-    an offset from ``origin`` (the subgoal-space state where the window starts) of at most
-    f times each entry's range. Either way the subgoal is a point of the space, clipped to
-    its bounds.
-    """
-
-    def __init__(self, space: SubgoalSpace, reach: float = 0.0) -> None:
-        self.idx = np.asarray(space.indices)
-        self.low, self.high = np.asarray(space.low), np.asarray(space.high)
-        self.relative = reach > 0
-        self.radius = reach * (self.high - self.low)
-
-    @property
-    def dim(self) -> int:
-        return len(self.idx)
-
-    def from_action(self, action: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
-        action = np.asarray(action)
-        if self.relative:
-            return np.clip(np.asarray(origin) + self.radius * action, self.low, self.high)
-        return self.low + (action + 1.0) * 0.5 * (self.high - self.low)
-
-    def to_action(self, subgoal: np.ndarray, origin: np.ndarray | None = None) -> np.ndarray:
-        if self.relative:
-            scaled = (np.asarray(subgoal) - np.asarray(origin)) / self.radius
-        else:
-            scaled = 2.0 * (np.asarray(subgoal) - self.low) / (self.high - self.low) - 1.0
-        return np.clip(scaled, -1.0, 1.0)
-
-    def project(self, achieved: np.ndarray) -> np.ndarray:
-        """Returns the subgoal-space entries of achieved-goal vectors."""
-        return np.asarray(achieved)[..., self.idx]
-
-    def embed(self, subgoal: np.ndarray, achieved: np.ndarray) -> np.ndarray:
-        """Returns achieved-goal vectors with the subgoal's entries written in."""
-        full = np.array(achieved, dtype=np.float64, copy=True)
-        full[..., self.idx] = subgoal
-        return full
 
 
 class HighBatch(NamedTuple):
@@ -84,7 +46,8 @@ class HighBatch(NamedTuple):
     window_valid: np.ndarray
     """Which of those steps exist (the last window of an episode may be shorter), (B, k)."""
     missed_test: np.ndarray
-    """Whether the window was a subgoal test whose subgoal was not reached (HAC), (B,)."""
+    """Whether the window was a subgoal test whose subgoal was not reached, (B,); tests are
+    chosen by a method's ``TwoLevelHooks.test_window``."""
 
 
 class HighBuffer:
@@ -174,12 +137,13 @@ class EpisodeLog:
     actions: np.ndarray
 
 
-@dataclass(frozen=True)
-class HierConfig(AgentConfig):
-    """Config fields every two-level method shares (a method's Config may add its own).
 
-    The SAC fields (networks, batch, exploration, replay) apply to both levels.
-    """
+
+@dataclass(frozen=True)
+class TwoLevelConfig(AgentConfig):
+    """What the two-level learner reads from a method's config: the SAC fields (applied to
+    both levels) and these. A method's Config spells all of them out; the learner gets its
+    part with ``config_part``, which runs the checks below."""
 
     k: int = 10
     """Low-level steps per subgoal."""
@@ -198,9 +162,6 @@ class HierConfig(AgentConfig):
     """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
     the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
     the window's return and the program's reward are computed for that goal."""
-    hindsight_actions: bool = False
-    """Sample half the high-level windows with the subgoal the low level actually reached
-    as their action (HAC's hindsight action transitions); off in the paper's setup."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -212,21 +173,73 @@ class HierConfig(AgentConfig):
             raise ValueError(f"high_future_p must be in [0, 1], got {self.high_future_p}")
 
 
+class HighTargets(NamedTuple):
+    """What one high-level update trains on, beyond the batch's observations and goals."""
+
+    action: np.ndarray
+    """High-level actions, (B, subgoal_dim)."""
+    reward: np.ndarray
+    """Their rewards, (B,) float32."""
+    done: np.ndarray | None
+    """Transitions not bootstrapped, (B,); None: all are."""
+
+
+# The rewards of a sampled batch for given high-level actions, (B, subgoal_dim) -> (B,).
+RewardOf = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class TwoLevelHooks:
+    """Where a method's own mechanism joins the two-level learner; each hook is optional and
+    the learner without any is plain two-level SAC."""
+
+    propose: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None
+    """A fixed subgoal proposer replacing the high level: observation -> a point of the
+    subgoal space (the learner clips it to the bounds). Called at every window's start, in
+    training and deployment; the high level is then never trained."""
+    test_window: Callable[[bool], bool] | None = None
+    """Called at every training window's start with whether the learner is warming up;
+    True makes the window a subgoal test: the low level acts without exploration, and
+    whether it missed the subgoal is stored with the window (``HighBatch.missed_test``). The
+    hook may draw from ``learner.rng``: it is called after the window's proposal is drawn."""
+    high_targets: Callable[[HighBatch, RewardOf], HighTargets] | None = None
+    """Turns a sampled high-level batch into the update's actions, rewards and terminals,
+    given the function that rewards the batch for any actions. It may draw from
+    ``learner.rng``. None: the stored actions, their rewards, every transition bootstrapped."""
+    actor_term: ActorTerm | None = None
+    """An extra loss on the high-level actor (normalised inputs, sampled actions) -> scalar
+    tensor, added at every high-level update."""
+
+
+def stored_targets(batch: HighBatch, reward_of: RewardOf) -> HighTargets:
+    """The default ``high_targets``: the proposed actions as stored, rewarded as sampled."""
+    return HighTargets(batch.action, reward_of(batch.action), None)
+
+
 class TwoLevelLearner:
     """A high-level and a low-level SAC agent trained together on one task.
 
     Args:
         task: the task.
-        p: the method's config (HierConfig or a subclass).
-        ctx: the run context (episode seeds, step counting, device).
-        rng: the method's generator (exploration and sampling); the caller saves its state.
+        cfg: the method's config; the learner reads its ``TwoLevelConfig`` fields, and plays
+            its ``demo_episodes`` demonstrations here.
+        ctx: the run context (episode seeds, step counting, logging, device).
         high_reward: computes high-level rewards of a sampled batch (see ``HighReward``).
+        hooks: the method's mechanisms (see ``TwoLevelHooks``).
         env: the training env (default: a new one of the task without rendering).
+
+    Attributes:
+        rng: the learner's generator (exploration and sampling, and the hooks' draws), the
+            run context's stream 0; ``two_level_state`` saves it.
     """
 
-    def __init__(self, task: TaskSpec, p: HierConfig, ctx: Any, rng: np.random.Generator,
-                 high_reward: HighReward, env: Any = None) -> None:
-        self.task, self.p, self.ctx, self.rng, self.high_reward = task, p, ctx, rng, high_reward
+    def __init__(self, task: TaskSpec, cfg: object, ctx: RunContext,
+                 high_reward: HighReward, hooks: TwoLevelHooks | None = None,
+                 env: Any = None) -> None:
+        self.p = p = config_part(TwoLevelConfig, cfg)
+        self.task, self.ctx, self.high_reward = task, ctx, high_reward
+        self.hooks = hooks if hooks is not None else TwoLevelHooks()
+        self.rng = ctx.child_rng(0)
         self.env = env if env is not None else task.make_env()
         self.env_reward = self.env.unwrapped.compute_reward
         space = self.env.observation_space
@@ -248,19 +261,17 @@ class TwoLevelLearner:
         self.high_buffer = HighBuffer(p.buffer_episodes, horizon, p.k, self.obs_dim,
                                       self.goal_dim, self.sub.dim)
         self.demo_buffer: EpisodeBuffer | None = None
-        self.planner: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None
-        """A fixed subgoal proposer that replaces the high level (direct_vlm): observation ->
-        an absolute point of the subgoal space; the high level is then never trained."""
-        self.high_actor_term: Callable[[Any, Any], Any] | None = None
-        """An extra loss on the high-level actor (inputs, sampled actions) -> scalar tensor,
-        set by a method that shapes its proposals (SAGA's adversarial term)."""
         self.episodes, self.update_debt = 0, 0.0
         self._deploy: tuple[int, np.ndarray] | None = None
+        if p.demo_episodes:
+            self.add_demonstrations(p.demo_episodes)
 
-    def _low_in(self, obs: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
+    def low_input(self, obs: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
+        """Returns the low level's normalised input [observation, subgoal]."""
         return np.concatenate([self.obs_norm(obs), self.sub_norm(subgoal)], -1).astype(np.float32)
 
-    def _high_in(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    def high_input(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Returns the high level's normalised input [observation, goal]."""
         return np.concatenate([self.obs_norm(obs), self.goal_norm(goal)], -1).astype(np.float32)
 
     def rollout(self) -> EpisodeLog:
@@ -270,7 +281,6 @@ class TwoLevelLearner:
         obs, _ = self.env.reset(seed=seed)
         o, ag, subs, acts, info = [obs["observation"]], [obs["achieved_goal"]], [], [], {}
         high_o, high_g, high_a, missed = [], [], [], []
-        test_rate = getattr(p, "test_rate", 0.0)  # HAC's subgoal testing (methods/hac.py)
         t, done, testing = 0, False, False
         while not done:
             if t % p.k == 0:
@@ -278,10 +288,8 @@ class TwoLevelLearner:
                 high_o.append(obs["observation"])
                 high_g.append(obs["desired_goal"])
                 high_a.append(action)
-                # Drawn only when testing is on, so other methods' random streams stay as
-                # they were.
-                testing = test_rate > 0 and not warm and self.rng.random() < test_rate
-            x = self._low_in(obs["observation"], subgoal)
+                testing = self.hooks.test_window is not None and self.hooks.test_window(warm)
+            x = self.low_input(obs["observation"], subgoal)
             if testing:  # a subgoal test: the low level acts without exploration
                 action = self.low.act(x, True)
             else:
@@ -309,13 +317,13 @@ class TwoLevelLearner:
         return EpisodeLog(seed, t, bool(info.get("is_success", False)), np.array(acts))
 
     def _propose(self, obs: dict[str, np.ndarray], warm: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Returns a training window's subgoal and high-level action (the planner's waypoint,
-        expressed as an action, when a planner replaces the high level)."""
+        """Returns a training window's subgoal and high-level action (the proposer's
+        subgoal, expressed as an action, when a ``propose`` hook replaces the high level)."""
         origin = self.sub.project(obs["achieved_goal"])
-        if self.planner is not None:
-            subgoal = np.clip(self.planner(obs), self.sub.low, self.sub.high)
+        if self.hooks.propose is not None:
+            subgoal = np.clip(self.hooks.propose(obs), self.sub.low, self.sub.high)
             return subgoal, self.sub.to_action(subgoal, origin).astype(np.float32)
-        action = explore(self.high, self._high_in(obs["observation"], obs["desired_goal"]),
+        action = explore(self.high, self.high_input(obs["observation"], obs["desired_goal"]),
                          self.rng, self.p.random_eps, self.p.noise_eps, self.sub.dim, warm)
         return self.sub.from_action(action, origin), action
 
@@ -343,21 +351,12 @@ class TwoLevelLearner:
     def train(self, steps: int) -> list[dict[str, float]]:
         """Takes ``update_ratio`` gradient steps per environment step at each level."""
         p = self.p
-        self.update_debt += steps * p.update_ratio
+        due, self.update_debt = due_updates(self.update_debt, steps, p.update_ratio,
+                                            self.episodes >= p.warmup_episodes)
         losses = []
-        while self.update_debt >= 1.0 and self.episodes >= p.warmup_episodes:
-            self.update_debt -= 1.0
-            b = self.low_buffer.sample(p.batch_size, self.rng, p.future_p)
-            bc = None
-            if self.demo_buffer is not None:
-                d = self.demo_buffer.sample(p.batch_size // 4, self.rng, 0.0)
-                bc = (self._low_in(d.obs, d.goal), d.action)
-            # DESIGN.md section 1: the low level is rewarded -1[||s' - g|| > eps].
-            reached = np.linalg.norm(b.next_achieved - b.goal, axis=-1) <= p.subgoal_eps
-            reward = reached.astype(np.float32) - 1.0
-            low = self.low.update(self._low_in(b.obs, b.goal), b.action, reward,
-                                  self._low_in(b.next_obs, b.goal), bc=bc, bc_weight=p.bc_weight)
-            if self.planner is not None:  # no high level to train
+        for _ in range(due):
+            low = self._low_update()
+            if self.hooks.propose is not None:  # no high level to train
                 losses.append({"low_critic": low["critic_loss"]})
                 continue
             high, high_r = self._high_update()
@@ -365,41 +364,48 @@ class TwoLevelLearner:
                            "high_reward": float(np.mean(high_r))})
         return losses
 
-    def _high_update(self) -> tuple[dict[str, float], np.ndarray]:
-        """One high-level step on a batch rewarded, for its (possibly relabelled) goals,
-        by ``high_reward``; ``env_return`` is the window's environment return for them."""
+    def _low_update(self) -> dict[str, float]:
+        """One low-level step on a HER batch, with the demonstrations' imitation term."""
         p = self.p
-        h = self.high_buffer.sample(p.batch_size, self.rng, p.high_future_p)
-        action, origin = h.action, self.sub.project(h.start_achieved)
-        swap = np.zeros(len(action), bool)
-        if p.hindsight_actions:
-            # HAC's hindsight action transitions (Levy et al. 2019, section 4.2): as if the
-            # high level had proposed the state the low level reached.
-            reached = self.sub.to_action(self.sub.project(h.next_achieved), origin)
-            swap = self.rng.random(len(action)) < 0.5
-            action = np.where(swap[:, None], reached, action).astype(np.float32)
+        b = self.low_buffer.sample(p.batch_size, self.rng, p.future_p)
+        bc = None
+        if self.demo_buffer is not None:
+            d = self.demo_buffer.sample(p.batch_size // 4, self.rng, 0.0)
+            bc = (self.low_input(d.obs, d.goal), d.action)
+        # DESIGN.md section 1: the low level is rewarded -1[||s' - g|| > eps].
+        reached = np.linalg.norm(b.next_achieved - b.goal, axis=-1) <= p.subgoal_eps
+        reward = reached.astype(np.float32) - 1.0
+        return self.low.update(self.low_input(b.obs, b.goal), b.action, reward,
+                               self.low_input(b.next_obs, b.goal), bc=bc, bc_weight=p.bc_weight)
+
+    def high_rewards(self, h: HighBatch, action: np.ndarray) -> np.ndarray:
+        """Returns the rewards of a sampled batch for high-level ``action``, by
+        ``high_reward`` for the batch's (possibly relabelled) goals; ``env_return`` is the
+        window's environment return for them."""
+        origin = self.sub.project(h.start_achieved)
         b, k, d = h.window_achieved.shape
         step_r = self.env_reward(h.window_achieved.reshape(b * k, d),
                                  np.repeat(h.goal, k, axis=0), None).reshape(b, k)
         env_return = (step_r * h.window_valid).sum(-1)
         subgoal = self.sub.embed(self.sub.from_action(action, origin), h.next_achieved)
-        reward = np.asarray(self.high_reward(h.next_achieved, subgoal, h.goal, env_return),
-                            dtype=np.float32)
-        # HAC's subgoal-testing transitions (section 4.3): a tested subgoal the low level
-        # missed, with the action the high level proposed, is penalised -k and not
-        # bootstrapped.
-        penalised = h.missed_test & ~swap
-        reward = np.where(penalised, -float(p.k), reward).astype(np.float32)
-        out = self.high.update(self._high_in(h.obs, h.goal), action, reward,
-                               self._high_in(h.next_obs, h.goal), done=penalised,
-                               actor_term=self.high_actor_term)
+        return np.asarray(self.high_reward(h.next_achieved, subgoal, h.goal, env_return),
+                          dtype=np.float32)
+
+    def _high_update(self) -> tuple[dict[str, float], np.ndarray]:
+        """One high-level step on a sampled batch; returns the losses and the rewards."""
+        h = self.high_buffer.sample(self.p.batch_size, self.rng, self.p.high_future_p)
+        targets = self.hooks.high_targets or stored_targets
+        action, reward, done = targets(h, lambda a: self.high_rewards(h, a))
+        out = self.high.update(self.high_input(h.obs, h.goal), action, reward,
+                               self.high_input(h.next_obs, h.goal), done=done,
+                               actor_term=self.hooks.actor_term)
         return out, reward
 
     def learn_chunk(self, env_steps: int,
                     on_episode: Callable[[EpisodeLog], None] | None = None) -> None:
         """Plays whole episodes, training after each, until ``env_steps`` steps are taken;
         logs training success and the mean high-level reward (the densification figure's
-        input) for the chunk. ``on_episode`` sees every episode (VGRS's trigger)."""
+        input) for the chunk. ``on_episode`` sees every episode before its gradient steps."""
         taken, successes, losses = 0, [], []
         while taken < env_steps:
             episode = self.rollout()
@@ -420,25 +426,29 @@ class TwoLevelLearner:
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Deterministic two-level deployment: a new subgoal every k calls."""
         if self._deploy is None or self._deploy[0] % self.p.k == 0:
-            if self.planner is not None:
-                subgoal = np.clip(self.planner(obs), self.sub.low, self.sub.high)
+            if self.hooks.propose is not None:
+                subgoal = np.clip(self.hooks.propose(obs), self.sub.low, self.sub.high)
             else:
-                high_a = self.high.act(self._high_in(obs["observation"], obs["desired_goal"]),
+                high_a = self.high.act(self.high_input(obs["observation"], obs["desired_goal"]),
                                        True)
                 subgoal = self.sub.from_action(high_a, self.sub.project(obs["achieved_goal"]))
             self._deploy = (0, subgoal)
         t, subgoal = self._deploy
         self._deploy = (t + 1, subgoal)
-        return self.low.act(self._low_in(obs["observation"], subgoal), True)
+        return self.low.act(self.low_input(obs["observation"], subgoal), True)
 
-    def deployed(self):
-        """Returns the two-level policy as NumPy matrix products (methods/core/deploy.py)."""
-        from methods.core.deploy import TwoLevelPolicy
-
+    def deployed(self) -> TwoLevelPolicy | None:
+        """Returns the two-level policy as NumPy matrix products (methods/core/deploy.py);
+        None when a ``propose`` hook replaces the high level (its subgoals come from
+        outside the two networks)."""
+        if self.hooks.propose is not None:
+            return None
         norms = (self.obs_norm, self.goal_norm, self.sub_norm)
         return TwoLevelPolicy(self.high.actor, self.low.actor, norms, self.sub, self.p.k)
 
     def state_dict(self) -> dict[str, Any]:
+        """Returns both agents, the buffers, the normalisers and the counters (the generator
+        is saved beside it, see ``two_level_state``)."""
         state = {"low": self.low.state_dict(), "high": self.high.state_dict(),
                  "low_buffer": self.low_buffer.state_dict(),
                  "high_buffer": self.high_buffer.state_dict(),
@@ -449,6 +459,7 @@ class TwoLevelLearner:
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores what ``state_dict`` returned."""
         self.low.load_state_dict(state["low"])
         self.high.load_state_dict(state["high"])
         self.low_buffer.load_state_dict(state["low_buffer"])
@@ -460,37 +471,13 @@ class TwoLevelLearner:
         self.episodes, self.update_debt = state["episodes"], state["update_debt"]
 
 
-class TwoLevelMethod(Method):
-    """A method built on one TwoLevelLearner (``self.learner``) and one generator
-    (``self.rng``): deployment, episode resets and the learner's state are handled here;
-    a subclass builds them in ``__init__`` and adds its own state by extending
-    ``state_dict`` and ``load_state_dict``."""
+def two_level_state(learner: TwoLevelLearner) -> dict[str, Any]:
+    """Returns a two-level method's checkpoint: ``learner`` (networks, optimisers, buffers,
+    normalisers, counters) and ``rng`` (its generator); a method adds its own keys."""
+    return {"learner": learner.state_dict(), "rng": learner.rng.bit_generator.state}
 
-    learner: TwoLevelLearner
-    rng: np.random.Generator
 
-    def _build_learner(self, high_reward: HighReward, env: Any = None) -> None:
-        """Creates ``self.rng`` and ``self.learner`` (on ``env``, if given), loading the
-        config's demonstrations."""
-        self.rng = self.ctx.child_rng(0)
-        self.learner = TwoLevelLearner(self.task, self.cfg, self.ctx, self.rng, high_reward,
-                                       env)
-        if self.cfg.demo_episodes:
-            self.learner.add_demonstrations(self.cfg.demo_episodes)
-
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Deployment: the two MLPs only, a new subgoal every k calls."""
-        return self.learner.act(obs)
-
-    def reset_episode(self) -> None:
-        self.learner.reset_episode()
-
-    def deployed(self):
-        return self.learner.deployed()
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"learner": self.learner.state_dict(), "rng": self.rng.bit_generator.state}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.learner.load_state_dict(state["learner"])
-        self.rng.bit_generator.state = state["rng"]
+def load_two_level_state(learner: TwoLevelLearner, state: dict[str, Any]) -> None:
+    """Restores what ``two_level_state`` returned."""
+    learner.load_state_dict(state["learner"])
+    learner.rng.bit_generator.state = state["rng"]

@@ -1,43 +1,31 @@
-"""Parameterised action primitives and their closed-loop controllers (RAPS).
+"""Parameterised action primitives and their closed-loop controllers.
 
 Dalal, Pathak and Salakhutdinov, "Accelerating Robotic Reinforcement Learning via
 Parameterized Action Primitives", NeurIPS 2021. A primitive is a small controller with
 arguments (``lift(h)``: raise the hand by h metres); the learning agent picks a primitive and
 its arguments, and the controller turns them into low-level environment actions.
 
-Every primitive is written once, as a *target*: a hand position (plus, on the kitchen, a hand
-orientation) and a finger state. What differs between task families (how the hand position
-and the fingers are read from an observation, how an action toward a target is built, which
-finger command opens) sits behind ``Robot``:
+Every primitive is written once, as a *target*: a hand position (plus, where the robot
+commands one, a hand orientation) and a finger state. What differs between robots (how the
+hand is read from an observation, how an action toward a target is built, which primitives
+the hand supports and how far each may go) is the task's ``RobotControl``
+(``TaskSpec.robot``, envs/base.py), defined next to the task's env:
 
-==========  =====================  ==============================  =========================
-family      tasks                  action                          library
-==========  =====================  ==============================  =========================
-fetch       reach, pick_place,     (dx, dy, dz, fingers); a unit   move_delta, lift, drop,
-            bin (and any other     moves the mocap 5 cm; fingers   grasp, open
-            Fetch task)            +1 open, -1 close
-maze        maze, maze_wall        (dx, dy); a unit moves 3 cm,    move_delta (2-D) only: the
-                                   on a 2 cm leash                 height and the fingers are
-                                                                   held by the env
-metaworld   mw/*                   (dx, dy, dz, grip); a unit      move_delta, lift, drop,
-                                   moves the mocap 1 cm; grip +1   grasp, open
-                                   closes, -1 opens
-kitchen     kitchen                9 joint velocities (7 arm, 2    move_delta, lift, drop,
-                                   fingers), +1 opens the fingers  angled_forward, rotate,
-                                                                   grasp, open
-==========  =====================  ==============================  =========================
-
-The family is found from the task name (``maze*``, ``kitchen*``, the ``mw/`` prefix, Fetch
-otherwise) and checked against the env's action size.
-
-Arguments arrive in [-1, 1] and are mapped affinely onto each argument's bounds (metres,
-radians): displacements onto [-B, B] per axis, heights and distances onto [0, B], angles
-onto [-B, B]. The bounds are the constants ``*_M`` / ``*_RAD`` of each Robot class.
+==================  ===========================================================
+primitive           arguments (mapped from [-1, 1] onto the robot's bound B)
+==================  ===========================================================
+``move_delta``      one displacement per axis of the hand position, [-B, B] m
+``lift``, ``drop``  a height, [0, B] m
+``angled_forward``  a distance [0, B] m along the hand's horizontal heading turned
+                    by a yaw [-B, B] rad
+``rotate``          a turn [-B, B] rad about the hand's approach axis, in place
+``grasp``, ``open`` none: close / open the fingers
+==================  ===========================================================
 
 A controller runs for at most ``max_steps`` env steps and stops early once its target is
 reached: the hand within ``tol_m`` of the target position (and, when an orientation is
 commanded, within ``rot_tol_rad`` of it), or, for ``grasp`` / ``open``, the finger opening
-settled (changed by less than the family's ``FINGER_SETTLE`` in the last step, after at least
+settled (changed by less than the robot's ``finger_settle`` in the last step, after at least
 two steps). Every primitive takes at least one env step, so a policy that keeps choosing a
 primitive whose target already holds still makes progress through the episode. The finger
 state (open or closed) persists between primitives: moves keep commanding it, so a grasped
@@ -46,15 +34,13 @@ object stays held while the hand lifts it.
 
 from __future__ import annotations
 
-import abc
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import NamedTuple
 
 import numpy as np
 
-from envs import _fetch as fetch
-from envs import _kitchen_demo as kitchen_ik
+from envs.base import HandState, RobotControl
 
 Obs = dict[str, np.ndarray]
 
@@ -65,196 +51,14 @@ MIN_FINGER_STEPS = 2
 
 
 @dataclass(frozen=True)
-class HandState:
-    """What the primitives read from one observation."""
-
-    position: np.ndarray
-    """Hand position (m): (x, y, z), or (x, y) where the family moves in the plane."""
-    fingers: float
-    """Finger opening (family units: metres, or Meta-World's normalised 0-1); nan if none."""
-    rotation: np.ndarray | None = None
-    """Hand orientation (3x3, columns: the hand's axes in the world frame) where it is
-    commanded (kitchen), else None."""
-
-
-class Robot(abc.ABC):
-    """One task family's hand: reading it from observations and commanding it.
-
-    Args:
-        act_dim: the env's action size (checked against the family's).
-    """
-
-    name: ClassVar[str]
-    """Family name."""
-    ACT_DIM: ClassVar[int]
-    """Size of the family's action vector."""
-    DIMS: ClassVar[int] = 3
-    """Cartesian dimensions the hand moves in."""
-    MOVE_M: ClassVar[float]
-    """``move_delta``: largest displacement (m) per axis."""
-    LIFT_M: ClassVar[float] = 0.0
-    """``lift`` / ``drop``: largest height change (m); 0 where the family has neither."""
-    FINGER_SETTLE: ClassVar[float] = 0.0
-    """Finger opening change per step under which ``grasp`` / ``open`` stop (0: no fingers)."""
-
-    def __init__(self, act_dim: int) -> None:
-        if act_dim != self.ACT_DIM:
-            raise ValueError(f"primitive family '{self.name}' drives {self.ACT_DIM} action "
-                             f"entries, but the env has {act_dim}; add a Robot for this task "
-                             f"in methods/core/primitives.py")
-
-    @abc.abstractmethod
-    def read(self, obs: Obs) -> HandState:
-        """Returns the hand state of an observation."""
-
-    @abc.abstractmethod
-    def command(self, obs: Obs, state: HandState, position: np.ndarray,
-                rotation: np.ndarray | None, closed: bool) -> np.ndarray:
-        """Returns one action (float32, in [-1, 1]) toward a hand target.
-
-        Args:
-            obs: the observation ``state`` was read from.
-            state: ``read(obs)``.
-            position: target hand position (m), shape (DIMS,).
-            rotation: target hand orientation (3x3) or None (families without one).
-            closed: whether the fingers should be closed.
-        """
-
-
-class FetchRobot(Robot):
-    """Gymnasium-Robotics Fetch: mocap position control, re-centred on the gripper each step."""
-
-    name, ACT_DIM = "fetch", 4
-    MOVE_M = 0.10
-    LIFT_M = 0.15
-    FINGER_SETTLE = 0.002  # m
-    GAIN = 20.0
-    """A unit action moves the mocap 5 cm, so gain 20 commands the whole error at once
-    (measured: a 15 cm move is within 1 cm after 4 steps, without overshoot)."""
-
-    def read(self, obs: Obs) -> HandState:
-        flat = np.asarray(obs["observation"], dtype=float)
-        # Object tasks (25 entries) have the finger joints at 9:11; FetchReach (10 entries, no
-        # object) at 3:5, blocked there, so its finger primitives do nothing.
-        fingers = fetch.finger_width(obs) if len(flat) >= 25 else float(flat[3:5].sum())
-        return HandState(fetch.grip_pos(obs), fingers)
-
-    def command(self, obs: Obs, state: HandState, position: np.ndarray,
-                rotation: np.ndarray | None, closed: bool) -> np.ndarray:
-        return fetch.move_action(position, state.position, -1.0 if closed else 1.0, self.GAIN)
-
-
-class MazeRobot(Robot):
-    """The maze's Fetch gripper: (dx, dy) only; height and (closed) fingers held by the env."""
-
-    name, ACT_DIM, DIMS = "maze", 2, 2
-    MOVE_M = 0.10  # two cells
-    GAIN = 50.0
-    """Full speed until 2 cm from the target (the maze demo's gain; the 2 cm leash bounds the
-    lead, so a 10 cm move takes about 9 steps)."""
-
-    def read(self, obs: Obs) -> HandState:
-        return HandState(np.asarray(obs["observation"], dtype=float)[:2], float("nan"))
-
-    def command(self, obs: Obs, state: HandState, position: np.ndarray,
-                rotation: np.ndarray | None, closed: bool) -> np.ndarray:
-        return np.clip(self.GAIN * (position - state.position), -1.0, 1.0).astype(np.float32)
-
-
-class MetaWorldRobot(Robot):
-    """Meta-World's Sawyer: a persistent mocap moved 1 cm per unit action (``action_scale``)."""
-
-    name, ACT_DIM = "metaworld", 4
-    MOVE_M = 0.06
-    LIFT_M = 0.10
-    FINGER_SETTLE = 0.005  # of the normalised opening obs[3] (1 = open)
-    KP, KD = 25.0, 40.0
-    """PD gains on the hand. The mocap integrates the actions and the hand lags it, so a
-    proportional command alone overshoots; the damping term uses the hand's previous
-    position, which Meta-World's observation carries (obs[18:21]). Measured: 8 cm in 10
-    steps, within 1 cm."""
-
-    def read(self, obs: Obs) -> HandState:
-        flat = np.asarray(obs["observation"], dtype=float)
-        return HandState(flat[:3], float(flat[3]))
-
-    def command(self, obs: Obs, state: HandState, position: np.ndarray,
-                rotation: np.ndarray | None, closed: bool) -> np.ndarray:
-        flat = np.asarray(obs["observation"], dtype=float)
-        velocity = state.position - flat[18:21]
-        action = np.empty(4, dtype=np.float32)
-        action[:3] = np.clip(self.KP * (position - state.position) - self.KD * velocity, -1, 1)
-        action[3] = 1.0 if closed else -1.0
-        return action
-
-
-class KitchenRobot(Robot):
-    """Franka Kitchen: Cartesian targets turned into joint velocities by the demo's IK.
-
-    Uses the kitchen demo's kinematics (``envs/_kitchen_demo.py``: a private model copy set
-    to the observed joints, the ``end_effector`` site Jacobian, damped least squares with the
-    null space pulled to mid-range, gravity compensation). The hand's orientation is always
-    commanded: translations hold the orientation the primitive started with.
-    """
-
-    name, ACT_DIM = "kitchen", 9
-    MOVE_M = 0.15
-    LIFT_M = 0.15
-    FORWARD_M = 0.15
-    """``angled_forward``: largest distance (m)."""
-    ANGLE_RAD = np.pi / 4
-    """``angled_forward``: largest yaw (rad) away from the hand's heading."""
-    ROTATE_RAD = np.pi / 4
-    """``rotate``: largest wrist turn (rad); the IK turns the hand ~0.09 rad a step."""
-    FINGER_SETTLE = 0.002  # m
-
-    def __init__(self, act_dim: int) -> None:
-        super().__init__(act_dim)
-        self._arm = kitchen_ik._arm()  # shared with the demo; set from each observation
-
-    def read(self, obs: Obs) -> HandState:
-        flat = np.asarray(obs["observation"], dtype=float)
-        self._arm.update(flat[:59])  # the kitchen's own 59 values (the env appends 2 flags)
-        return HandState(self._arm.position, float(flat[7] + flat[8]), self._arm.rotation)
-
-    def command(self, obs: Obs, state: HandState, position: np.ndarray,
-                rotation: np.ndarray | None, closed: bool) -> np.ndarray:
-        arm = self._arm
-        q = np.asarray(obs["observation"], dtype=float)[:7]
-        target_rotation = state.rotation if rotation is None else rotation
-        action = kitchen_ik._ik_step(arm, q, position, target_rotation,
-                                     -1.0 if closed else 1.0, (arm.low + arm.high) / 2)
-        return action.astype(np.float32)
-
-    @staticmethod
-    def rotation_error(rotation: np.ndarray, target: np.ndarray) -> float:
-        """Returns the angle (rad) between two hand orientations."""
-        return float(np.linalg.norm(kitchen_ik.rotation_error(rotation, target)))
-
-
-def robot_for(task_name: str, act_dim: int) -> Robot:
-    """Returns the Robot of a task's family (by its name) for an env with ``act_dim``."""
-    if task_name.startswith("maze"):
-        return MazeRobot(act_dim)
-    if task_name.startswith("kitchen"):
-        return KitchenRobot(act_dim)
-    if task_name.startswith("mw/"):
-        return MetaWorldRobot(act_dim)
-    return FetchRobot(act_dim)
-
-
-# --- the primitives: each one a target ------------------------------------------------------
-
-
-@dataclass(frozen=True)
 class Target:
     """Where a primitive drives the hand and how it knows it is done."""
 
     position: np.ndarray
     """Target hand position (m)."""
     rotation: np.ndarray | None = None
-    """Target hand orientation (kitchen's ``rotate``), or None: hold the orientation the
-    primitive started with (families without one: nothing to hold)."""
+    """Target hand orientation (``rotate``), or None: hold the orientation the primitive
+    started with (robots without one: nothing to hold)."""
     closed: bool | None = None
     """Finger state to set (grasp/open), or None: keep the current one."""
 
@@ -298,7 +102,7 @@ def _rotate_z(angle: float) -> np.ndarray:
 def _angled_forward(state: HandState, x: np.ndarray) -> Target:
     """Moves ``x[0]`` m along the hand's horizontal heading turned by ``x[1]`` rad (yaw)."""
     assert state.rotation is not None
-    approach = state.rotation[:, 2]  # the site's z axis points out between the fingers
+    approach = state.rotation[:, 2]  # the hand's z axis points out between the fingers
     heading = np.array([approach[0], approach[1], 0.0])
     heading /= max(np.linalg.norm(heading), 1e-9)
     return Target(state.position + x[0] * (_rotate_z(float(x[1])) @ heading))
@@ -310,36 +114,68 @@ def _rotate(state: HandState, x: np.ndarray) -> Target:
     return Target(state.position, rotation=state.rotation @ _rotate_z(float(x[0])))
 
 
-def _library(robot: Robot) -> tuple[Primitive, ...]:
-    """Returns the primitives of a robot's family, in the order of the action vector."""
-    move, lift = robot.MOVE_M, robot.LIFT_M
-    prims = [Primitive("move_delta", (-move,) * robot.DIMS, (move,) * robot.DIMS,
-                       lambda s, x: Target(s.position + x))]
-    if robot.LIFT_M > 0:
-        prims += [Primitive("lift", (0.0,), (lift,), lambda s, x: Target(_up(s, x[0]))),
-                  Primitive("drop", (0.0,), (lift,), lambda s, x: Target(_up(s, -x[0])))]
-    if isinstance(robot, KitchenRobot):
-        prims += [Primitive("angled_forward", (0.0, -robot.ANGLE_RAD),
-                            (robot.FORWARD_M, robot.ANGLE_RAD), _angled_forward),
-                  Primitive("rotate", (-robot.ROTATE_RAD,), (robot.ROTATE_RAD,), _rotate)]
-    if robot.FINGER_SETTLE > 0:
-        prims += [Primitive("grasp", (), (), lambda s, x: Target(s.position, closed=True)),
-                  Primitive("open", (), (), lambda s, x: Target(s.position, closed=False))]
-    return tuple(prims)
+def _signed(bounds: tuple[float, ...]) -> tuple[float, ...]:
+    return tuple(-b for b in bounds)
+
+
+def _from_zero(bounds: tuple[float, ...]) -> tuple[float, ...]:
+    return (0.0,) * len(bounds)
+
+
+class _Kind(NamedTuple):
+    plan: Plan
+    low: Callable[[tuple[float, ...]], tuple[float, ...]]
+    """The robot's magnitudes -> each argument's value at -1."""
+    n_args: int | None
+    """Number of arguments; None: one per axis of the hand position."""
+
+
+# Every primitive, in the order of the high-level action vector (see the module docstring).
+KINDS: dict[str, _Kind] = {
+    "move_delta": _Kind(lambda s, x: Target(s.position + x), _signed, None),
+    "lift": _Kind(lambda s, x: Target(_up(s, x[0])), _from_zero, 1),
+    "drop": _Kind(lambda s, x: Target(_up(s, -x[0])), _from_zero, 1),
+    "angled_forward": _Kind(_angled_forward, lambda b: (0.0, -b[1]), 2),
+    "rotate": _Kind(_rotate, _signed, 1),
+    "grasp": _Kind(lambda s, x: Target(s.position, closed=True), _signed, 0),
+    "open": _Kind(lambda s, x: Target(s.position, closed=False), _signed, 0),
+}
+
+
+def _library(robot: RobotControl) -> tuple[Primitive, ...]:
+    """Returns the primitives a robot supports, in the order of ``KINDS``."""
+    bounds = dict(robot.primitives)
+    for name, high in bounds.items():
+        if name not in KINDS:
+            raise ValueError(f"unknown primitive '{name}' in RobotControl.primitives; "
+                             f"known: {', '.join(KINDS)}")
+        if KINDS[name].n_args not in (None, len(high)):
+            raise ValueError(f"primitive '{name}' takes {KINDS[name].n_args} arguments, but "
+                             f"RobotControl.primitives gives {len(high)} bounds")
+    if robot.finger_settle <= 0 and {"grasp", "open"} & bounds.keys():
+        raise ValueError("grasp / open need RobotControl.finger_settle > 0")
+    if robot.rotation_error is None and "rotate" in bounds:
+        raise ValueError("rotate needs RobotControl.rotation_error")
+    return tuple(Primitive(name, kind.low(bounds[name]), bounds[name], kind.plan)
+                 for name, kind in KINDS.items() if name in bounds)
 
 
 class PrimitiveLibrary:
-    """A family's primitives and RAPS's parameterisation of choosing one.
+    """A robot's primitives and the argmax parameterisation of choosing one.
 
     The high-level action is [one score per primitive, then every primitive's arguments in
     library order]; the primitive executed is the argmax of the scores, with its own slice
     of the arguments (Dalal et al. 2021, section 3).
 
     Args:
-        robot: the family's Robot.
+        robot: the task's robot control.
+        act_dim: the env's action size (checked against the robot's).
     """
 
-    def __init__(self, robot: Robot) -> None:
+    def __init__(self, robot: RobotControl, act_dim: int) -> None:
+        if act_dim != robot.act_dim:
+            raise ValueError(f"the robot control drives {robot.act_dim} action entries, but "
+                             f"the env has {act_dim}; fix the task's TaskSpec.robot")
         self.robot = robot
         self.primitives = _library(robot)
         sizes = [p.n_args for p in self.primitives]
@@ -375,11 +211,6 @@ class PrimitiveLibrary:
         return action
 
 
-def library_for(task_name: str, act_dim: int) -> PrimitiveLibrary:
-    """Returns the primitive library of a task (its family found from the name)."""
-    return PrimitiveLibrary(robot_for(task_name, act_dim))
-
-
 @dataclass
 class _Run:
     """The controller state of the primitive being executed."""
@@ -400,7 +231,7 @@ class PrimitiveExecutor:
     primitives; ``reset`` at every episode start (fingers open, no primitive).
 
     Args:
-        library: the family's primitives.
+        library: the robot's primitives.
         max_steps: most env steps a primitive runs.
         tol_m: distance (m) under which a position target counts as reached.
         rot_tol_rad: angle (rad) under which an orientation target counts as reached.
@@ -456,10 +287,11 @@ class PrimitiveExecutor:
         target = run.target
         if target.closed is not None:  # grasp / open: the fingers have settled
             moved = abs(state.fingers - run.fingers)
-            return run.steps >= MIN_FINGER_STEPS and moved < self.robot.FINGER_SETTLE
+            return run.steps >= MIN_FINGER_STEPS and moved < self.robot.finger_settle
         if np.linalg.norm(state.position - target.position) >= self.tol_m:
             return False
         if target.rotation is None:
             return True
-        assert state.rotation is not None  # only the kitchen commands an orientation
-        return KitchenRobot.rotation_error(state.rotation, target.rotation) < self.rot_tol_rad
+        # Only ``rotate`` commands an orientation, and only robots with rotation_error have it.
+        assert state.rotation is not None and self.robot.rotation_error is not None
+        return self.robot.rotation_error(state.rotation, target.rotation) < self.rot_tol_rad

@@ -24,11 +24,14 @@ from typing import Any
 import numpy as np
 
 from benchmark.fm.gateway import FMGateway
-from benchmark.fm.prompts import render
+from benchmark.fm.prompts import ask_stage, declare_stage
 from benchmark.reward_code.extract import RewardCodeError
 from benchmark.reward_code.probe import Limits
 from benchmark.reward_code.program import RewardProgram, compile_reward
 from envs.base import TaskSpec
+
+REPAIR = declare_stage("repair", "coder")
+"""A refused program sent back with the sandbox's message (DESIGN.md section 4)."""
 
 
 @dataclass(frozen=True)
@@ -150,16 +153,14 @@ def synthesize(
 def gateway_repairer(fm: FMGateway, task: TaskSpec, version: int,
                      role: str = "coder") -> Callable[[str, RewardCodeError], str]:
     """Returns an ``ask_repair`` that sends the checker's message to the model of ``role``
-    (the coder; the single VLM of ``vlm_only``) via the gateway.
+    (the coder, or a single VLM that writes programs) via the gateway.
 
     The request is the task's ``repair`` prompt; the offline stand-in coder reads the failing
     code from ``context`` (live models see it in the prompt).
     """
     def ask(code: str, error: RewardCodeError) -> str:
-        messages = render(task, "repair", code=code, category=error.category, error=error.message)
-        context = {"task": task.name, "stage": "repair", "code": code, "version": version,
-                   "category": error.category}
-        return fm.complete(role, messages, context=context,
-                           meta={"task": task.name, "stage": "repair"}).text
+        context = {"code": code, "version": version, "category": error.category}
+        return ask_stage(fm, REPAIR, task, role=role, context=context, code=code,
+                         category=error.category, error=error.message).text
 
     return ask

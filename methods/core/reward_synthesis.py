@@ -3,8 +3,7 @@
 Every model call goes through the run's FM gateway (``ctx.fm``) and every program through
 the sandbox (benchmark/reward_code), with up to ``max_repairs`` repairs; each attempt is saved
 under the run's ``reward_versions/``. Shared by the methods that synthesize high-level
-rewards (vgrs, llm_static, and the VLM-only coder); ``FeedbackLoop`` is VGRS's event trigger
-and refinement (DESIGN.md section 1, step 4), shared by vgrs and vlm_only.
+rewards; ``FeedbackLoop`` is the event trigger and refinement of DESIGN.md section 1, step 4.
 """
 
 from __future__ import annotations
@@ -15,23 +14,26 @@ from typing import Any
 
 import numpy as np
 
+from benchmark.context import RunContext
 from benchmark.errors import RunError
+from benchmark.fm.prompts import PromptStage, ask_stage, declare_stage
 from envs.base import TaskSpec, record_episode
-from methods.core.hierarchy import EpisodeLog, HierConfig
+from methods.core.hierarchy import EpisodeLog
+from methods.core.sac import config_part
 from methods.core.stagnation import StagnationDetector
 
+INITIAL = declare_stage("initial", "coder")
+"""Version 1 of the program, from the instruction and the reward API (DESIGN.md step 1)."""
+REFINE = declare_stage("refine", "coder")
+"""Version m+1, from the current program and the critic's diagnosis (step 4)."""
+CRITIC = declare_stage("critic", "critic")
+"""The critic's diagnosis of a failed episode's frames (step 4)."""
+
 
 @dataclass(frozen=True)
-class SynthesisConfig(HierConfig):
-    """A two-level method whose high-level reward is a synthesized program."""
-
-    max_repairs: int = 2
-    """Repairs asked for after a refused program before the previous version stays."""
-
-
-@dataclass(frozen=True)
-class FeedbackConfig(SynthesisConfig):
-    """A synthesized high-level reward, refined when training success stagnates."""
+class FeedbackConfig:
+    """The settings of the event trigger and refinement (``FeedbackLoop``), as a method's
+    Config spells them out; the loop reads them with ``config_part``."""
 
     window: int = 20
     """Episodes in the moving average eta_w of training success."""
@@ -48,7 +50,8 @@ class FeedbackConfig(SynthesisConfig):
 class RewardSynthesizer:
     """The current reward program and its versions (1, 2, ...)."""
 
-    def __init__(self, task: TaskSpec, ctx: Any, max_repairs: int, role: str = "coder") -> None:
+    def __init__(self, task: TaskSpec, ctx: RunContext, max_repairs: int,
+                 role: str = "coder") -> None:
         self.task, self.ctx, self.max_repairs = task, ctx, max_repairs
         self.role = role
         """The FM role that writes and repairs programs (``critic``: the single VLM)."""
@@ -62,7 +65,7 @@ class RewardSynthesizer:
         repairer = gateway_repairer(self.ctx.fm, self.task, version, self.role)
         return synthesize(text, self.task, repairer,
                           max_repairs=self.max_repairs, previous=self.program, version=version,
-                          save_dir=self.ctx.run_dir / "reward_versions",
+                          save_dir=self.ctx.reward_dir,
                           log_event=self.ctx.event)
 
     def _accept(self, program: Any, reason: str) -> None:
@@ -73,39 +76,34 @@ class RewardSynthesizer:
 
     def initial(self) -> None:
         """Asks the coder for version 1 from the instruction and the reward API."""
-        from benchmark.fm.prompts import render
-
-        context = {"task": self.task.name, "stage": "initial", "version": 1}
-        answer = self.ctx.fm.complete(self.role, render(self.task, "initial"), context=context,
-                                      meta={"task": self.task.name, "stage": "initial"})
+        answer = ask_stage(self.ctx.fm, INITIAL, self.task, role=self.role,
+                           context={"version": 1})
         result = self._synthesize(answer.text, 1)
         if result.program is None:
             raise RunError(f"no initial reward program was accepted after {self.max_repairs} "
-                           f"repairs; see {self.ctx.run_dir / 'reward_versions'}")
+                           f"repairs; see {self.ctx.reward_dir}")
         self._accept(result.program, "initial")
 
     def refine(self, diagnosis: str, frames: Sequence[np.ndarray] = (),
-               summary: dict[str, Any] | None = None, stage: str = "refine") -> bool:
+               summary: dict[str, Any] | None = None, stage: PromptStage | None = None) -> bool:
         """Asks for version m+1 answering ``diagnosis``; returns whether it was accepted.
 
-        ``stage="vlm_only"`` sends the frames to the model of ``role`` (the single VLM), which
-        diagnoses and writes the program in one answer; ``diagnosis`` is then unused.
+        A ``stage`` other than ``refine`` (a single VLM's, see ``FeedbackLoop``) sends the
+        frames to the model of ``role``, which diagnoses and writes the program in one answer;
+        ``diagnosis`` is then unused.
         """
-        from benchmark.fm.prompts import render
-
+        stage = stage or REFINE
         current, nxt = self.sources[-1], self.version + 1
-        messages = render(self.task, stage, program=current.strip(), version=self.version,
-                          next_version=nxt, diagnosis=diagnosis, n_frames=len(frames))
-        context = {"task": self.task.name, "stage": stage, "version": nxt, "program": current,
-                   "diagnosis": diagnosis}
+        context: dict[str, Any] = {"version": nxt, "program": current, "diagnosis": diagnosis}
         if summary is not None:
             context["summary"] = summary
-        answer = self.ctx.fm.complete(self.role, messages, frames if stage == "vlm_only" else (),
-                                      context=context, meta={"task": self.task.name,
-                                                             "stage": stage})
+        answer = ask_stage(self.ctx.fm, stage, self.task, frames if stage is not REFINE else (),
+                           role=self.role, context=context, program=current.strip(),
+                           version=self.version, next_version=nxt, diagnosis=diagnosis,
+                           n_frames=len(frames))
         result = self._synthesize(answer.text, nxt)
         if result.accepted:
-            self._accept(result.program, stage)
+            self._accept(result.program, stage.name)
         return result.accepted
 
     def __call__(self, next_achieved: np.ndarray, subgoal: np.ndarray, goal: np.ndarray,
@@ -141,12 +139,8 @@ def failure_evidence(task: TaskSpec, episode: EpisodeLog,
 def critic_diagnosis(task: TaskSpec, ctx: Any, frames: Sequence[np.ndarray],
                      summary: dict[str, Any]) -> str:
     """Asks the critic (a VLM, or the stand-in) why the episode in the frames failed."""
-    from benchmark.fm.prompts import render
-
-    messages = render(task, "critic", n_frames=len(frames))
-    context = {"task": task.name, "stage": "critic", "summary": summary}
-    return ctx.fm.complete("critic", messages, frames, context=context,
-                           meta={"task": task.name, "stage": "critic"}).text.strip()
+    return ask_stage(ctx.fm, CRITIC, task, frames, context={"summary": summary},
+                     n_frames=len(frames)).text.strip()
 
 
 class FeedbackLoop:
@@ -158,17 +152,18 @@ class FeedbackLoop:
 
     Args:
         task, ctx: the task and the run context.
-        cfg: the trigger's settings.
+        cfg: the method's config; the loop reads its ``FeedbackConfig`` fields.
         reward: the program being refined.
-        single_vlm: False: the critic (a VLM) diagnoses the frames and the coder rewrites the
-            program from the diagnosis (VGRS); True: one VLM reads the frames and writes the
-            program in one answer (the ``vlm_only`` baseline, stage ``vlm_only``).
+        single_vlm_stage: None: the critic (a VLM) diagnoses the frames and the coder rewrites
+            the program from the diagnosis (VGRS); a stage: one VLM reads the frames and writes
+            the program in one answer, asked with that stage (a single-VLM baseline's).
     """
 
-    def __init__(self, task: TaskSpec, ctx: Any, cfg: FeedbackConfig,
-                 reward: RewardSynthesizer, single_vlm: bool = False) -> None:
-        self.task, self.ctx, self.cfg, self.reward = task, ctx, cfg, reward
-        self.single_vlm = single_vlm
+    def __init__(self, task: TaskSpec, ctx: RunContext, cfg: object,
+                 reward: RewardSynthesizer, single_vlm_stage: PromptStage | None = None) -> None:
+        self.task, self.ctx, self.reward = task, ctx, reward
+        self.cfg = cfg = config_part(FeedbackConfig, cfg)
+        self.single_vlm_stage = single_vlm_stage
         self.stagnation = StagnationDetector(cfg.window, cfg.slope_eps, cfg.level)
         self.last_failure: EpisodeLog | None = None
 
@@ -176,9 +171,9 @@ class FeedbackLoop:
         """Diagnosis of the latest failure and a rewritten program."""
         assert self.last_failure is not None
         frames, summary = failure_evidence(self.task, self.last_failure, self.cfg.critic_frames)
-        if self.single_vlm:
+        if self.single_vlm_stage is not None:
             diagnosis = None  # in the program's answer, saved under reward_versions/
-            accepted = self.reward.refine("", frames, summary, stage="vlm_only")
+            accepted = self.reward.refine("", frames, summary, stage=self.single_vlm_stage)
         else:
             diagnosis = critic_diagnosis(self.task, self.ctx, frames, summary)
             accepted = self.reward.refine(diagnosis)

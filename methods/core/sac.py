@@ -5,9 +5,10 @@ or learned temperature. The update reads top to bottom: critic, actor, temperatu
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -16,23 +17,9 @@ from methods.core.nets import SquashedGaussianActor, TwinQ
 
 
 @dataclass(frozen=True)
-class SACParams:
-    """Hyperparameters of one SAC learner (filled from a method's config)."""
-
-    hidden: int = 256
-    layers: int = 3
-    activation: str = "relu"
-    lr: float = 1e-3
-    gamma: float = 0.98
-    tau: float = 0.05
-    alpha: float = 0.05
-    learn_alpha: bool = False
-    target_clip: tuple[float, float] | None = None
-
-
-@dataclass(frozen=True)
 class AgentConfig:
-    """Config fields of a goal-conditioned SAC+HER learner (methods' Configs extend it)."""
+    """The fields of a goal-conditioned SAC+HER learner, as every learning method's Config has
+    them (a Config spells them out, or extends this class; tests check that copies agree)."""
 
     hidden: int = 256
     """Units per hidden layer (paper: 512)."""
@@ -71,9 +58,38 @@ class AgentConfig:
 
     def sac_params(self, learn_alpha: bool = False,
                    target_clip: tuple[float, float] | None = None) -> SACParams:
-        """Returns the numbers of one SAC agent."""
-        return SACParams(self.hidden, self.layers, self.activation, self.lr, self.gamma,
-                         self.tau, self.alpha, learn_alpha, target_clip)
+        """Returns the settings of one SAC agent built from this config."""
+        return SACParams(self, learn_alpha, target_clip)
+
+
+@dataclass(frozen=True)
+class SACParams:
+    """One SAC agent's settings: a config's network and optimiser fields, plus the two
+    choices a learner makes per agent."""
+
+    agent: AgentConfig
+    """Networks (hidden, layers, activation) and optimisation (lr, gamma, tau, alpha)."""
+    learn_alpha: bool = False
+    """Learn the temperature toward entropy -|A| (else it stays ``agent.alpha``)."""
+    target_clip: tuple[float, float] | None = None
+    """Bounds of the critic's targets (None: unclipped)."""
+
+
+ConfigPart = TypeVar("ConfigPart")
+
+ActorTerm = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+"""An extra actor loss: (normalised inputs, sampled actions) -> scalar tensor."""
+
+
+def config_part(cls: type[ConfigPart], cfg: object) -> ConfigPart:
+    """Returns the config dataclass ``cls`` filled from the same-named fields of ``cfg``.
+
+    A method's Config spells out every field it has, so one class in the method's file shows
+    the whole config; a shared learner reads its part of it through this, and building the
+    part runs that part's checks (a ValueError names the bad field).
+    """
+    names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    return cls(**{name: getattr(cfg, name) for name in names})
 
 
 def explore(agent: SACAgent, x: np.ndarray, rng: np.random.Generator, random_eps: float,
@@ -106,18 +122,19 @@ class SACAgent:
     def __init__(self, in_dim: int, act_dim: int, params: SACParams,
                  device: torch.device | str = "cpu") -> None:
         self.p, self.device = params, torch.device(device)
-        self.actor = SquashedGaussianActor(in_dim, act_dim, params.hidden, params.layers,
-                                           params.activation).to(self.device)
-        self.critic = TwinQ(in_dim + act_dim, params.hidden, params.layers,
-                            params.activation).to(self.device)
+        net = params.agent
+        self.actor = SquashedGaussianActor(in_dim, act_dim, net.hidden, net.layers,
+                                           net.activation).to(self.device)
+        self.critic = TwinQ(in_dim + act_dim, net.hidden, net.layers,
+                            net.activation).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         # fused Adam: one kernel per step for all parameters (the per-tensor loop was a
         # fifth of an update's time on a CPU).
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=params.lr, fused=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=params.lr, fused=True)
-        self.log_alpha = torch.tensor(float(np.log(params.alpha)), device=self.device,
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=net.lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=net.lr, fused=True)
+        self.log_alpha = torch.tensor(float(np.log(net.alpha)), device=self.device,
                                       requires_grad=True)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=params.lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=net.lr)
         self.target_entropy = -float(act_dim)
 
     @property
@@ -135,16 +152,17 @@ class SACAgent:
                next_x: np.ndarray, done: np.ndarray | None = None,
                bc: tuple[np.ndarray, np.ndarray] | None = None,
                bc_weight: float = 0.0,
-               actor_term: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
-               ) -> dict[str, float]:
+               actor_term: ActorTerm | None = None) -> dict[str, float]:
         """One gradient step on a batch; returns the losses.
 
         Args:
             x, action, reward, next_x, done: the batch (inputs already normalised).
             bc: optional demonstration (inputs, actions) for a behaviour-cloning term on the
                 actor (Nair et al. 2018), weighted by ``bc_weight``.
+            actor_term: an extra actor loss on the batch's inputs and the actor's sampled
+                actions; its value is returned as ``actor_term``.
         """
-        p = self.p
+        p, gamma, tau = self.p, self.p.agent.gamma, self.p.agent.tau
         x, a, next_x = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
                         for v in (x, action, next_x))
         r = torch.as_tensor(reward, dtype=torch.float32, device=self.device)
@@ -154,7 +172,7 @@ class SACAgent:
         with torch.no_grad():
             next_a, next_logp = self.actor(next_x)
             next_q = self.critic_target(torch.cat([next_x, next_a], -1)).min(0).values
-            target = r + p.gamma * not_done * (next_q - self.alpha * next_logp)
+            target = r + gamma * not_done * (next_q - self.alpha * next_logp)
             if p.target_clip is not None:  # HER: returns of -1/0 rewards lie in [-1/(1-g), 0]
                 target = target.clamp(*p.target_clip)
         q = self.critic(torch.cat([x, a], -1))
@@ -188,7 +206,7 @@ class SACAgent:
             alpha_loss.backward()
             self.alpha_opt.step()
             out["alpha"] = self.alpha.item()
-        polyak_update(self.critic_target, self.critic, p.tau)
+        polyak_update(self.critic_target, self.critic, tau)
         return out
 
     def state_dict(self) -> dict[str, Any]:

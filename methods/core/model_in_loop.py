@@ -1,9 +1,9 @@
 """A foundation model in the control loop: ask for a vector (an action, a waypoint) per state.
 
-Shared by the methods that query a model while acting (code-as-policies, the direct VLM
-planner). The request is the task's ``policy`` or ``planner`` prompt with the observation as
-JSON, rounded so that prompts (and so cache keys) do not depend on float noise below the
-precision a model could use; offline stand-ins read the same rounded state from ``context``.
+Shared by the methods that query a model while acting. The request is a policy or planner
+stage's prompt with the observation as JSON, rounded so that prompts (and so cache keys) do
+not depend on float noise below the precision a model could use; offline stand-ins read the
+same rounded state from ``context``.
 An answer is one fenced JSON list of numbers; anything else is a ``ModelAnswerError`` whose
 message says what was wrong, for the caller to count and handle without losing the run.
 """
@@ -11,17 +11,16 @@ message says what was wrong, for the caller to count and handle without losing t
 from __future__ import annotations
 
 import json
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
+from benchmark.context import RunContext
 from benchmark.errors import RsbenchError
+from benchmark.fm.prompts import PromptStage, ask_stage
+from benchmark.reward_code.extract import fenced_blocks
 from envs.base import TaskSpec
-
-_FENCED = re.compile(r"```(?:json)?\s*\n?(.*?)```", re.S)
 
 
 class ModelAnswerError(RsbenchError):
@@ -47,8 +46,8 @@ def parse_vector(text: str, sizes: tuple[int, ...]) -> np.ndarray:
     """Returns the JSON list of finite numbers, of one of the lengths ``sizes``, in
     ``text``'s last fenced block (or the whole text when it has none); raises
     ModelAnswerError otherwise."""
-    blocks = _FENCED.findall(text)
-    body = (blocks[-1] if blocks else text).strip()
+    blocks = fenced_blocks(text)
+    body = (blocks[-1][1] if blocks else text).strip()
     try:
         value = json.loads(body)
     except json.JSONDecodeError as exc:
@@ -66,20 +65,16 @@ def parse_vector(text: str, sizes: tuple[int, ...]) -> np.ndarray:
     return vector
 
 
-def ask_vector(ctx: Any, task: TaskSpec, role: str, obs: dict[str, np.ndarray],
+def ask_vector(ctx: RunContext, task: TaskSpec, stage: PromptStage, obs: dict[str, np.ndarray],
                sizes: tuple[int, ...], decimals: int,
                frames: Sequence[np.ndarray] = ()) -> ControlAnswer:
-    """Asks the model of ``role`` (``policy`` or ``planner``, the prompt stage of the same
-    name) for a vector of one of the lengths ``sizes``, given the observation and frames.
+    """Asks ``stage`` (a policy or planner stage) for a vector of one of the lengths ``sizes``,
+    given the observation and frames.
 
     Raises:
         ModelAnswerError: the answer could not be read as such a vector.
     """
-    from benchmark.fm.prompts import render
-
     state = state_payload(obs, decimals)
-    messages = render(task, role, state=json.dumps(state))
-    context = {"task": task.name, "stage": role, "state": state}
-    answer = ctx.fm.complete(role, messages, frames, context=context,
-                             meta={"task": task.name, "stage": role})
+    answer = ask_stage(ctx.fm, stage, task, frames, context={"state": state},
+                       state=json.dumps(state))
     return ControlAnswer(parse_vector(answer.text, sizes), answer.latency_s, answer.cached)
