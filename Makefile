@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 # Ray and the redis client (the [ray] extra), for `rsbench sweep --executor ray`, the Redis FM
-# cache and tests/test_ray.py, which also needs the redis-server binary (Debian: redis-server).
+# cache and tests/benchmark/harness/test_ray.py, which also needs the redis-server binary (Debian: redis-server).
 RAY_STAMP := $(VENV)/.installed-ray
 setup-ray: $(RAY_STAMP)
 
@@ -35,9 +35,15 @@ $(RAY_STAMP): $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check benchmark methods envs tests paper
+	$(BIN)/lint-imports
+	$(BIN)/mypy
 
+# Lint, the one-way import contract (pyproject.toml), the type check of the floor, the harness
+# and methods/core, then the tests.
 test: $(STAMP)
 	$(BIN)/ruff check benchmark methods envs tests paper
+	$(BIN)/lint-imports
+	$(BIN)/mypy
 	MUJOCO_GL=egl $(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from benchmark.fm.gateway import FMGateway
 from benchmark.runlog import REWARD_VERSIONS, RunLog
 
 
@@ -42,8 +43,6 @@ class RunContext:
         """The run's FMGateway; calls are logged as events and count against the budget."""
         if self._fm is None:
             if self._fm_factory is None:
-                from benchmark.fm.gateway import FMGateway
-
                 self._fm = FMGateway(on_call=lambda d: self.event("fm_call", **d))
             else:
                 self._fm = self._fm_factory(lambda d: self.event("fm_call", **d))

@@ -3,7 +3,7 @@
 Everything here is read from gymnasium-robotics' kitchen (``franka_kitchen/kitchen_env.py`` and
 its MJCF assets, ``assets/kitchen_franka/``, Apache-2.0): the completion targets and threshold
 are imported from it, the geometry below was measured from its model and is checked against
-the simulator by ``tests/test_kitchen.py``.
+the simulator by ``tests/envs/test_kitchen.py``.
 """
 
 from __future__ import annotations

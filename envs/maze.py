@@ -12,7 +12,7 @@ Deviations from the paper, and decisions it leaves open:
 
 - Actions are 2D (dx, dy), up to 3 cm a step; the env holds the height and the closed
   fingers, and keeps the mocap target on a 2 cm leash so the gripper neither drifts at rest
-  nor pushes through a wall (``envs/_maze.py``).
+  nor pushes through a wall (``envs/_maze_scene.py``).
 - ``achieved_goal`` is the gripper's table (x, y) followed by the four gate centres (8
   entries). The gate entries are constant within an episode (``desired_goal`` carries the
   same ones, so every distance over whole vectors is the table distance); they are there so
@@ -31,17 +31,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from envs._maze import (
-    GRID_HIGH,
-    GRID_LOW,
-    GRID_N,
-    MAZE_ROBOT,
-    SUCCESS_M,
-    cell_centre,
-    cell_of,
-    four_rooms,
-)
-from envs._maze_api import (
+from envs._maze_reward_api import (
     DENSE_TERMS,
     GOAL_CELL,
     SPARSE,
@@ -53,13 +43,23 @@ from envs._maze_api import (
     sample_points,
     table_xy,
 )
+from envs._maze_scene import (
+    GRID_HIGH,
+    GRID_LOW,
+    GRID_N,
+    MAZE_ROBOT,
+    SUCCESS_M,
+    cell_centre,
+    cell_of,
+    four_rooms,
+)
 from envs.base import StandInKnowledge, SubgoalSpace, TaskSpec, register_task
 
 ENV_ID = "rsbench/Maze-v0"
 EPISODE_STEPS = 100
 
 if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="envs._maze:FetchMazeEnv",
+    gym.register(id=ENV_ID, entry_point="envs._maze_scene:FetchMazeEnv",
                  kwargs={"layout": "four_rooms"}, max_episode_steps=EPISODE_STEPS)
 
 ROOM_NAMES = ("top-left room", "top-right room", "bottom-left room", "bottom-right room")

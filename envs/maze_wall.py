@@ -8,7 +8,7 @@ around it. A reward that only measures the distance to the goal leads the grippe
 into the wall; the case study shows the critic noticing this and the refined reward steering
 through the opening.
 
-Deviations and decisions: the scene, actions and physics are ``maze``'s (``envs/_maze.py``).
+Deviations and decisions: the scene, actions and physics are ``maze``'s (``envs/_maze_scene.py``).
 The layout never changes, so ``achieved_goal`` is only the gripper's table (x, y) and the
 reward API knows the opening as a constant. 120 steps an episode; the demo needs about 86.
 """
@@ -20,17 +20,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from envs._maze import (
-    GRID_HIGH,
-    GRID_LOW,
-    GRID_N,
-    MAZE_ROBOT,
-    SUCCESS_M,
-    WALL_ROW,
-    cell_centre,
-    wall_case_study,
-)
-from envs._maze_api import (
+from envs._maze_reward_api import (
     DENSE_TERMS,
     GOAL_CELL,
     SPARSE,
@@ -42,13 +32,23 @@ from envs._maze_api import (
     sample_points,
     table_xy,
 )
+from envs._maze_scene import (
+    GRID_HIGH,
+    GRID_LOW,
+    GRID_N,
+    MAZE_ROBOT,
+    SUCCESS_M,
+    WALL_ROW,
+    cell_centre,
+    wall_case_study,
+)
 from envs.base import StandInKnowledge, SubgoalSpace, TaskSpec, register_task
 
 ENV_ID = "rsbench/MazeWall-v0"
 EPISODE_STEPS = 120
 
 if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="envs._maze:FetchMazeEnv", kwargs={"layout": "wall"},
+    gym.register(id=ENV_ID, entry_point="envs._maze_scene:FetchMazeEnv", kwargs={"layout": "wall"},
                  max_episode_steps=EPISODE_STEPS)
 
 LAYOUT = wall_case_study()

@@ -46,6 +46,7 @@ from benchmark.context import RunContext
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.buffers import play_episode
+from methods.core.deploy import NumpyActor
 from methods.core.discriminator import Discriminator
 from methods.core.normalizer import Normalizer
 from methods.core.sac import AgentConfig, SACAgent, explore
@@ -163,8 +164,6 @@ class DeployedDAC:
     """The deployed actor as NumPy products on [observation, indicator 0, goal]."""
 
     def __init__(self, actor: Any, obs_norm: Normalizer, goal_norm: Normalizer) -> None:
-        from methods.core.deploy import NumpyActor
-
         # A fresh Normalizer is the identity (mean 0, std 1): the indicator is not normalised.
         self.actor = NumpyActor(actor, (obs_norm, Normalizer(1), goal_norm))
 

@@ -51,9 +51,12 @@ from benchmark.context import RunContext
 from benchmark.errors import RunError
 from benchmark.fm.prompts import ask_stage, declare_stage, render
 from benchmark.fm.standins import mentions
+from benchmark.reward_code import compile_reward
+from benchmark.reward_code.extract import fenced_blocks
 from envs.base import DenseTerm, TaskSpec
 from methods.base import Method, register_method
 from methods.core.flat import FlatGoalLearner
+from methods.core.reward_repair import synthesize
 from methods.core.sac import AgentConfig, config_part
 
 WEIGHT_RANGE = (0.0, 5.0)
@@ -98,8 +101,6 @@ def target_bounds(task: TaskSpec) -> tuple[float, float]:
 def _json_text(answer: str) -> str:
     """Returns the answer's JSON: the last ``json`` (else untagged) fenced block, else the
     outermost braces."""
-    from benchmark.reward_code.extract import fenced_blocks
-
     blocks = fenced_blocks(answer)
     for tags in (("json",), ("",)):
         bodies = [body for tag, body in blocks if tag in tags]
@@ -332,8 +333,6 @@ class L2R(Method):
 
     def _synthesize_reward(self) -> None:
         """Both stages, then the composed program through the sandbox (saved as version 1)."""
-        from methods.core.reward_repair import synthesize
-
         params = self._ask_params(self._describe_motion())
         self.ctx.event("l2r_params", weights=params.weights,
                        success_distance=params.success_distance,
@@ -372,8 +371,6 @@ class L2R(Method):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restores training; the program is recompiled from its source (deterministic)."""
-        from benchmark.reward_code import compile_reward
-
         self.learner.load_state_dict(state)
         self.source = state["source"]
         self.program = compile_reward(self.source, self.task) if self.source else None

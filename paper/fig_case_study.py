@@ -27,8 +27,9 @@ import numpy as np  # noqa: E402
 from _curves import save_figure  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
+from benchmark.fm.backends import is_standin  # noqa: E402
 from benchmark.harness.run_folder import EVALS, EVENTS, find_runs, read_manifest  # noqa: E402
-from envs._maze import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M  # noqa: E402
+from envs._maze_scene import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M  # noqa: E402
 from envs.maze_wall import LAYOUT, OPENING_CELL  # noqa: E402
 
 TASK = "maze_wall"
@@ -110,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         if runs:
             todo += panels(runs[0], method)
             manifest = read_manifest(runs[0])
-            models |= {f"{role}: {m}" + (" (offline stand-in)" if m.startswith("surrogate/")
+            models |= {f"{role}: {m}" + (" (offline stand-in)" if is_standin(m)
                                          else "")
                        for role, m in manifest.get("fm_models", {}).items()}
     if not todo:

@@ -28,6 +28,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _curves import save_figure  # noqa: E402
 
+from benchmark.fm.backends import is_standin  # noqa: E402
 from benchmark.harness.run_folder import LATENCY, find_runs  # noqa: E402
 
 METHODS = ("vgrs", "cap", "direct_vlm")
@@ -49,7 +50,7 @@ def _bars(results: Path) -> list[dict]:
     bars = []
     for (task, method, form), records in sorted(groups.items()):
         models = records[0].get("fm_models") or {}
-        standin = any(str(m).startswith("surrogate/") for m in models.values())
+        standin = any(is_standin(m) for m in models.values())
         if form == "model_calls":  # the rate the recorded model latencies allow
             calls = records[0][form]
             how = (f"{calls['role']} call every step" if calls["steps_per_call"] == 1

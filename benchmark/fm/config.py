@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -69,7 +70,7 @@ class FMConfig:
                 "temperature": self.temperature, "max_tokens": self.max_tokens}
 
 
-def with_model_overrides(cfg: FMConfig, cli: dict[str, str | None]) -> FMConfig:
+def with_model_overrides(cfg: FMConfig, cli: Mapping[str, str | None]) -> FMConfig:
     """Applies ``RSBENCH_<ROLE>_MODEL`` and then command-line models (which win)."""
     changes: dict[str, Any] = {}
     for role in ROLES:

@@ -19,8 +19,7 @@ from typing import Any
 from urllib.parse import urlsplit, urlunsplit
 
 from benchmark.errors import RsbenchError
-from benchmark.fm.request import canonical_json
-from benchmark.fm.store import ENTRY_PREFIX, STAT_PREFIX
+from benchmark.fm.request import ENTRY_PREFIX, STAT_PREFIX, canonical_json
 
 URL_SCHEMES = ("redis", "rediss", "unix")
 NAMESPACE = "rsbench:fm:"

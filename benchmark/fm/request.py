@@ -19,6 +19,12 @@ import numpy as np
 ROLES = ("coder", "critic", "policy", "planner")
 
 
+# Every store keeps an entry under ENTRY_PREFIX + its cache key and its counters under
+# STAT_PREFIX + their name (the diskcache folder and the Redis namespace alike).
+ENTRY_PREFIX = "entry:"
+STAT_PREFIX = "stat:"
+
+
 def canonical_json(obj: Any) -> str:
     """Returns the canonical JSON text of ``obj`` (sorted keys, no spaces, UTF-8)."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False)

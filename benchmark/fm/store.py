@@ -19,13 +19,11 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Union
+from typing import Any, Union
 
 from benchmark.fm.errors import FMDamagedEntry
-from benchmark.fm.request import cache_key, canonical_json, sha256_hex
-
-if TYPE_CHECKING:
-    from benchmark.fm.redis_store import RedisStore
+from benchmark.fm.redis_store import RedisStore, is_store_url
+from benchmark.fm.request import ENTRY_PREFIX, STAT_PREFIX, cache_key, canonical_json, sha256_hex
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 CACHE_ENV = "RSBENCH_FM_CACHE"
@@ -34,8 +32,6 @@ _cache_env = os.environ.get(CACHE_ENV, "")
 DEFAULT_CACHE = Path(_cache_env if _cache_env and "://" not in _cache_env
                      else ".rsbench/fm-cache")
 DEFAULT_CASSETTES = Path(os.environ.get("RSBENCH_CASSETTES", REPO_ROOT / "results" / "cassettes"))
-ENTRY_PREFIX = "entry:"
-STAT_PREFIX = "stat:"
 
 
 def make_entry(key: str, request: dict, response: dict, meta: dict) -> dict[str, Any]:
@@ -145,8 +141,6 @@ def open_store(spec: Store | Path | str | None = None) -> Store:
     None means ``RSBENCH_FM_CACHE`` read now (so a sweep worker sees the value its driver
     passed), falling back to the diskcache folder ``DEFAULT_CACHE``.
     """
-    from benchmark.fm.redis_store import RedisStore, is_store_url
-
     if isinstance(spec, (DiskStore, RedisStore)):
         return spec
     if spec is None and is_store_url(os.environ.get(CACHE_ENV)):

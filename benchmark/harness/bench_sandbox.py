@@ -15,6 +15,7 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 
@@ -75,19 +76,19 @@ def main(argv: list[str] | None = None) -> None:
     from envs.base import get_task
 
     task = get_task("reach")
+    assert task.sample_reward_inputs is not None  # reach draws its own probe inputs
     inputs = task.sample_reward_inputs(args.batch, np.random.default_rng(1))
     arrays = [inputs[name] for name in task.reward_signature.array_args]
     print(f"reward-program sandbox costs (task reach, batch {args.batch}, "
           f"median of {args.repeats})")
     api = task.reward_api()
     for label, text in (("batched", BATCHED), ("per-sample", PER_SAMPLE)):
-        probe_ms = _median_ms(lambda text=text: compile_reward(text, task), args.repeats)
+        probe_ms = _median_ms(partial(compile_reward, text, task), args.repeats)
         program = compile_reward(text, task)
-        guarded = _median_ms(lambda program=program: program(*arrays), args.repeats)
+        guarded = _median_ms(partial(program, *arrays), args.repeats)
         # The bare call: the same function, loaded the same way, without the guard.
         fn = load_function(compile(text, FILENAME, "exec"), task.reward_signature)
-        mode = program.batched
-        bare = _median_ms(lambda fn=fn, mode=mode: evaluate(fn, arrays, api, mode), args.repeats)
+        bare = _median_ms(partial(evaluate, fn, arrays, api, program.batched), args.repeats)
         print(f"  {label:10s} compile + probe: {probe_ms:8.2f} ms   guarded call: "
               f"{guarded:7.3f} ms   bare call: {bare:7.3f} ms")
     mlp, threads = _mlp_ms(args.batch, args.repeats)

@@ -94,7 +94,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from benchmark.harness.cli_fm import cli_models
 
     runs = plan_sweep(tasks, methods, seeds, args.profile, tuple(args.set or ()), args.results,
-                      tuple(sorted(cli_models(args).items())))
+                      tuple(sorted(cli_models(args).items())),
+                      only_supported=args.methods.strip() == "all")
     if args.executor == "ray":
         from benchmark.harness.ray_sweep import RayOptions, run_ray
 

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from benchmark.errors import RsbenchError
+from benchmark.fm.backends import is_standin
 from benchmark.fm.config import MODES, PAPER_MODELS, FMConfig, fm_mode, with_model_overrides
 from benchmark.fm.request import ROLES
 
@@ -32,7 +33,7 @@ def add_fm_options(p: argparse.ArgumentParser) -> None:
                        f"{r}={m}" for r, m in PAPER_MODELS.items()))
 
 
-def cli_models(args: argparse.Namespace) -> dict[str, str | None]:
+def cli_models(args: argparse.Namespace) -> dict[str, str]:
     """Returns the role -> model choices given on the command line."""
     chosen = dict(PAPER_MODELS) if getattr(args, "paper_models", False) else {}
     for role in ROLES:
@@ -133,7 +134,7 @@ def cmd_ask(args: argparse.Namespace) -> int:
     if images:
         print(f"----- {len(images)} frames attached as PNG data URLs -----")
     print(f"----- answer ({role}) -----\n{response.text.rstrip()}")
-    standin = " (offline stand-in)" if response.model.startswith("surrogate/") else ""
+    standin = " (offline stand-in)" if is_standin(response.model) else ""
     print(f"----- model: {response.model}{standin}; cached: {response.cached}; "
           f"key: {response.key[:16]}; recorded latency: {response.latency_s:.3f} s; "
           f"tokens: {response.usage.get('total_tokens', 0)}")

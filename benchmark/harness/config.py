@@ -29,6 +29,9 @@ from pathlib import Path
 from typing import Any
 
 from benchmark.errors import ConfigError, UnknownNameError, closest, unknown_name_message
+from benchmark.fm.config import FMConfig, with_model_overrides
+from envs import TASKS, get_task
+from methods import METHODS, get_method
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -119,8 +122,6 @@ def _section(data: dict[str, Any], key: str, where: str, path: Path) -> dict[str
 
 
 def _check_methods(data: dict[str, Any], where: str, path: Path) -> None:
-    from methods import METHODS
-
     for method, values in _section(data, "methods", where, path).items():
         if method not in METHODS:
             raise ConfigError(f"in {path}: {unknown_name_message('method', method, METHODS)}")
@@ -135,8 +136,6 @@ def _agent_values(values: dict[str, Any], config_cls: type) -> dict[str, Any]:
 
 def _check_agent(data: dict[str, Any], where: str, path: Path) -> None:
     """Each [agent] key must configure some method; each value must suit every such one."""
-    from methods import METHODS
-
     values = _section(data, "agent", where, path)
     configs = [METHODS.get(name).Config for name in METHODS]
     known = sorted({f.name for c in configs for f in dataclasses.fields(c)})
@@ -146,9 +145,6 @@ def _check_agent(data: dict[str, Any], where: str, path: Path) -> None:
 
 
 def _check_profile(data: dict[str, Any], path: Path) -> None:
-    from benchmark.fm.config import FMConfig
-    from envs import TASKS
-
     _check_keys(data, ["description", "run", "agent", "methods", "tasks", "fm"],
                 "the top level", path)
     build_config(RunConfig, _section(data, "run", "", path), "[run]", path)
@@ -301,10 +297,6 @@ def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...]
         fm_models: role -> model chosen on the command line (wins over the environment's
             ``RSBENCH_<ROLE>_MODEL``, which wins over the profile).
     """
-    from benchmark.fm.config import FMConfig, with_model_overrides
-    from envs import get_task
-    from methods import METHODS, get_method
-
     method_cls = get_method(method)
     why_not = method_cls.supports(get_task(task))
     if why_not is not None:

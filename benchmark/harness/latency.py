@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from benchmark.errors import RunError
+from benchmark.fm.backends import is_standin
 from benchmark.harness import provenance
 from benchmark.harness.run_folder import (
     CHECKPOINT,
@@ -74,7 +75,9 @@ def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
     method_cls = get_method(manifest["method"])
     cfg = build_config(method_cls.Config, manifest["config"]["method"], "[methods]",
                        run_dir / MANIFEST)
-    method = method_cls(task, cfg, RunContext(manifest["seed"], run_dir, log=None))
+    # Timing only: the method is loaded, never trained, so nothing is logged.
+    ctx = RunContext(manifest["seed"], run_dir, log=None)  # type: ignore[arg-type]
+    method = method_cls(task, cfg, ctx)
     method.load_state_dict(ckpt["method"])
     return method, task, manifest
 
@@ -143,11 +146,11 @@ def recorded_model_latency(run_dir: Path, manifest: dict[str, Any],
             latencies.append(float(event["latency_s"]))
     if not latencies:
         raise RunError(f"{run_dir}: no recorded {'/'.join(roles)} calls in {EVENTS}")
-    record = summarise(np.array(latencies))
+    record: dict[str, Any] = dict(summarise(np.array(latencies)))
     steps_per_call = 1 if roles == ["policy"] else (k or 1)
     models = {r: manifest["fm_models"][r] for r in roles}
     record.update(role="/".join(roles), models=models, steps_per_call=steps_per_call,
-                  standin=all(str(m).startswith("surrogate/") for m in models.values()),
+                  standin=all(is_standin(m) for m in models.values()),
                   # Calls alone, the low level's own compute left out: an upper bound.
                   control_hz=steps_per_call * record["median_hz"])
     return record
@@ -182,7 +185,8 @@ def measure_run(run_dir: Path, calls: int = 20_000, episodes: int = 5) -> dict[s
         "fm_models": manifest.get("fm_models", {}), "machine": provenance.machine(),
     }
     # Alternate the forms in rounds so a slow spell of the machine hits both alike.
-    rounds, samples = 4, {name: [] for name in forms}
+    rounds = 4
+    samples: dict[str, list[np.ndarray]] = {name: [] for name in forms}
     for _ in range(rounds):
         for name, (act, reset) in forms.items():
             samples[name].append(time_calls(act, reset, observations, calls // rounds,

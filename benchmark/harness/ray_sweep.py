@@ -120,7 +120,7 @@ def connect(options: RayOptions, cpus_per_run: float) -> Any:
     except ImportError:
         raise RsbenchError("--executor ray needs Ray: pip install 'rsbench[ray]' "
                            "(or `make setup-ray`)") from None
-    quiet = {"log_to_driver": False, "logging_level": logging.WARNING}
+    quiet: dict[str, Any] = {"log_to_driver": False, "logging_level": logging.WARNING}
     try:
         if options.address is None:
             cpus = math.ceil(options.workers * cpus_per_run) if options.workers else None

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from benchmark.fm.backends import is_standin
 from benchmark.harness.run_folder import EVALS, TRAIN, find_runs, read_manifest
 
 COLUMNS = ["profile", "task", "method", "seed", "run_id", "step", "metric", "value"]
@@ -71,7 +72,7 @@ def describe_models(fm_models: dict[str, str]) -> str:
         return "no foundation model"
     parts = []
     for role, model in sorted(fm_models.items()):
-        tag = " (offline stand-in)" if str(model).startswith("surrogate/") else ""
+        tag = " (offline stand-in)" if is_standin(model) else ""
         parts.append(f"{role}={model}{tag}")
     return ", ".join(parts)
 

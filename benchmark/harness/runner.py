@@ -24,6 +24,8 @@ import torch
 
 from benchmark.context import RunContext
 from benchmark.errors import RunError
+from benchmark.fm.config import fm_mode as resolve_mode
+from benchmark.fm.gateway import FMGateway
 from benchmark.harness import provenance
 from benchmark.harness.config import Profile, ResolvedConfig, load_profile, resolve
 from benchmark.harness.evaluation import evaluate
@@ -38,6 +40,8 @@ from benchmark.harness.run_folder import (
     write_manifest,
 )
 from benchmark.runlog import RunLog
+from envs import get_task
+from methods import get_method
 
 # progress(state, step, total): state is "running", "finished" or "skipped".
 Progress = Callable[[str, int, int], None]
@@ -167,8 +171,6 @@ def execute(planned: PlannedRun, progress: Progress | None = None,
             if progress:
                 progress("skipped", total, total)
             return read_manifest(planned.run_dir)
-        from benchmark.fm.config import fm_mode as resolve_mode
-
         old = read_manifest(planned.run_dir) if status != "new" else None
         manifest = _new_manifest(planned, old)
         manifest["fm_mode"] = resolve_mode(fm_mode)
@@ -189,9 +191,6 @@ def execute(planned: PlannedRun, progress: Progress | None = None,
 
 
 def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | None) -> dict:
-    from envs import get_task
-    from methods import get_method
-
     run_cfg = planned.config.run
     task = get_task(planned.spec.task)
     _seed_everything(planned.spec.seed, run_cfg.torch_threads, run_cfg.device)
@@ -238,8 +237,6 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
 
 
 def _gateway(planned: PlannedRun, mode: str, on_call):
-    from benchmark.fm.gateway import FMGateway
-
     return FMGateway(planned.config.fm, mode, on_call=on_call)
 
 

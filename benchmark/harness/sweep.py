@@ -18,9 +18,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from benchmark.errors import RsbenchError
+from benchmark.errors import RsbenchError, UnknownNameError, unknown_name_message
 from benchmark.harness.run_folder import RUN_LOG
 from benchmark.harness.runner import PlannedRun, RunSpec, plan, run_status
+from envs import get_task
+from methods import get_method
 
 PROGRESS_PREFIX = "@@rsbench-progress "
 
@@ -54,8 +56,6 @@ def parse_seeds(text: str) -> list[int]:
 
 def parse_names(text: str, known: Sequence[str], kind: str) -> list[str]:
     """Parses a comma list of names ("all" for every registered one), checking each."""
-    from benchmark.errors import UnknownNameError, unknown_name_message
-
     if text.strip() == "all":
         return list(known)
     names = [n.strip() for n in text.split(",") if n.strip()]
@@ -97,10 +97,18 @@ class RunState:
 
 def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], profile: str,
                overrides: tuple[str, ...], results_root: Path | None,
-               fm_models: tuple[tuple[str, str], ...] = ()) -> list[PlannedRun]:
-    """Plans every run (validating every config before anything starts)."""
+               fm_models: tuple[tuple[str, str], ...] = (),
+               only_supported: bool = False) -> list[PlannedRun]:
+    """Plans every run (validating every config before anything starts).
+
+    ``only_supported`` leaves out the (task, method) pairs whose method does not run on the
+    task (``Method.supports``), as a sweep over ``all`` methods does; otherwise such a pair
+    is an error.
+    """
+    pairs = [(t, m) for t in tasks for m in methods
+             if not only_supported or get_method(m).supports(get_task(t)) is None]
     runs = [plan(RunSpec(profile, t, m, s, overrides, fm_models), results_root)
-            for t in tasks for m in methods for s in seeds]
+            for t, m in pairs for s in seeds]
     for run in runs:
         run_status(run)  # raises now if a folder belongs to another configuration
     return runs

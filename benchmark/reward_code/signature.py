@@ -37,7 +37,15 @@ class RewardTask(Protocol):
     """What the sandbox reads of a task (``envs.base.TaskSpec`` is one): the floor never
     imports ``envs``, so it names the fields it uses here."""
 
-    name: str
-    reward_signature: RewardSignature
-    reward_api: Callable[[], Any]
-    sample_reward_inputs: Callable[[int, np.random.Generator], dict[str, np.ndarray]] | None
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def reward_signature(self) -> RewardSignature: ...
+
+    @property
+    def reward_api(self) -> Callable[[], Any]: ...
+
+    @property
+    def sample_reward_inputs(
+        self) -> Callable[[int, np.random.Generator], dict[str, np.ndarray]] | None: ...

@@ -17,11 +17,12 @@ import json
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import torch
 
-SHARED = {"hidden": 256, "layers": 3, "batch": 256, "lr": 1e-3, "gamma": 0.98, "tau": 0.05,
-          "alpha": 0.05}
+SHARED: dict[str, Any] = {"hidden": 256, "layers": 3, "batch": 256, "lr": 1e-3, "gamma": 0.98,
+                          "tau": 0.05, "alpha": 0.05}
 
 
 def _task(env_id: str):
@@ -31,7 +32,7 @@ def _task(env_id: str):
     from envs.base import SubgoalSpace, TaskSpec
     from envs.reach import ReachRewardAPI, reach_demo
 
-    steps = gym.spec(env_id).max_episode_steps
+    steps = int(gym.spec(env_id).max_episode_steps or 50)
     return TaskSpec(name=env_id, summary=env_id, instruction="", env_id=env_id,
                     episode_steps=steps, success_threshold=0.05,
                     subgoal_space=SubgoalSpace((0, 1, 2), (0, 0, 0), (1, 1, 1)),

@@ -121,7 +121,7 @@ def measure_vla(calls: int = 3) -> dict[str, Any]:
         start = time.perf_counter()
         forward(image, text)
         durations.append(time.perf_counter() - start)
-    out = summarise(np.array(durations))
+    out: dict[str, Any] = dict(summarise(np.array(durations)))
     out.update({"parameters": params, "dims": d, "chunk_actions": d["chunk"],
                 "machine": provenance.machine()})
     return out

@@ -20,6 +20,7 @@ only and lives here, where both the learner and its deployed form find it.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 import torch
@@ -150,11 +151,11 @@ class TwoLevelPolicy:
         self.high = NumpyActor(high, (obs_norm, goal_norm))
         self.low = NumpyActor(low, (obs_norm, sub_norm))
         self.sub, self.k = subgoal_map, k
-        self.t, self.subgoal = 0, None
+        self.t, self.subgoal = 0, cast(np.ndarray | None, None)
 
     def reset(self) -> None:
         """Forgets the current subgoal (a new episode starts)."""
-        self.t, self.subgoal = 0, None
+        self.t, self.subgoal = 0, cast(np.ndarray | None, None)
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         observation = obs["observation"]
@@ -162,4 +163,5 @@ class TwoLevelPolicy:
             high_a = self.high(np.concatenate((observation, obs["desired_goal"])))
             self.subgoal = self.sub.from_action(high_a, self.sub.project(obs["achieved_goal"]))
         self.t += 1
+        assert self.subgoal is not None  # set at the first call of every episode
         return self.low(np.concatenate((observation, self.subgoal)))

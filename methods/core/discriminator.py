@@ -1,8 +1,9 @@
 """A binary discriminator D(x) -> logit, trained with logistic loss and a gradient penalty.
 
-Shared by the adversarial methods: DAC (Kostrikov et al. 2019) tells expert from policy
-transitions, SAGA (Wang et al. 2023) tells reachable (relabelled) subgoals from the high
-level's proposals. "Positive" is the class the learner should imitate (expert, reachable).
+Shared by the adversarial methods: one tells expert from policy transitions (adversarial
+imitation, Kostrikov et al. 2019), another reachable (relabelled) subgoals from a high level's
+proposals (Wang et al. 2023). "Positive" is the class the learner should imitate (expert,
+reachable).
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ class Discriminator:
         hidden, layers, activation: the MLP (methods/core/nets.py).
         lr: Adam learning rate.
         grad_penalty: weight of the gradient penalty on inputs interpolated between the two
-            batches, (||grad D|| - 1)^2 (Gulrajani et al. 2017, as DAC uses it; 0: none).
+            batches, (||grad D|| - 1)^2 (Gulrajani et al. 2017, as Kostrikov et al. 2019 use
+            it; 0: none).
         device: torch device.
     """
 
@@ -49,7 +51,8 @@ class Discriminator:
 
     @torch.no_grad()
     def log_ratio(self, x: np.ndarray) -> np.ndarray:
-        """Returns log D - log(1 - D) = the logit, DAC's reward (Kostrikov et al. 2019, eq. 3)."""
+        """Returns log D - log(1 - D) = the logit, the imitation reward of Kostrikov et al. 2019
+        (eq. 3)."""
         return self.logits(x).cpu().numpy()
 
     def update(self, positive: np.ndarray, negative: np.ndarray,

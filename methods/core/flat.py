@@ -9,7 +9,7 @@ Gradient steps are taken after each episode, ``update_ratio`` per environment st
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -43,10 +43,10 @@ class FlatGoalLearner:
                  learn_alpha: bool = False) -> None:
         self.cfg = part = config_part(AgentConfig, cfg)
         self.ctx = ctx
-        self.env = task.make_env()
+        self.env: Any = cast(Any, task.make_env())  # a GoalEnv: compute_reward via unwrapped
         env_reward = self.env.unwrapped.compute_reward
         self.reward = reward or (lambda achieved, goal: env_reward(achieved, goal, None))
-        space = self.env.observation_space
+        space: Any = self.env.observation_space  # a GoalEnv Dict space
         obs_dim, goal_dim = space["observation"].shape[0], space["desired_goal"].shape[0]
         self.act_dim = self.env.action_space.shape[0]
         self.obs_norm, self.goal_norm = Normalizer(obs_dim), Normalizer(goal_dim)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 
@@ -221,7 +221,7 @@ class TwoLevelLearner:
 
     Args:
         task: the task.
-        cfg: the method's config; the learner reads its ``TwoLevelConfig`` fields, and plays
+        method_cfg: the method's config; the learner reads its ``TwoLevelConfig`` fields, and plays
             its ``demo_episodes`` demonstrations here.
         ctx: the run context (episode seeds, step counting, logging, device).
         high_reward: computes high-level rewards of a sampled batch (see ``HighReward``).
@@ -233,38 +233,38 @@ class TwoLevelLearner:
             run context's stream 0; ``two_level_state`` saves it.
     """
 
-    def __init__(self, task: TaskSpec, cfg: object, ctx: RunContext,
+    def __init__(self, task: TaskSpec, method_cfg: object, ctx: RunContext,
                  high_reward: HighReward, hooks: TwoLevelHooks | None = None,
                  env: Any = None) -> None:
-        self.p = p = config_part(TwoLevelConfig, cfg)
+        self.cfg = cfg = config_part(TwoLevelConfig, method_cfg)
         self.task, self.ctx, self.high_reward = task, ctx, high_reward
         self.hooks = hooks if hooks is not None else TwoLevelHooks()
         self.rng = ctx.child_rng(0)
-        self.env = env if env is not None else task.make_env()
+        self.env: Any = cast(Any, env if env is not None else task.make_env())  # a GoalEnv
         self.env_reward = self.env.unwrapped.compute_reward
-        space = self.env.observation_space
+        space: Any = self.env.observation_space  # a GoalEnv Dict space
         self.obs_dim = space["observation"].shape[0]
         self.goal_dim = space["desired_goal"].shape[0]
         self.act_dim = self.env.action_space.shape[0]
-        self.sub = SubgoalMap(task.subgoal_space, p.subgoal_reach)
+        self.sub = SubgoalMap(task.subgoal_space, cfg.subgoal_reach)
         self.obs_norm, self.goal_norm = Normalizer(self.obs_dim), Normalizer(self.goal_dim)
         self.sub_norm = Normalizer(self.sub.dim)
         # The low level's rewards are -1/0, so its targets are clipped to [-1/(1-gamma), 0].
-        low_clip = (-1.0 / (1.0 - p.gamma), 0.0)
+        low_clip = (-1.0 / (1.0 - cfg.gamma), 0.0)
         self.low = SACAgent(self.obs_dim + self.sub.dim, self.act_dim,
-                            p.sac_params(target_clip=low_clip), ctx.device)
-        self.high = SACAgent(self.obs_dim + self.goal_dim, self.sub.dim, p.sac_params(),
+                            cfg.sac_params(target_clip=low_clip), ctx.device)
+        self.high = SACAgent(self.obs_dim + self.goal_dim, self.sub.dim, cfg.sac_params(),
                              ctx.device)
         horizon = task.episode_steps
-        self.low_buffer = EpisodeBuffer(p.buffer_episodes, horizon, self.obs_dim, self.sub.dim,
+        self.low_buffer = EpisodeBuffer(cfg.buffer_episodes, horizon, self.obs_dim, self.sub.dim,
                                         self.act_dim)
-        self.high_buffer = HighBuffer(p.buffer_episodes, horizon, p.k, self.obs_dim,
+        self.high_buffer = HighBuffer(cfg.buffer_episodes, horizon, cfg.k, self.obs_dim,
                                       self.goal_dim, self.sub.dim)
         self.demo_buffer: EpisodeBuffer | None = None
         self.episodes, self.update_debt = 0, 0.0
         self._deploy: tuple[int, np.ndarray] | None = None
-        if p.demo_episodes:
-            self.add_demonstrations(p.demo_episodes)
+        if cfg.demo_episodes:
+            self.add_demonstrations(cfg.demo_episodes)
 
     def low_input(self, obs: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
         """Returns the low level's normalised input [observation, subgoal]."""
@@ -276,14 +276,14 @@ class TwoLevelLearner:
 
     def rollout(self) -> EpisodeLog:
         """Plays one training episode with exploration at both levels and stores it."""
-        p, warm = self.p, self.episodes < self.p.warmup_episodes
+        cfg, warm = self.cfg, self.episodes < self.cfg.warmup_episodes
         seed = self.ctx.episode_seed(self.episodes)
         obs, _ = self.env.reset(seed=seed)
         o, ag, subs, acts, info = [obs["observation"]], [obs["achieved_goal"]], [], [], {}
         high_o, high_g, high_a, missed = [], [], [], []
         t, done, testing = 0, False, False
         while not done:
-            if t % p.k == 0:
+            if t % cfg.k == 0:
                 subgoal, action = self._propose(obs, warm)
                 high_o.append(obs["observation"])
                 high_g.append(obs["desired_goal"])
@@ -293,7 +293,7 @@ class TwoLevelLearner:
             if testing:  # a subgoal test: the low level acts without exploration
                 action = self.low.act(x, True)
             else:
-                action = explore(self.low, x, self.rng, p.random_eps, p.noise_eps,
+                action = explore(self.low, x, self.rng, cfg.random_eps, cfg.noise_eps,
                                  self.act_dim, warm)
             obs, _, terminated, truncated, info = self.env.step(action)
             self.ctx.count_steps()
@@ -302,9 +302,9 @@ class TwoLevelLearner:
             subs.append(subgoal)
             acts.append(action)
             t, done = t + 1, terminated or truncated
-            if t % p.k == 0 or done:
+            if t % cfg.k == 0 or done:
                 gap = np.linalg.norm(self.sub.project(obs["achieved_goal"]) - subgoal)
-                missed.append(testing and gap > p.subgoal_eps)
+                missed.append(testing and gap > cfg.subgoal_eps)
         high_o.append(obs["observation"])
         self.high_buffer.add_episode(np.array(high_o), np.array(high_g), np.array(high_a),
                                      np.array(ag), np.array(missed))
@@ -324,7 +324,7 @@ class TwoLevelLearner:
             subgoal = np.clip(self.hooks.propose(obs), self.sub.low, self.sub.high)
             return subgoal, self.sub.to_action(subgoal, origin).astype(np.float32)
         action = explore(self.high, self.high_input(obs["observation"], obs["desired_goal"]),
-                         self.rng, self.p.random_eps, self.p.noise_eps, self.sub.dim, warm)
+                         self.rng, self.cfg.random_eps, self.cfg.noise_eps, self.sub.dim, warm)
         return self.sub.from_action(action, origin), action
 
     def add_demonstrations(self, episodes: int) -> None:
@@ -343,16 +343,16 @@ class TwoLevelLearner:
                 acts.append(action)
                 done = terminated or truncated
             achieved = self.sub.project(np.array(ag))
-            ends = np.minimum((np.arange(len(acts)) // self.p.k + 1) * self.p.k, len(acts))
+            ends = np.minimum((np.arange(len(acts)) // self.cfg.k + 1) * self.cfg.k, len(acts))
             self.demo_buffer.add_episode(np.array(o), achieved, achieved[ends], np.array(acts))
             self.obs_norm.update(np.array(o))
             self.sub_norm.update(achieved)
 
     def train(self, steps: int) -> list[dict[str, float]]:
         """Takes ``update_ratio`` gradient steps per environment step at each level."""
-        p = self.p
-        due, self.update_debt = due_updates(self.update_debt, steps, p.update_ratio,
-                                            self.episodes >= p.warmup_episodes)
+        cfg = self.cfg
+        due, self.update_debt = due_updates(self.update_debt, steps, cfg.update_ratio,
+                                            self.episodes >= cfg.warmup_episodes)
         losses = []
         for _ in range(due):
             low = self._low_update()
@@ -366,17 +366,17 @@ class TwoLevelLearner:
 
     def _low_update(self) -> dict[str, float]:
         """One low-level step on a HER batch, with the demonstrations' imitation term."""
-        p = self.p
-        b = self.low_buffer.sample(p.batch_size, self.rng, p.future_p)
+        cfg = self.cfg
+        b = self.low_buffer.sample(cfg.batch_size, self.rng, cfg.future_p)
         bc = None
         if self.demo_buffer is not None:
-            d = self.demo_buffer.sample(p.batch_size // 4, self.rng, 0.0)
+            d = self.demo_buffer.sample(cfg.batch_size // 4, self.rng, 0.0)
             bc = (self.low_input(d.obs, d.goal), d.action)
         # DESIGN.md section 1: the low level is rewarded -1[||s' - g|| > eps].
-        reached = np.linalg.norm(b.next_achieved - b.goal, axis=-1) <= p.subgoal_eps
+        reached = np.linalg.norm(b.next_achieved - b.goal, axis=-1) <= cfg.subgoal_eps
         reward = reached.astype(np.float32) - 1.0
         return self.low.update(self.low_input(b.obs, b.goal), b.action, reward,
-                               self.low_input(b.next_obs, b.goal), bc=bc, bc_weight=p.bc_weight)
+                               self.low_input(b.next_obs, b.goal), bc=bc, bc_weight=cfg.bc_weight)
 
     def high_rewards(self, h: HighBatch, action: np.ndarray) -> np.ndarray:
         """Returns the rewards of a sampled batch for high-level ``action``, by
@@ -393,7 +393,7 @@ class TwoLevelLearner:
 
     def _high_update(self) -> tuple[dict[str, float], np.ndarray]:
         """One high-level step on a sampled batch; returns the losses and the rewards."""
-        h = self.high_buffer.sample(self.p.batch_size, self.rng, self.p.high_future_p)
+        h = self.high_buffer.sample(self.cfg.batch_size, self.rng, self.cfg.high_future_p)
         targets = self.hooks.high_targets or stored_targets
         action, reward, done = targets(h, lambda a: self.high_rewards(h, a))
         out = self.high.update(self.high_input(h.obs, h.goal), action, reward,
@@ -425,7 +425,7 @@ class TwoLevelLearner:
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Deterministic two-level deployment: a new subgoal every k calls."""
-        if self._deploy is None or self._deploy[0] % self.p.k == 0:
+        if self._deploy is None or self._deploy[0] % self.cfg.k == 0:
             if self.hooks.propose is not None:
                 subgoal = np.clip(self.hooks.propose(obs), self.sub.low, self.sub.high)
             else:
@@ -444,7 +444,7 @@ class TwoLevelLearner:
         if self.hooks.propose is not None:
             return None
         norms = (self.obs_norm, self.goal_norm, self.sub_norm)
-        return TwoLevelPolicy(self.high.actor, self.low.actor, norms, self.sub, self.p.k)
+        return TwoLevelPolicy(self.high.actor, self.low.actor, norms, self.sub, self.cfg.k)
 
     def state_dict(self) -> dict[str, Any]:
         """Returns both agents, the buffers, the normalisers and the counters (the generator

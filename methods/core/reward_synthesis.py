@@ -17,8 +17,10 @@ import numpy as np
 from benchmark.context import RunContext
 from benchmark.errors import RunError
 from benchmark.fm.prompts import PromptStage, ask_stage, declare_stage
+from benchmark.reward_code import compile_reward
 from envs.base import TaskSpec, record_episode
 from methods.core.hierarchy import EpisodeLog
+from methods.core.reward_repair import gateway_repairer, synthesize
 from methods.core.sac import config_part
 from methods.core.stagnation import StagnationDetector
 
@@ -60,8 +62,6 @@ class RewardSynthesizer:
         self.sources: list[str] = []
 
     def _synthesize(self, text: str, version: int):
-        from methods.core.reward_repair import gateway_repairer, synthesize
-
         repairer = gateway_repairer(self.ctx.fm, self.task, version, self.role)
         return synthesize(text, self.task, repairer,
                           max_repairs=self.max_repairs, previous=self.program, version=version,
@@ -116,8 +116,6 @@ class RewardSynthesizer:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Recompiles the version in force (compilation and probing are deterministic)."""
-        from benchmark.reward_code import compile_reward
-
         self.sources = list(state["sources"])
         self.version = len(self.sources)
         self.program = compile_reward(self.sources[-1], self.task) if self.sources else None
@@ -136,7 +134,7 @@ def failure_evidence(task: TaskSpec, episode: EpisodeLog,
     return replay.frames, summary
 
 
-def critic_diagnosis(task: TaskSpec, ctx: Any, frames: Sequence[np.ndarray],
+def critic_diagnosis(task: TaskSpec, ctx: RunContext, frames: Sequence[np.ndarray],
                      summary: dict[str, Any]) -> str:
     """Asks the critic (a VLM, or the stand-in) why the episode in the frames failed."""
     return ask_stage(ctx.fm, CRITIC, task, frames, context={"summary": summary},
@@ -144,7 +142,7 @@ def critic_diagnosis(task: TaskSpec, ctx: Any, frames: Sequence[np.ndarray],
 
 
 class FeedbackLoop:
-    """The event trigger and refinement of VGRS (DESIGN.md section 1, step 4).
+    """The event trigger and refinement of DESIGN.md section 1, step 4.
 
     It remembers the latest failed training episode; when the moving average of training
     success stagnates below the level, that episode is replayed with rendering and its frames
@@ -155,8 +153,8 @@ class FeedbackLoop:
         cfg: the method's config; the loop reads its ``FeedbackConfig`` fields.
         reward: the program being refined.
         single_vlm_stage: None: the critic (a VLM) diagnoses the frames and the coder rewrites
-            the program from the diagnosis (VGRS); a stage: one VLM reads the frames and writes
-            the program in one answer, asked with that stage (a single-VLM baseline's).
+            the program from the diagnosis (the paper's method); a stage: one VLM reads the
+            frames and writes the program in one answer, asked with that stage.
     """
 
     def __init__(self, task: TaskSpec, ctx: RunContext, cfg: object,

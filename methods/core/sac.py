@@ -121,7 +121,7 @@ class SACAgent:
 
     def __init__(self, in_dim: int, act_dim: int, params: SACParams,
                  device: torch.device | str = "cpu") -> None:
-        self.p, self.device = params, torch.device(device)
+        self.params, self.device = params, torch.device(device)
         net = params.agent
         self.actor = SquashedGaussianActor(in_dim, act_dim, net.hidden, net.layers,
                                            net.activation).to(self.device)
@@ -162,28 +162,28 @@ class SACAgent:
             actor_term: an extra actor loss on the batch's inputs and the actor's sampled
                 actions; its value is returned as ``actor_term``.
         """
-        p, gamma, tau = self.p, self.p.agent.gamma, self.p.agent.tau
-        x, a, next_x = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
-                        for v in (x, action, next_x))
+        params, gamma, tau = self.params, self.params.agent.gamma, self.params.agent.tau
+        xt, a, next_xt = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
+                          for v in (x, action, next_x))
         r = torch.as_tensor(reward, dtype=torch.float32, device=self.device)
         not_done = 1.0 - torch.as_tensor(done if done is not None else np.zeros(len(r)),
                                          dtype=torch.float32, device=self.device)
         # Critic: soft Bellman target from the target critics' minimum.
         with torch.no_grad():
-            next_a, next_logp = self.actor(next_x)
-            next_q = self.critic_target(torch.cat([next_x, next_a], -1)).min(0).values
+            next_a, next_logp = self.actor(next_xt)
+            next_q = self.critic_target(torch.cat([next_xt, next_a], -1)).min(0).values
             target = r + gamma * not_done * (next_q - self.alpha * next_logp)
-            if p.target_clip is not None:  # HER: returns of -1/0 rewards lie in [-1/(1-g), 0]
-                target = target.clamp(*p.target_clip)
-        q = self.critic(torch.cat([x, a], -1))
+            if params.target_clip is not None:  # HER: returns of -1/0 rewards lie in [-1/(1-g), 0]
+                target = target.clamp(*params.target_clip)
+        q = self.critic(torch.cat([xt, a], -1))
         critic_loss = (q - target.unsqueeze(0)).pow(2).mean(1).sum()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
         # Actor: maximise the critics' minimum plus entropy; critics are not updated here.
-        pi_a, logp = self.actor(x)
+        pi_a, logp = self.actor(xt)
         self.critic.requires_grad_(False)
-        pi_q = self.critic(torch.cat([x, pi_a], -1)).min(0).values
+        pi_q = self.critic(torch.cat([xt, pi_a], -1)).min(0).values
         self.critic.requires_grad_(True)
         actor_loss = (self.alpha * logp - pi_q).mean()
         if bc is not None and bc_weight > 0:
@@ -193,14 +193,14 @@ class SACAgent:
             actor_loss = actor_loss + bc_weight * (mean_a - demo_a).pow(2).sum(-1).mean()
         out: dict[str, float] = {}
         if actor_term is not None:
-            term = actor_term(x, pi_a)
+            term = actor_term(xt, pi_a)
             actor_loss = actor_loss + term
             out["actor_term"] = term.item()
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()
         out.update(critic_loss=critic_loss.item(), actor_loss=actor_loss.item())
-        if p.learn_alpha:
+        if params.learn_alpha:
             alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
             self.alpha_opt.zero_grad(set_to_none=True)
             alpha_loss.backward()

@@ -1,4 +1,4 @@
-"""The event trigger of VGRS (DESIGN.md section 1, step 4): stagnation of training success.
+"""The event trigger of DESIGN.md section 1, step 4: stagnation of training success.
 
 A moving average ``eta_w`` of per-episode training success over a window of ``window``
 episodes is tracked; the detector fires when the window is full, the slope of ``eta_w`` over

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from envs._fetch import every
-from envs._maze import (
+from envs._maze_scene import (
     CELL_M,
     GRID_HIGH,
     GRID_LOW,
@@ -203,7 +203,7 @@ def obs_arrays(obs: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
 def maze_demo(obs: dict[str, Any]) -> np.ndarray:
     """Scripted demonstration: BFS over free cells through the gates, followed along cell
-    centre lines by a proportional controller (``envs._maze.demo_action``)."""
+    centre lines by a proportional controller (``envs._maze_scene.demo_action``)."""
     return demo_action(*obs_arrays(obs))
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from benchmark.harness.runner import RunSpec, execute, plan
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_success_figure_is_drawn_from_stored_runs(tmp_path):

@@ -32,7 +32,7 @@ from benchmark.reward_code.checks import api_attribute_names
 from envs.base import get_task
 from methods.core.reward_repair import synthesize
 
-CORPUS = Path(__file__).parent / "reward_corpus"
+CORPUS = Path(__file__).resolve().parents[1] / "reward_corpus"
 TASK = get_task("reach")
 FAST = Limits(wall_time_s=1.0)  # endless loops cost one second each
 RELAXED = Limits(time_budget_ms=1000.0)  # acceptance tests are not timing tests

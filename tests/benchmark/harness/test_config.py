@@ -100,9 +100,10 @@ def test_profiles_live_in_the_package():
     assert {p.stem for p in PROFILE_DIR.glob("*.toml")} >= {"smoke", "quick", "paper"}
 
 
-def test_a_method_runs_only_on_the_tasks_it_supports(monkeypatch):
+def test_a_method_runs_only_on_the_tasks_it_supports(monkeypatch, tmp_path):
     from conftest import contract_pairs
 
+    from benchmark.harness.sweep import plan_sweep
     from envs import TASKS
     from methods import METHODS
     from methods.random import RandomPolicy
@@ -121,3 +122,9 @@ def test_a_method_runs_only_on_the_tasks_it_supports(monkeypatch):
         resolve(load_profile("smoke"), "kitchen", "fetch_only")
     tasks = {t for m, t in contract_pairs() if m == "fetch_only"}
     assert tasks == {"reach", "pick_place"} and "kitchen" in TASKS
+    # A sweep over "all" methods leaves the pair out; naming it is an error.
+    runs = plan_sweep(["reach", "kitchen"], ["fetch_only"], [0], "smoke", (), tmp_path,
+                      only_supported=True)
+    assert [r.spec.task for r in runs] == ["reach"]
+    with pytest.raises(ConfigError, match="does not run on task 'kitchen'"):
+        plan_sweep(["kitchen"], ["fetch_only"], [0], "smoke", (), tmp_path)

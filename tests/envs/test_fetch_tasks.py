@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 
 from envs import TASKS
-from envs._maze import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M, bfs_path, cell_of, four_rooms
+from envs._maze_scene import (
+    CELL_M,
+    GRID_N,
+    GRID_X_MAX_M,
+    GRID_Y_MAX_M,
+    bfs_path,
+    cell_of,
+    four_rooms,
+)
 from envs.base import record_episode
 
 FETCH_TASKS = ("maze", "maze_wall", "pick_place", "bin")

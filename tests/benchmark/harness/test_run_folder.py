@@ -20,7 +20,7 @@ from benchmark.harness.run_folder import (
 from benchmark.harness.runner import RunSpec, plan
 from benchmark.runlog import RunLog
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[3]
 
 
 def _run(root, profile="quick", task="maze", method="vgrs", seed=0, status="finished"):

@@ -13,7 +13,7 @@ from benchmark.reward_code import compile_reward
 from envs import TASKS
 from methods.core.reward_repair import gateway_repairer, synthesize
 
-CORPUS = Path(__file__).parent / "reward_corpus"
+CORPUS = Path(__file__).resolve().parents[2] / "reward_corpus"
 RSBENCH = [sys.executable, "-m", "benchmark.harness.cli"]
 
 
