@@ -4,6 +4,7 @@ by the tests themselves (each stopped through the one process the test started).
 from __future__ import annotations
 
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -73,11 +74,29 @@ def redis_server() -> Iterator[str]:
         _stop(proc, 10)
 
 
+_RAY_TOKEN: list[Path] = []
+
+
+def ray_token_path() -> Path:
+    """Returns the auth token file of the tests' Ray processes, made once per test session in
+    a temporary folder. `ray start` enables Ray's token authentication (Ray >= 2.52) and
+    refuses to start without a token; the tests never read or write the user's ~/.ray."""
+    if not _RAY_TOKEN:
+        folder = Path(tempfile.mkdtemp(prefix="rsbench-ray-token-"))
+        path = folder / "auth_token"
+        path.write_text(secrets.token_hex(32))
+        path.chmod(0o600)
+        _RAY_TOKEN.append(path)
+    return _RAY_TOKEN[0]
+
+
 def ray_env() -> dict[str, str]:
-    """Returns the environment for Ray processes of the tests: loopback only, no usage stats."""
+    """Returns the environment for Ray processes of the tests: loopback only, no usage stats,
+    token authentication with the tests' own token."""
     return {**os.environ, "RAY_USAGE_STATS_ENABLED": "0",
             # Without it Ray swaps 127.0.0.1 for the machine's outward address.
-            "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
+            "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+            "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN_PATH": str(ray_token_path())}
 
 
 @contextmanager
