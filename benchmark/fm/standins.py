@@ -163,9 +163,6 @@ def _declared_standin(stage: str) -> Any:
 def _coder(model: str, context: dict) -> str:
     task, _ = _knowledge(model, context)
     stage, version = context["stage"], int(context.get("version", 1))
-    declared = _declared_standin(stage)
-    if declared is not None:
-        return declared(task, context)
     if stage == "initial":
         return _code_answer("Stand-in coder: a first, sparse reward from the instruction.",
                             compose_program(task, [], version))

@@ -20,7 +20,6 @@ only and lives here, where both the learner and its deployed form find it.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import cast
 
 import numpy as np
 import torch
@@ -151,11 +150,12 @@ class TwoLevelPolicy:
         self.high = NumpyActor(high, (obs_norm, goal_norm))
         self.low = NumpyActor(low, (obs_norm, sub_norm))
         self.sub, self.k = subgoal_map, k
-        self.t, self.subgoal = 0, cast(np.ndarray | None, None)
+        self.t = 0
+        self.subgoal: np.ndarray | None = None
 
     def reset(self) -> None:
         """Forgets the current subgoal (a new episode starts)."""
-        self.t, self.subgoal = 0, cast(np.ndarray | None, None)
+        self.t, self.subgoal = 0, None
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         observation = obs["observation"]
