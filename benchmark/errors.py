@@ -19,7 +19,28 @@ class UnknownNameError(RsbenchError):
 
 
 class RunError(RsbenchError):
-    """A run that cannot start or continue (e.g. its folder belongs to another config)."""
+    """A run that failed, or cannot continue (its folder is in use); the CLI exits 1."""
+
+
+class FolderError(RsbenchError):
+    """A path that cannot be used as given: a file where a folder is needed, a folder that
+    cannot be written, a run folder of another configuration, a missing input file."""
+
+
+def path_problem(exc: OSError, what: str = "path") -> FolderError:
+    """Returns a FolderError that names the path an OSError was about and a likely fix."""
+    path = exc.filename if exc.filename is not None else "?"
+    if isinstance(exc, PermissionError):
+        hint = "it cannot be written or read by this user; choose another location"
+    elif isinstance(exc, (NotADirectoryError, FileExistsError)):
+        hint = "a regular file stands where a folder is needed; give a folder"
+    elif isinstance(exc, IsADirectoryError):
+        hint = "it is a folder where a file is needed; give a file"
+    elif isinstance(exc, FileNotFoundError):
+        hint = "it does not exist"
+    else:
+        hint = exc.strerror or str(exc)
+    return FolderError(f"cannot use {what} {path}: {hint} ({type(exc).__name__})")
 
 
 def closest(name: str, known: Iterable[str]) -> str | None:

@@ -21,6 +21,7 @@ class FakeOpenAI:
         self.requests: list[dict] = []
         self.script: list[object] = []
         self.delay_s = 0.0  # per answer, to make concurrent callers overlap
+        self.finish_reason = "stop"  # "length": every answer says it was cut off
         self._lock = threading.Lock()
         server = self
 
@@ -64,7 +65,7 @@ class FakeOpenAI:
         return {
             "id": f"chatcmpl-{len(self.requests)}", "object": "chat.completion",
             "created": 1_700_000_000, "model": f"served-{body.get('model', '?')}",
-            "choices": [{"index": 0, "finish_reason": "stop",
+            "choices": [{"index": 0, "finish_reason": self.finish_reason,
                          "message": {"role": "assistant", "content": self.answer}}],
             "usage": {"prompt_tokens": 11, "completion_tokens": 7, "total_tokens": 18},
         }

@@ -26,6 +26,9 @@ class Answer:
     usage: dict[str, int]
     latency_s: float
     cost_usd: float | None
+    finish_reason: str | None = None
+    """Why the model stopped: "stop" (it finished), "length" (cut off at max_tokens), or
+    what the provider said; None when it said nothing."""
 
 
 def is_standin(model: str) -> bool:
@@ -57,7 +60,9 @@ def call_litellm(model: str, messages: list[dict], cfg: FMConfig, sleep=time.sle
         try:
             response = litellm.completion(model=model, messages=messages, **kwargs)
             latency = time.perf_counter() - start
-            text = response.choices[0].message.content
+            choice = response.choices[0]
+            text = choice.message.content
+            finish = getattr(choice, "finish_reason", None)
             if not isinstance(text, str):
                 raise FMProviderError(provider, model, 200, "the answer has no text content")
             break
@@ -78,7 +83,8 @@ def call_litellm(model: str, messages: list[dict], cfg: FMConfig, sleep=time.sle
         cost = float(litellm.completion_cost(completion_response=response))
     except Exception:  # unknown price (local or self-hosted model): recorded as None
         cost = None
-    return Answer(text, str(getattr(response, "model", model)), tokens, latency, cost)
+    return Answer(text, str(getattr(response, "model", model)), tokens, latency, cost,
+                  str(finish) if finish is not None else None)
 
 
 def call_standin(model: str, role: str, messages: list[dict], context: Any) -> Answer:
@@ -88,4 +94,4 @@ def call_standin(model: str, role: str, messages: list[dict], context: Any) -> A
     words = sum(len(str(m.get("content", "")).split()) for m in messages)
     usage = {"prompt_tokens": words, "completion_tokens": len(text.split()),
              "total_tokens": words + len(text.split())}
-    return Answer(text, model, usage, time.perf_counter() - start, 0.0)
+    return Answer(text, model, usage, time.perf_counter() - start, 0.0, "stop")

@@ -36,8 +36,9 @@ from benchmark.fm.store import (
 
 @dataclass(frozen=True)
 class FMResponse:
-    """One answer: text, provider model id, usage, the original call's latency, and whether
-    it came from the cache (its key identifies it in cassettes and events)."""
+    """One answer: text, provider model id, usage, the original call's latency, whether it
+    came from the cache (its key identifies it in cassettes and events), and why the model
+    stopped (entries recorded before finish reasons were kept have None)."""
 
     text: str
     model: str
@@ -46,6 +47,21 @@ class FMResponse:
     cached: bool
     key: str
     cost_usd: float | None = None
+    finish_reason: str | None = None
+
+    @property
+    def cut_off(self) -> bool:
+        """True when the model stopped at the length limit: the answer is incomplete and is
+        never used as a complete one (a program, a diagnosis, an action, a plan)."""
+        return self.finish_reason == "length"
+
+
+def _response_dict(answer: Answer) -> dict[str, Any]:
+    response = {"text": answer.text, "model": answer.model, "usage": answer.usage,
+                "latency_s": answer.latency_s, "cost_usd": answer.cost_usd}
+    if answer.finish_reason is not None:
+        response["finish_reason"] = answer.finish_reason
+    return response
 
 
 class FMGateway:
@@ -120,8 +136,7 @@ class FMGateway:
             if hit is not None:
                 return self._respond(role, key, hit, True)
             answer = self._call(model, role, attach_images(messages, pngs), context)
-            response = {"text": answer.text, "model": answer.model, "usage": answer.usage,
-                        "latency_s": answer.latency_s, "cost_usd": answer.cost_usd}
+            response = _response_dict(answer)
             self.store.put(make_entry(key, request, response, {"role": role, **(meta or {})}))
         return self._respond(role, key, response, False)
 
@@ -170,14 +185,17 @@ class FMGateway:
     def _respond(self, role: str, key: str, response: dict[str, Any] | Answer,
                  cached: bool) -> FMResponse:
         if isinstance(response, Answer):
-            response = {"text": response.text, "model": response.model, "usage": response.usage,
-                        "latency_s": response.latency_s, "cost_usd": response.cost_usd}
+            response = _response_dict(response)
         out = FMResponse(response["text"], response["model"], dict(response["usage"]),
-                         float(response["latency_s"]), cached, key, response.get("cost_usd"))
+                         float(response["latency_s"]), cached, key, response.get("cost_usd"),
+                         response.get("finish_reason"))
         if self.on_call:
-            self.on_call({"role": role, "model": out.model, "key": key, "cached": cached,
-                          "latency_s": out.latency_s, "tokens": out.usage.get("total_tokens", 0),
-                          "cost_usd": out.cost_usd})
+            event = {"role": role, "model": out.model, "key": key, "cached": cached,
+                     "latency_s": out.latency_s, "tokens": out.usage.get("total_tokens", 0),
+                     "cost_usd": out.cost_usd}
+            if out.cut_off:  # only then, so the events of complete answers keep their bytes
+                event["cut_off"] = True
+            self.on_call(event)
         return out
 
     def state_dict(self) -> dict[str, int]:

@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from benchmark.errors import RsbenchError, RunError
+from benchmark.errors import RsbenchError, RunError, path_problem
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -283,6 +283,15 @@ def main(argv: list[str] | None = None) -> int:
     except RsbenchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a path the command was given (or derived) that cannot be used
+        if exc.filename is None:
+            raise
+        print(f"error: {path_problem(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ninterrupted: what was written is kept (finished runs, the last checkpoint of "
+              "each unfinished one); run the same command again to resume.", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
