@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import errno
 from collections.abc import Iterable
 
 
@@ -30,8 +31,8 @@ class FolderError(RsbenchError):
 def path_problem(exc: OSError, what: str = "path") -> FolderError:
     """Returns a FolderError that names the path an OSError was about and a likely fix."""
     path = exc.filename if exc.filename is not None else "?"
-    if isinstance(exc, PermissionError):
-        hint = "it cannot be written or read by this user; choose another location"
+    if isinstance(exc, PermissionError) or exc.errno == errno.EROFS:
+        hint = f"{exc.strerror.lower()}; choose a location this user can write"
     elif isinstance(exc, (NotADirectoryError, FileExistsError)):
         hint = "a regular file stands where a folder is needed; give a folder"
     elif isinstance(exc, IsADirectoryError):

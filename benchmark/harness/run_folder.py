@@ -11,14 +11,16 @@ run or a crash never sees half a file.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import json
 import os
+import re
 from collections.abc import Collection, Iterable
 from pathlib import Path
 from typing import Any
 
-from benchmark.errors import RunError
+from benchmark.errors import FolderError, RunError, path_problem
 
 # The logs the floor writes while a run trains, named once (benchmark/runlog.py).
 from benchmark.runlog import EVALS as EVALS
@@ -59,6 +61,55 @@ def is_run(path: Path | str) -> bool:
 def is_temporary(name: str) -> bool:
     """Returns whether a file name is an atomic write in flight (``<name>.tmp<pid>``)."""
     return TMP_MARK in name
+
+
+_LEFTOVER = re.compile(rf".+{re.escape(TMP_MARK)}\d+$")
+
+
+def remove_leftovers(run_dir: Path | str) -> list[Path]:
+    """Deletes the ``<name>.tmp<pid>`` files a killed process left in a run folder.
+
+    Only the holder of the folder's lock may call it: then no write is in flight, and what
+    is left is a write that never reached its rename (its target still holds the last
+    complete version). Returns the files removed.
+    """
+    removed = []
+    for path in Path(run_dir).rglob(f"*{TMP_MARK}*"):
+        if path.is_file() and _LEFTOVER.fullmatch(path.name):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
+def check_folder_path(path: Path | str, what: str) -> None:
+    """Refuses a folder path that cannot be made: a regular file stands on it or above it.
+
+    Nothing is created; a path that does not exist yet is fine (it is made when the run
+    starts), as long as its nearest existing ancestor is a folder.
+
+    Args:
+        path: the folder wanted.
+        what: how the user gave it, for the message ("--out", "the results root").
+    """
+    here = Path(path)
+    for folder in (here, *here.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                where = "is" if folder == here else f"stands above it, at {folder}; it is"
+                raise FolderError(f"cannot use {what} {here}: a regular file {where} not a "
+                                  "folder; give a folder path")
+            return
+
+
+def make_folder(path: Path | str, what: str = "run folder") -> None:
+    """Makes a folder and its parents, naming the path and the fix when that fails."""
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        problem = path_problem(exc, "folder")
+        if exc.filename is not None and Path(exc.filename) != Path(path):
+            raise FolderError(f"cannot make {what} {path}: {problem}") from None
+        raise FolderError(f"cannot make {what} {path}: {str(problem).split(': ', 1)[1]}") from None
 
 
 def _matches(value: Any, wanted: Wanted) -> bool:
@@ -175,7 +226,16 @@ class FolderLock:
         self.path = Path(run_dir) / LOCK
 
     def __enter__(self) -> FolderLock:
-        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            if exc.errno not in (errno.EACCES, errno.EPERM, errno.EROFS):
+                raise
+            raise FolderError(
+                f"run folder {self.path.parent} cannot be written ({exc.strerror} on "
+                f"{self.path.name}); this run needs to write there. Finished runs in a "
+                "read-only tree are still read and skipped; to train, give a writable "
+                "--results (or --out), or fix the folder's permissions") from None
         try:
             fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import random
+import shutil
 import time
 import traceback
 from collections.abc import Callable
@@ -23,7 +24,7 @@ import numpy as np
 import torch
 
 from benchmark.context import RunContext
-from benchmark.errors import RunError
+from benchmark.errors import ConfigError, FolderError, RunError
 from benchmark.fm.config import fm_mode as resolve_mode
 from benchmark.fm.gateway import FMGateway
 from benchmark.harness import provenance
@@ -33,8 +34,11 @@ from benchmark.harness.run_folder import (
     CHECKPOINT,
     DEFAULT_RESULTS,
     FolderLock,
+    check_folder_path,
     is_run,
+    make_folder,
     read_manifest,
+    remove_leftovers,
     run_path,
     temporary_path,
     write_manifest,
@@ -82,22 +86,29 @@ def run_id(profile: str, task: str, method: str, seed: int, config: ResolvedConf
 def plan(spec: RunSpec, results_root: Path | None = None, out: Path | None = None) -> PlannedRun:
     """Resolves a spec's config (raising on any bad input) and places its run folder."""
     if spec.seed < 0:
-        raise RunError(f"seed must be >= 0, got {spec.seed}")
+        raise ConfigError(f"seed must be >= 0, got {spec.seed}")
     profile = load_profile(spec.profile)
     config = resolve(profile, spec.task, spec.method, spec.overrides, dict(spec.fm_models))
     rid = run_id(profile.name, spec.task, spec.method, spec.seed, config)
     root = Path(results_root) if results_root is not None else DEFAULT_RESULTS
+    if out is not None:
+        check_folder_path(out, "--out")
+    else:
+        check_folder_path(root, "the results root (--results)")
     run_dir = out or run_path(root, profile.name, spec.task, spec.method, spec.seed)
     return PlannedRun(spec, profile, config, rid, Path(run_dir))
 
 
 def run_status(planned: PlannedRun) -> str:
-    """Returns "new", "finished", "running", "failed", or raises if the folder is foreign."""
+    """Returns "new", "finished", "running", "interrupted", "failed", or raises if the folder is foreign.
+
+    It only reads, so it needs no lock (a finished run in a read-only tree is skipped).
+    """
     if not is_run(planned.run_dir):
         return "new"
     manifest = read_manifest(planned.run_dir)
     if manifest.get("run_id") != planned.run_id:
-        raise RunError(
+        raise FolderError(
             f"results folder {planned.run_dir} belongs to another configuration "
             f"(run id {manifest.get('run_id')}, this run is {planned.run_id}); nothing was "
             "changed. Use --out (or --results) to write elsewhere, or move that folder aside."
@@ -161,16 +172,20 @@ def execute(planned: PlannedRun, progress: Progress | None = None,
             since replaying must give the results of the original run.
 
     Raises:
-        RunError: the folder belongs to another configuration, is in use, or the run failed.
+        FolderError: the folder belongs to another configuration or cannot be written.
+        RunError: the folder is in use, or the run failed.
     """
-    planned.run_dir.mkdir(parents=True, exist_ok=True)
+    # "Finished" is read before the write lock is taken: a finished run only needs skipping,
+    # which works in a read-only tree too.
+    if run_status(planned) == "finished":
+        return _skip(planned, progress)
+    created = _first_missing(planned.run_dir)
+    make_folder(planned.run_dir)
     with FolderLock(planned.run_dir):
-        status = run_status(planned)
+        status = run_status(planned)  # again, under the lock: another process may have won
         if status == "finished":
-            total = planned.config.run.total_steps
-            if progress:
-                progress("skipped", total, total)
-            return read_manifest(planned.run_dir)
+            return _skip(planned, progress)
+        remove_leftovers(planned.run_dir)
         old = read_manifest(planned.run_dir) if status != "new" else None
         manifest = _new_manifest(planned, old)
         manifest["fm_mode"] = resolve_mode(fm_mode)
@@ -178,16 +193,42 @@ def execute(planned: PlannedRun, progress: Progress | None = None,
         try:
             final = _train(planned, manifest, progress)
         except BaseException as exc:
+            if isinstance(exc, ConfigError) and created is not None and not (
+                    planned.run_dir / CHECKPOINT).exists():
+                # A value refused as the run was built: what this call made goes, so the
+                # corrected command does not find a folder of "another configuration".
+                shutil.rmtree(created, ignore_errors=True)
+                raise
+            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                # Stopped from outside: the last checkpoint stands, and relaunching resumes.
+                manifest.update(status="interrupted", error=type(exc).__name__)
+                write_manifest(planned.run_dir, manifest)
+                raise
             manifest.update(status="failed", error=f"{type(exc).__name__}: {exc}",
                             traceback=traceback.format_exc(limit=20))
             write_manifest(planned.run_dir, manifest)
-            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
-                raise
             raise RunError(f"run {planned.run_dir} failed: {type(exc).__name__}: {exc}") from exc
         manifest.update(status="finished", final=final,
                         finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
         write_manifest(planned.run_dir, manifest)
         return manifest
+
+
+def _first_missing(path: Path) -> Path | None:
+    """Returns the outermost folder of ``path`` that does not exist yet (None: it exists)."""
+    missing = None
+    for folder in (path, *path.parents):
+        if folder.exists():
+            return missing
+        missing = folder
+    return missing
+
+
+def _skip(planned: PlannedRun, progress: Progress | None) -> dict[str, Any]:
+    total = planned.config.run.total_steps
+    if progress:
+        progress("skipped", total, total)
+    return read_manifest(planned.run_dir)
 
 
 def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | None) -> dict:

@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from benchmark.errors import RunError
+from benchmark.errors import FolderError, RunError
 from benchmark.harness.run_folder import CHECKPOINT
 from benchmark.harness.runner import RunSpec, execute, plan
 
@@ -87,7 +87,7 @@ def test_folder_of_another_configuration_is_refused_and_kept(tmp_path):
     execute(plan(RunSpec("smoke", "reach", "random", 0), tmp_path))
     other = plan(RunSpec("smoke", "reach", "random", 0, ("run.total_steps=100",)), tmp_path)
     before = _files(other.run_dir)
-    with pytest.raises(RunError, match="belongs to another configuration"):
+    with pytest.raises(FolderError, match="belongs to another configuration"):
         execute(other)
     assert _files(other.run_dir) == before
 
@@ -98,3 +98,21 @@ def test_failing_run_is_marked_failed_with_its_reason(tmp_path):
         execute(planned)
     manifest = json.loads((planned.run_dir / "manifest.json").read_text())
     assert manifest["status"] == "failed" and "nosuchdevice" in manifest["error"]
+
+
+def test_ctrl_c_marks_the_run_interrupted_and_it_resumes(tmp_path):
+    spec = RunSpec("smoke", "reach", "random", 0)
+    whole = plan(spec, tmp_path / "whole")
+    execute(whole)
+    cut = plan(spec, tmp_path / "cut")
+
+    def ctrl_c_after_the_first_evaluation(state, step, total):
+        if step > 0:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        execute(cut, ctrl_c_after_the_first_evaluation)
+    manifest = json.loads((cut.run_dir / "manifest.json").read_text())
+    assert manifest["status"] == "interrupted" and manifest["error"] == "KeyboardInterrupt"
+    execute(cut)
+    assert _files(cut.run_dir) == _files(whole.run_dir)
