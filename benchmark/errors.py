@@ -32,7 +32,8 @@ def path_problem(exc: OSError, what: str = "path") -> FolderError:
     """Returns a FolderError that names the path an OSError was about and a likely fix."""
     path = exc.filename if exc.filename is not None else "?"
     if isinstance(exc, PermissionError) or exc.errno == errno.EROFS:
-        hint = f"{exc.strerror.lower()}; choose a location this user can write"
+        why = (exc.strerror or "permission denied").lower()
+        hint = f"{why}; choose a location this user can write"
     elif isinstance(exc, (NotADirectoryError, FileExistsError)):
         hint = "a regular file stands where a folder is needed; give a folder"
     elif isinstance(exc, IsADirectoryError):
@@ -51,7 +52,7 @@ def closest(name: str, known: Iterable[str]) -> str | None:
 
 
 def unknown_name_message(kind: str, name: str, known: Iterable[str]) -> str:
-    """Formats "unknown method 'vgr'; did you mean 'vgrs'? known: ...".
+    """Formats "unknown method 'vgr'; did you mean 'vgrs'? (known: ...)".
 
     Args:
         kind: what the name denotes ("task", "method", "key", ...).
@@ -61,4 +62,4 @@ def unknown_name_message(kind: str, name: str, known: Iterable[str]) -> str:
     known = sorted(known)
     guess = closest(name, known)
     hint = f"; did you mean '{guess}'?" if guess else ""
-    return f"unknown {kind} '{name}'{hint} known: {', '.join(known) or '(none)'}"
+    return f"unknown {kind} '{name}'{hint} (known: {', '.join(known) or 'none'})"

@@ -18,9 +18,10 @@ Deviations and decisions:
   harness evaluates cap at the same steps as every other method (its curve is flat by
   construction). Playing the training budget would make 20,000 model calls per run and
   change nothing.
-- An answer that is not a list of the action's size is counted, logged as a ``bad_answer``
-  event (the first ``max_logged_errors``), and the robot holds still for that step
-  (a zero action) instead of failing the run.
+- An answer that is not a list of the action's size, or that was cut off at the length limit
+  (never read as complete), is counted, logged as a ``bad_answer`` event with the reason (the
+  first ``max_logged_errors``), and the robot holds still for that step (a zero action)
+  instead of failing the run.
 - With the offline stand-in (``surrogate/policy``) the "model" is the task's scripted
   controller reading the rounded state: its successes and its latency are a stand-in's, not a
   foundation model's, and every table and figure names the model.
@@ -29,12 +30,13 @@ Deviations and decisions:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from benchmark.context import RunContext
 from benchmark.fm.prompts import declare_stage
+from benchmark.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.model_in_loop import ModelAnswerError, ask_vector
@@ -47,16 +49,13 @@ POLICY = declare_stage("policy", "policy")
 class CaPConfig:
     """Config of code-as-policies."""
 
-    state_decimals: int = 4
+    state_decimals: Annotated[int, Range(ge=0, le=8)] = 4
     """Digits each state entry keeps in the prompt (4: 0.1 mm and 0.1 mrad)."""
-    max_logged_errors: int = 20
+    max_logged_errors: Annotated[int, Range(ge=0)] = 20
     """Unreadable answers logged as events, at most (all of them are counted)."""
 
     def __post_init__(self) -> None:
-        if not 0 <= self.state_decimals <= 8:
-            raise ValueError(f"state_decimals must be in [0, 8], got {self.state_decimals}")
-        if self.max_logged_errors < 0:
-            raise ValueError(f"max_logged_errors must be >= 0, got {self.max_logged_errors}")
+        check_ranges(self)
 
 
 @register_method("cap")

@@ -38,11 +38,12 @@ each SAC step rewarded by the discriminator as it is then; rewards and targets a
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Annotated, Any, NamedTuple
 
 import numpy as np
 
 from benchmark.context import RunContext
+from benchmark.ranges import Range
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.buffers import play_episode
@@ -56,26 +57,14 @@ from methods.core.sac import AgentConfig, SACAgent, explore
 class DACConfig(AgentConfig):
     """Config of DAC (the SAC fields configure the actor-critic; HER's future_p is unused)."""
 
-    grad_penalty: float = 10.0
+    grad_penalty: Annotated[float, Range(ge=0)] = 10.0
     """Weight of the discriminator's gradient penalty (paper: 10)."""
-    disc_lr: float = 1e-3
+    disc_lr: Annotated[float, Range(gt=0)] = 1e-3
     """Adam learning rate of the discriminator."""
-    disc_updates: float = 1.0
+    disc_updates: Annotated[float, Range(ge=0)] = 1.0
     """Discriminator gradient steps per environment step (SAC's are ``update_ratio``)."""
-    demo_episodes: int = 1
+    demo_episodes: Annotated[int, Range(ge=1, note="DAC imitates a demonstration")] = 1
     """Scripted demonstrations that form the expert data (the task's single demonstration)."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.grad_penalty < 0:
-            raise ValueError(f"grad_penalty must be >= 0, got {self.grad_penalty}")
-        if self.disc_lr <= 0:
-            raise ValueError(f"disc_lr must be > 0, got {self.disc_lr}")
-        if self.disc_updates < 0:
-            raise ValueError(f"disc_updates must be >= 0, got {self.disc_updates}")
-        if self.demo_episodes < 1:
-            raise ValueError(f"demo_episodes must be >= 1 (DAC imitates a demonstration), "
-                             f"got {self.demo_episodes}")
 
 
 class DACBatch(NamedTuple):

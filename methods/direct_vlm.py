@@ -17,9 +17,10 @@ Deviations and decisions:
   planner that answers a full achieved-goal vector (the kitchen prompt asks for door, knob
   and hand) has its subgoal entries taken. Each call sends one ``frame_size`` frame of the
   current scene (0: none); in evaluation the harness renders its own env for it (``watch``).
-- An unreadable answer is counted and logged (``bad_answer`` events, the first
-  ``max_logged_errors``) and the previous waypoint is kept (the current position at an
-  episode's start), so the run goes on.
+- An unreadable answer, or one cut off at the length limit (never read as complete), is
+  counted and logged with the reason (``bad_answer`` events, the first ``max_logged_errors``)
+  and the previous waypoint is kept (the current position at an episode's start), so the run
+  goes on.
 - With the offline stand-in (``surrogate/planner``) the waypoints come from the task's
   scripted planner reading the rounded state; its results are a stand-in's, and every table
   and figure names the model.
@@ -28,12 +29,13 @@ Deviations and decisions:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from benchmark.context import RunContext
 from benchmark.fm.prompts import declare_stage
+from benchmark.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.hierarchy import (
@@ -108,11 +110,11 @@ class DirectVLMConfig:
     is kept so that this method's run ids stay as they were."""
 
     # The planner in the loop.
-    frame_size: int = 128
+    frame_size: Annotated[int, Range(ge=0)] = 128
     """Width and height (pixels) of the frame sent with each planner call; 0: no frame."""
-    state_decimals: int = 4
+    state_decimals: Annotated[int, Range(ge=0, le=8)] = 4
     """Digits each state entry keeps in the prompt (4: 0.1 mm)."""
-    max_logged_errors: int = 20
+    max_logged_errors: Annotated[int, Range(ge=0)] = 20
     """Unreadable answers logged as events, at most (all of them are counted)."""
 
     def __post_init__(self) -> None:
@@ -120,10 +122,7 @@ class DirectVLMConfig:
         if self.hindsight_actions:
             raise ValueError("hindsight_actions must be false: hindsight action transitions "
                              "are HAC's (method 'hac')")
-        if self.frame_size < 0:
-            raise ValueError(f"frame_size must be >= 0, got {self.frame_size}")
-        if not 0 <= self.state_decimals <= 8:
-            raise ValueError(f"state_decimals must be in [0, 8], got {self.state_decimals}")
+        check_ranges(self)
 
 
 @register_method("direct_vlm")

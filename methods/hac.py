@@ -23,11 +23,12 @@ only; subgoals are relative to the window's start (``subgoal_reach``, the suite'
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from benchmark.context import RunContext
+from benchmark.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy
@@ -102,13 +103,12 @@ class HACConfig:
     hindsight_actions: bool = True
     """Hindsight action transitions (section 4.2): half the sampled windows take the subgoal
     the low level reached as their action."""
-    test_rate: float = 0.3
+    test_rate: Annotated[float, Range(ge=0, le=1)] = 0.3
     """Fraction of training windows played as subgoal tests (paper: 0.3)."""
 
     def __post_init__(self) -> None:
         config_part(TwoLevelConfig, self)  # the shared fields' checks
-        if not 0.0 <= self.test_rate <= 1.0:
-            raise ValueError(f"test_rate must be in [0, 1], got {self.test_rate}")
+        check_ranges(self)
 
 
 @register_method("hac")

@@ -21,8 +21,10 @@ Design decisions the paper leaves open:
   threshold) the rule stays the task's own; the prompt says so and the ``l2r_params`` event
   records ``target_applied=False``.
 - An answer that cannot be used (no JSON, malformed JSON, unknown keys or term names,
-  weights or target out of range) goes back to the coder with the reason, as a chat turn
-  on the ``l2r_params`` stage, at most ``max_repairs`` times; then the run fails.
+  weights or target out of range, or cut off at the length limit, which is never parsed)
+  goes back to the coder with the reason, as a chat turn on the ``l2r_params`` stage, at
+  most ``max_repairs`` times; then the run fails. A motion description cut off at the
+  length limit fails the run at once: half a description would silently drop terms.
 - From the parameters this file writes the reward program (the task's ``reward_signature``)
   and passes it through the sandbox (``synthesize``), which checks it and saves it under
   ``reward_versions/`` like every program. A refusal there is a fault of the task's terms,
@@ -43,14 +45,21 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from benchmark.context import RunContext
 from benchmark.errors import RunError
-from benchmark.fm.prompts import ask_stage, declare_stage, render
+from benchmark.fm.prompts import (
+    all_cut_off_message,
+    ask_stage,
+    cut_off_phrase,
+    declare_stage,
+    render,
+)
 from benchmark.fm.standins import mentions
+from benchmark.ranges import Range, check_ranges
 from benchmark.reward_code import compile_reward
 from benchmark.reward_code.extract import fenced_blocks
 from envs.base import DenseTerm, TaskSpec
@@ -277,13 +286,12 @@ class L2RConfig:
     warmup_episodes: int = 2
     """Episodes of random actions before learning starts."""
 
-    max_repairs: int = 2
+    max_repairs: Annotated[int, Range(ge=0)] = 2
     """Refused parameter answers sent back to the coder before the run fails."""
 
     def __post_init__(self) -> None:
         config_part(AgentConfig, self)  # the shared fields' checks
-        if self.max_repairs < 0:
-            raise ValueError(f"max_repairs must be >= 0, got {self.max_repairs}")
+        check_ranges(self)
 
 
 @register_method("l2r")
@@ -308,6 +316,9 @@ class L2R(Method):
     def _describe_motion(self) -> str:
         """Stage 1: the motion descriptor's structured description of the motion."""
         answer = ask_stage(self.ctx.fm, MOTION, self.task, messages=motion_prompt(self.task))
+        if answer.cut_off:
+            raise RunError(f"no motion description: "
+                           f"{all_cut_off_message(1, self.ctx.fm.cfg.max_tokens)}")
         description = answer.text.strip()
         self.ctx.event("l2r_motion", description=description)
         return description
@@ -316,18 +327,27 @@ class L2R(Method):
         """Stage 2: the coder sets the API's parameters; refusals go back as chat turns."""
         task = self.task
         messages = params_prompt(task, description)
+        max_tokens, cut_off = self.ctx.fm.cfg.max_tokens, 0
         for attempt in range(self.cfg.max_repairs + 1):
             context: dict[str, Any] = {"description": description, "attempt": attempt}
             if attempt:
                 context["error"] = messages[-1]["content"]
-            text = ask_stage(self.ctx.fm, PARAMS, task, messages=messages, context=context).text
+            answer = ask_stage(self.ctx.fm, PARAMS, task, messages=messages, context=context)
+            text = answer.text
             try:
+                if answer.cut_off:  # never parsed: what came before the cut may still parse
+                    cut_off += 1
+                    raise ParamsError(f"your answer was {cut_off_phrase(max_tokens)} before it "
+                                      "ended; give only the ```json block, no explanation")
                 return parse_params(text, task)
             except ParamsError as exc:
                 self.ctx.event("l2r_params_refused", attempt=attempt, message=str(exc))
                 messages = [*messages, {"role": "assistant", "content": text},
                             {"role": "user", "content": f"These parameters were refused: {exc}. "
                              "Answer again with one ```json block in the same format."}]
+        if cut_off == self.cfg.max_repairs + 1:
+            raise RunError(f"no usable reward parameters: "
+                           f"{all_cut_off_message(cut_off, max_tokens)}")
         raise RunError(f"no usable reward parameters after {self.cfg.max_repairs} repairs; "
                        f"the last refusal: {messages[-1]['content']}")
 

@@ -10,11 +10,12 @@ Deviations: none.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from benchmark.context import RunContext
+from benchmark.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy
@@ -86,11 +87,12 @@ class LLMStaticConfig:
     is kept so that this method's run ids stay as they were."""
 
     # The synthesized program.
-    max_repairs: int = 2
+    max_repairs: Annotated[int, Range(ge=0)] = 2
     """Repairs asked for after a refused program before the previous version stays."""
 
     def __post_init__(self) -> None:
         config_part(TwoLevelConfig, self)  # the shared fields' checks
+        check_ranges(self)
         if self.hindsight_actions:
             raise ValueError("hindsight_actions must be false: hindsight action transitions "
                              "are HAC's (method 'hac')")

@@ -8,11 +8,12 @@ Deviations: none.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from benchmark.context import RunContext
+from benchmark.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 
@@ -21,12 +22,11 @@ from methods.base import Method, register_method
 class RandomConfig:
     """Config of the random policy."""
 
-    action_scale: float = 1.0
+    action_scale: Annotated[float, Range(gt=0, le=1)] = 1.0
     """Fraction of the action box that actions are drawn from (1.0: all of it)."""
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.action_scale <= 1.0:
-            raise ValueError(f"action_scale must be in (0, 1], got {self.action_scale}")
+        check_ranges(self)
 
 
 @register_method("random")

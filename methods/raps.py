@@ -45,11 +45,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Annotated, Any, NamedTuple
 
 import numpy as np
 
 from benchmark.context import RunContext
+from benchmark.ranges import Range
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.normalizer import Normalizer
@@ -62,21 +63,12 @@ from methods.core.schedule import due_updates
 class RAPSConfig(AgentConfig):
     """Config of RAPS: SAC on the primitive-level MDP."""
 
-    primitive_steps: int = 15
+    primitive_steps: Annotated[int, Range(ge=1)] = 15
     """Most env steps one primitive's controller runs."""
-    position_tol_m: float = 0.01
+    position_tol_m: Annotated[float, Range(gt=0)] = 0.01
     """Distance (m) under which a primitive's hand target counts as reached."""
     updates_per_primitive: bool = False
     """Count ``update_ratio`` per primitive call instead of per env step."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.primitive_steps < 1:
-            raise ValueError(f"primitive_steps must be >= 1, got {self.primitive_steps}")
-        if not self.position_tol_m > 0:
-            raise ValueError(f"position_tol_m must be > 0, got {self.position_tol_m}")
-        if self.update_ratio < 0:
-            raise ValueError(f"update_ratio must be >= 0, got {self.update_ratio}")
 
 
 class PrimitiveBatch(NamedTuple):

@@ -44,13 +44,14 @@ updates that the adversarial term joins.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from benchmark.context import RunContext
+from benchmark.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy
@@ -125,21 +126,23 @@ class SAGAConfig:
     is kept so that this method's run ids stay as they were."""
 
     # SAGA's own.
-    adv_weight: float = 5.0
+    adv_weight: Annotated[float, Range(ge=0)] = 5.0
     """Weight of the adversarial term -log sigmoid D(x, pi(x)) in the high-level actor's
     loss (0: no term, D is still trained and logged). Measured after 3k steps of maze and
     pick_place with 2x128 nets, the term's gradient in the action is ~0.3-0.6 per sample
     against ~6-9 for the critic's: 5 makes it a regulariser of a third to half the critic's
     pull, not a negligible one."""
-    disc_lr: float = 1e-3
+    disc_lr: Annotated[float, Range(gt=0)] = 1e-3
     """Adam learning rate of the discriminator (the suite's agents use 1e-3)."""
-    disc_grad_penalty: float = 1.0
+    disc_grad_penalty: Annotated[float, Range(ge=0)] = 1.0
     """Weight of the gradient penalty (||grad D|| - 1)^2 on inputs interpolated between the
     two classes (Gulrajani et al. 2017); keeps D smooth, so the generator's gradient stays
     informative. 0: none. Not DAC's 10: reached offsets lie within ~0.15 of the window start
     on maze, where a unit-norm gradient caps D's logit gap, and at 10 D stayed near chance
     after 200 steps (~0.87 accuracy at 1, ~0.95 at 0)."""
-    disc_updates_per_episode: int = 10
+    disc_updates_per_episode: Annotated[int, Range(
+        ge=1, note="an untrained discriminator would steer the high level; set adv_weight=0 "
+        "to ablate the term")] = 10
     """Discriminator steps, of ``batch_size`` windows each, after every training episode."""
 
     def __post_init__(self) -> None:
@@ -147,16 +150,7 @@ class SAGAConfig:
         if self.hindsight_actions:
             raise ValueError("hindsight_actions must be false: hindsight action transitions "
                              "are HAC's (method 'hac')")
-        if self.adv_weight < 0:
-            raise ValueError(f"adv_weight must be >= 0, got {self.adv_weight}")
-        if self.disc_lr <= 0:
-            raise ValueError(f"disc_lr must be > 0, got {self.disc_lr}")
-        if self.disc_grad_penalty < 0:
-            raise ValueError(f"disc_grad_penalty must be >= 0, got {self.disc_grad_penalty}")
-        if self.disc_updates_per_episode < 1:
-            raise ValueError("disc_updates_per_episode must be >= 1 (an untrained "
-                             f"discriminator would steer the high level), got "
-                             f"{self.disc_updates_per_episode}; set adv_weight=0 to ablate")
+        check_ranges(self)
 
 
 @register_method("saga")

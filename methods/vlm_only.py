@@ -15,13 +15,14 @@ Deviations: none beyond VGRS's (frames rendered by replaying the failed episode;
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from benchmark.context import RunContext
 from benchmark.fm.prompts import declare_stage
 from benchmark.fm.standins import refine_answer
+from benchmark.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy
@@ -31,7 +32,7 @@ from methods.core.hierarchy import (
     load_two_level_state,
     two_level_state,
 )
-from methods.core.reward_synthesis import FeedbackLoop, RewardSynthesizer
+from methods.core.reward_synthesis import FeedbackConfig, FeedbackLoop, RewardSynthesizer
 from methods.core.sac import config_part
 
 
@@ -104,7 +105,7 @@ class VLMOnlyConfig:
     is kept so that this method's run ids stay as they were."""
 
     # The synthesized program.
-    max_repairs: int = 2
+    max_repairs: Annotated[int, Range(ge=0)] = 2
     """Repairs asked for after a refused program before the previous version stays."""
 
     # Step 4, the trigger and refinement: the fields of methods/core/reward_synthesis.py's
@@ -122,6 +123,8 @@ class VLMOnlyConfig:
 
     def __post_init__(self) -> None:
         config_part(TwoLevelConfig, self)  # the shared fields' checks
+        config_part(FeedbackConfig, self)
+        check_ranges(self)
         if self.hindsight_actions:
             raise ValueError("hindsight_actions must be false: hindsight action transitions "
                              "are HAC's (method 'hac')")

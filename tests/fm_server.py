@@ -3,7 +3,9 @@
 It answers ``POST /v1/chat/completions`` (and ``/chat/completions``) with canned text, counts
 requests, keeps their bodies, and can be scripted to fail: each entry of ``script`` is
 consumed by one request and is either an HTTP status to return (429, 500), ``"malformed"``
-(a 200 whose body is not JSON), or ``"ok"``.
+(a 200 whose body is not JSON), ``"html"`` (a 200 carrying a web page, as a wrong api_base
+gives), or ``"ok"``. ``delay_s`` holds every answer back (a hanging server, with a delay past
+the client's timeout).
 """
 
 from __future__ import annotations
@@ -44,16 +46,23 @@ class FakeOpenAI:
                                                 "type": "server_error", "code": step}})
                 elif step == "malformed":
                     self._send(200, None, raw=b"{not json")
+                elif step == "html":
+                    self._send(200, None, raw=b"<html><body>Welcome</body></html>",
+                               content_type="text/html")
                 else:
                     self._send(200, server.completion(body))
 
-            def _send(self, status: int, payload, raw: bytes | None = None) -> None:
+            def _send(self, status: int, payload, raw: bytes | None = None,
+                      content_type: str = "application/json") -> None:
                 data = raw if raw is not None else json.dumps(payload).encode()
-                self.send_response(status)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(data)))
-                self.end_headers()
-                self.wfile.write(data)
+                try:
+                    self.send_response(status)
+                    self.send_header("Content-Type", content_type)
+                    self.send_header("Content-Length", str(len(data)))
+                    self.end_headers()
+                    self.wfile.write(data)
+                except (BrokenPipeError, ConnectionResetError):
+                    pass  # the client gave up waiting (a test of its timeout)
 
         self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.port = self.httpd.server_address[1]

@@ -3,12 +3,15 @@
 from benchmark.fm.config import PAPER_MODELS, FMConfig
 from benchmark.fm.errors import (
     FMBudgetExceeded,
+    FMCutOff,
     FMDamagedEntry,
     FMError,
     FMProviderError,
     FMReplayMiss,
+    FMStoreError,
 )
 from benchmark.fm.gateway import FMGateway, FMResponse
 
-__all__ = ["PAPER_MODELS", "FMBudgetExceeded", "FMConfig", "FMDamagedEntry", "FMError",
-           "FMGateway", "FMProviderError", "FMReplayMiss", "FMResponse"]
+__all__ = ["PAPER_MODELS", "FMBudgetExceeded", "FMConfig", "FMCutOff", "FMDamagedEntry",
+           "FMError", "FMGateway", "FMProviderError", "FMReplayMiss", "FMResponse",
+           "FMStoreError"]

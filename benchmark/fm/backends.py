@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from dataclasses import dataclass
@@ -68,12 +69,19 @@ def call_litellm(model: str, messages: list[dict], cfg: FMConfig, sleep=time.sle
             break
         except retryable as exc:
             if attempt == cfg.retries:
-                raise FMProviderError(provider, model, getattr(exc, "status_code", None),
-                                      f"gave up after {attempt + 1} tries: {exc}") from None
+                raise _gave_up(provider, model, cfg, exc, attempt + 1,
+                               isinstance(exc, litellm.Timeout)) from None
             sleep(cfg.backoff_s * 2**attempt)
         except FMProviderError:
             raise
         except Exception as exc:  # every other provider failure becomes one error type
+            if _not_json(exc):
+                where = cfg.api_base or f"{provider}'s default endpoint"
+                raise FMProviderError(
+                    provider, model, 200,
+                    f"the server at {where} answered 200 with a body that is not JSON, so it "
+                    "is not an OpenAI-compatible chat-completions endpoint; check api_base (it "
+                    "usually ends in /v1)") from None
             raise FMProviderError(provider, model, getattr(exc, "status_code", None),
                                   str(exc).splitlines()[0][:300]) from None
     usage = getattr(response, "usage", None)
@@ -85,6 +93,34 @@ def call_litellm(model: str, messages: list[dict], cfg: FMConfig, sleep=time.sle
         cost = None
     return Answer(text, str(getattr(response, "model", model)), tokens, latency, cost,
                   str(finish) if finish is not None else None)
+
+
+def _gave_up(provider: str, model: str, cfg: FMConfig, exc: Exception, tries: int,
+             timed_out: bool) -> FMProviderError:
+    if timed_out:  # litellm reports a timeout as status 408, which no server sent
+        return FMProviderError(
+            provider, model, "timeout",
+            f"gave up after {tries} tries: no answer within fm.timeout_s={cfg.timeout_s:g} s "
+            f"each (fm.retries={cfg.retries}, backoff from fm.backoff_s={cfg.backoff_s:g} s)")
+    return FMProviderError(provider, model, getattr(exc, "status_code", None),
+                           f"gave up after {tries} tries: {exc}")
+
+
+def _not_json(exc: BaseException) -> bool:
+    """Whether a provider failure was a 2xx answer whose body is not chat-completion JSON.
+
+    litellm reports both as status 500 (InternalServerError): a body that fails to parse
+    leaves a JSONDecodeError in the exception chain; one that is not JSON at all (an HTML
+    page) is reported as an "invalid response from LLM endpoint".
+    """
+    seen: set[int] = set()
+    cause: BaseException | None = exc
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, json.JSONDecodeError):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return "invalid response from LLM endpoint" in str(exc)
 
 
 def call_standin(model: str, role: str, messages: list[dict], context: Any) -> Answer:

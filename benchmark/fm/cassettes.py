@@ -7,14 +7,16 @@ export -> import -> export round trip is byte-identical.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import statistics
 from collections import Counter
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from benchmark.errors import RsbenchError
+from benchmark.errors import RsbenchError, path_problem
 from benchmark.fm.errors import FMDamagedEntry
 from benchmark.fm.request import canonical_json
 from benchmark.fm.store import CassetteLayer, Store, check_entry, parse_line
@@ -37,22 +39,28 @@ def run_keys(run_dir: Path) -> set[str]:
     return keys
 
 
-def _sources(store: Store, layer: CassetteLayer | None) -> list[tuple[str, str]]:
-    """Returns (JSON text, where) of every cassette line, then of every local entry."""
-    sources = [(line, where) for _, line, where in layer.items()] if layer else []
-    sources += [(text, f"local store {store.path}") for k in store.iter_keys()
+def _sources(store: Store, layer: CassetteLayer | None) -> list[tuple[str, str, bool]]:
+    """Returns (JSON text, where, is local) of every cassette line (a key in two cassettes,
+    or twice in one, gives every copy), then of every local entry."""
+    sources = [(line, where, False) for _, line, where in layer.items()] if layer else []
+    sources += [(text, f"local store {store.path}", True) for k in store.iter_keys()
                 if (text := store.get_raw(k)) is not None]
     return sources
 
 
 def _valid_entries(store: Store, layer: CassetteLayer | None) -> dict[str, dict[str, Any]]:
+    """Returns key -> entry as the gateway would answer it: a local entry, else the first
+    valid cassette copy."""
     entries: dict[str, dict[str, Any]] = {}
-    for text, where in _sources(store, layer):  # local entries come last and win
+    for text, where, local in _sources(store, layer):
         try:
             entry = check_entry(parse_line(text, where), where)
         except FMDamagedEntry:
             continue
-        entries[entry["key"]] = entry
+        if local:
+            entries[entry["key"]] = entry
+        else:
+            entries.setdefault(entry["key"], entry)
     return entries
 
 
@@ -67,15 +75,30 @@ def export(store: Store, out: Path, task: str | None = None,
     chosen = [e for k, e in sorted(entries.items())
               if (wanted is None or k in wanted)
               and (task is None or e.get("meta", {}).get("task") == task)]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("".join(canonical_json(e) + "\n" for e in chosen), encoding="utf-8")
+    # Written beside it and renamed over it, so an interrupted export leaves the old cassette.
+    tmp = out.with_name(f"{out.name}.tmp{os.getpid()}")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text("".join(canonical_json(e) + "\n" for e in chosen), encoding="utf-8")
+        os.replace(tmp, out)
+    except OSError as exc:
+        if exc.filename in (str(tmp), None):  # the message names the file the user gave
+            exc.filename = str(out)
+        raise path_problem(exc, "cassette") from None
+    finally:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
     return len(chosen)
 
 
 def import_cassette(store: Store, path: Path) -> tuple[int, list[str]]:
     """Imports a cassette's valid entries into the store; returns (count, problems)."""
     imported, problems = 0, []
-    for n, line in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), 1):
+    try:  # a damaged byte spoils only its line, which then fails its checksum
+        text = Path(path).read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise path_problem(exc, "cassette") from None
+    for n, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
         try:
@@ -89,9 +112,10 @@ def import_cassette(store: Store, path: Path) -> tuple[int, list[str]]:
 
 
 def verify(store: Store, layer: CassetteLayer | None) -> tuple[int, list[str]]:
-    """Checks every entry of the store and the cassettes; returns (checked, problems)."""
+    """Checks every entry of the store and every line of every cassette (each copy of a
+    key, too); returns (checked, problems)."""
     checked, problems = 0, []
-    for text, where in _sources(store, layer):
+    for text, where, _ in _sources(store, layer):
         checked += 1
         try:
             check_entry(parse_line(text, where), where)

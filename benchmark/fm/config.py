@@ -6,10 +6,11 @@ import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 from benchmark.errors import ConfigError
 from benchmark.fm.request import ROLES
+from benchmark.ranges import Range, check_ranges
 
 MODES = ("auto", "replay", "record", "off")
 
@@ -32,29 +33,28 @@ class FMConfig:
     """Model queried at every step by code-as-policies."""
     planner_model: str = "surrogate/planner"
     """VLM that proposes waypoints (direct VLM planner)."""
-    temperature: float = 0.0
+    temperature: Annotated[float, Range(ge=0)] = 0.0
     """Sampling temperature sent to live models (part of the cache key)."""
-    max_tokens: int = 1024
+    max_tokens: Annotated[int, Range(ge=1)] = 1024
     """Answer length limit sent to live models (part of the cache key)."""
     api_base: str = ""
     """Base URL of an OpenAI-compatible server; empty: litellm's provider default/env vars."""
-    timeout_s: float = 60.0
+    timeout_s: Annotated[float, Range(gt=0)] = 60.0
     """Timeout of one live request."""
-    retries: int = 3
+    retries: Annotated[int, Range(ge=0)] = 3
     """Retries after a rate limit (429) or a timeout, with exponential backoff."""
-    backoff_s: float = 1.0
+    backoff_s: Annotated[float, Range(ge=0)] = 1.0
     """First backoff delay; doubled after each retry."""
-    max_calls: int = 500
+    max_calls: Annotated[int, Range(ge=0)] = 500
     """Live (uncached, non-stand-in) calls a run may make before it stops."""
-    max_tokens_total: int = 2_000_000
+    max_tokens_total: Annotated[int, Range(ge=0)] = 2_000_000
     """Tokens (prompt + completion) of live calls a run may spend before it stops."""
 
     def __post_init__(self) -> None:
         for role in ROLES:
             if not getattr(self, f"{role}_model"):
                 raise ValueError(f"{role}_model must not be empty")
-        if self.retries < 0 or self.max_calls < 0 or self.max_tokens_total < 0:
-            raise ValueError("retries, max_calls and max_tokens_total must be >= 0")
+        check_ranges(self)
 
     def model_for(self, role: str) -> str:
         """Returns the model string of ``role``."""

@@ -27,3 +27,11 @@ class FMBudgetExceeded(FMError):
 
 class FMDamagedEntry(FMError):
     """A cache entry whose checksum or key does not match its content."""
+
+
+class FMStoreError(FMError):
+    """The local store cannot be used: its SQLite file is damaged or cannot be opened."""
+
+
+class FMCutOff(FMError):
+    """An answer the model stopped at the length limit, where a complete one is needed."""

@@ -64,6 +64,19 @@ def _response_dict(answer: Answer) -> dict[str, Any]:
     return response
 
 
+_WARNED_UNREADABLE: set[str] = set()
+"""Cassette lines (file:line) this process has already warned about."""
+
+
+def unreadable_note(lines: Sequence[str], then: str = "", show: int = 5) -> str:
+    """Says which cassette lines could not be read and may have held the answer missed."""
+    named = ", ".join(lines[:show]) + (f" and {len(lines) - show} more" if len(lines) > show
+                                       else "")
+    verb, held = ("is", "it") if len(lines) == 1 else ("are", "one of them")
+    return (f"{named} {verb} not JSON and could not be read; {held} may have held this "
+            f"answer{then} (rsbench cache verify lists every damaged line)")
+
+
 class FMGateway:
     """The foundation-model client of one process (or one run).
 
@@ -129,7 +142,10 @@ class FMGateway:
                 return self._respond(role, key, hit, True)
             self.store.incr("misses")
             if self.mode == "replay":
-                raise FMReplayMiss(describe_nearest(request, self._all_requests()))
+                unreadable = self.cassettes.unreadable()
+                note = f"\nnote: {unreadable_note(unreadable)}" if unreadable else ""
+                raise FMReplayMiss(describe_nearest(request, self._all_requests()) + note)
+            self._warn_unreadable(model)
         with self.store.single_flight(key):
             # Another worker may have answered this key while we waited for the lock.
             hit = self._lookup(key) if self.mode == "auto" else None
@@ -144,9 +160,8 @@ class FMGateway:
         """Returns the stored response of ``key`` (local store, then cassettes), or None."""
         raw = self.store.get_raw(key)
         sources = [(raw, f"local store {self.store.path}")] if raw is not None else []
-        layer = self.cassettes.get_raw(key)
-        if layer is not None:
-            sources.append(layer)
+        # Every cassette copy of the key, first first: a damaged copy falls back to the next.
+        sources += self.cassettes.get_all(key)
         for text, where in sources:
             try:
                 return check_entry(parse_line(text, where), where)["response"]
@@ -156,6 +171,14 @@ class FMGateway:
                     raise
                 warnings.warn(str(exc), stacklevel=3)
         return None
+
+    def _warn_unreadable(self, model: str) -> None:
+        """Warns, once per process and line, of cassette lines that are not JSON: one of them
+        may have held the answer that auto mode is about to ask a model for."""
+        lines = [w for w in self.cassettes.unreadable() if w not in _WARNED_UNREADABLE]
+        if lines:
+            _WARNED_UNREADABLE.update(lines)
+            warnings.warn(unreadable_note(lines, f", so '{model}' is asked"), stacklevel=3)
 
     def _all_requests(self) -> list[dict[str, Any]]:
         requests = []

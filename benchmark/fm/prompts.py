@@ -126,3 +126,18 @@ def ask_stage(fm: FMGateway, stage: PromptStage, task: Any, images: Sequence[np.
     fields = {"task": task.name, "stage": stage.name, **(context or {})}
     return fm.complete(role or stage.role, messages, images, context=fields,
                        meta={"task": task.name, "stage": stage.name})
+
+
+def cut_off_phrase(max_tokens: int | None) -> str:
+    """Returns the words for an answer that stopped at the length limit (``FMResponse.cut_off``),
+    naming the limit: every role's refusal of a cut-off answer says it the same way."""
+    limit = f" (fm.max_tokens={max_tokens})" if max_tokens is not None else ""
+    return f"cut off at the length limit{limit}"
+
+
+def all_cut_off_message(answers: int, max_tokens: int | None) -> str:
+    """Returns why a run stops when every answer it got was cut off, and what to change."""
+    which = "the answer" if answers == 1 else f"every one of the {answers} answers"
+    higher = f"{2 * max_tokens}" if max_tokens is not None else "..."
+    return (f"{which} was {cut_off_phrase(max_tokens)}; raise it with "
+            f"--set fm.max_tokens={higher}")

@@ -15,13 +15,16 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import sqlite3
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Union
 
-from benchmark.fm.errors import FMDamagedEntry
+from benchmark.errors import path_problem
+from benchmark.fm.errors import FMDamagedEntry, FMStoreError
 from benchmark.fm.redis_store import RedisStore, is_store_url
 from benchmark.fm.request import ENTRY_PREFIX, STAT_PREFIX, cache_key, canonical_json, sha256_hex
 
@@ -73,52 +76,90 @@ class DiskStore:
     """The local, writable store: diskcache (SQLite) under a git-ignored folder.
 
     diskcache is safe for concurrent processes; ``single_flight`` adds a per-key file lock
-    so two workers asking the same new key make one live call between them.
+    so two workers asking the same new key make one live call between them. SQLite errors
+    (a damaged ``cache.db``, one that cannot be opened) become ``FMStoreError`` naming the
+    folder and the fix, on open and on every use.
+
+    Raises:
+        FolderError: the folder cannot be made or used (a regular file, no permission).
+        FMStoreError: SQLite cannot open or read the store.
     """
 
     def __init__(self, path: Path | str | None = None) -> None:
         import diskcache
 
         self.path = Path(path or DEFAULT_CACHE)
-        self.path.mkdir(parents=True, exist_ok=True)
-        self._cache = diskcache.Cache(str(self.path))
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            with self._sqlite():
+                self._cache = diskcache.Cache(str(self.path))
+        except OSError as exc:
+            raise path_problem(exc, "FM cache folder") from None
+
+    @contextmanager
+    def _sqlite(self) -> Iterator[None]:
+        """Turns a SQLite error into an FMStoreError that names the folder and the fix."""
+        try:
+            yield
+        except sqlite3.OperationalError as exc:  # locked past the timeout, cannot open, ...
+            raise FMStoreError(
+                f"cannot use the FM cache {self.path}: SQLite says '{exc}'; check that the "
+                "folder can be read and written, or point --cache / RSBENCH_FM_CACHE at "
+                "another folder") from None
+        except sqlite3.DatabaseError as exc:  # "database disk image is malformed", ...
+            db = self.path / "cache.db"
+            raise FMStoreError(
+                f"the FM cache {self.path} is damaged: SQLite cannot read {db} ({exc}). Move "
+                f"the folder aside (mv {self.path} {self.path}.damaged) or delete it; the "
+                "answers it held are asked again (or replayed from cassettes), and committed "
+                "cassettes (results/cassettes) are not affected") from None
 
     def get_raw(self, key: str) -> str | None:
         """Returns the stored JSON text of ``key``, or None."""
-        return self._cache.get(ENTRY_PREFIX + key)
+        with self._sqlite():
+            return self._cache.get(ENTRY_PREFIX + key)
 
     def put(self, entry: dict[str, Any]) -> None:
         """Stores (or overwrites) an entry."""
-        self._cache.set(ENTRY_PREFIX + entry["key"], canonical_json(entry))
+        with self._sqlite():
+            self._cache.set(ENTRY_PREFIX + entry["key"], canonical_json(entry))
 
     def put_raw(self, key: str, text: str) -> None:
         """Stores an entry's JSON text as it is (for tests of damage detection and imports)."""
-        self._cache.set(ENTRY_PREFIX + key, text)
+        with self._sqlite():
+            self._cache.set(ENTRY_PREFIX + key, text)
 
     def delete(self, key: str) -> None:
         """Removes an entry."""
-        self._cache.delete(ENTRY_PREFIX + key)
+        with self._sqlite():
+            self._cache.delete(ENTRY_PREFIX + key)
 
     def iter_keys(self) -> Iterator[str]:
         """Yields every entry key."""
-        for k in self._cache.iterkeys():
-            if isinstance(k, str) and k.startswith(ENTRY_PREFIX):
-                yield k[len(ENTRY_PREFIX):]
+        with self._sqlite():
+            for k in self._cache.iterkeys():
+                if isinstance(k, str) and k.startswith(ENTRY_PREFIX):
+                    yield k[len(ENTRY_PREFIX):]
 
     def incr(self, name: str, amount: int = 1) -> None:
         """Adds to a persistent counter (atomic across processes)."""
-        self._cache.incr(STAT_PREFIX + name, amount, default=0)
+        with self._sqlite():
+            self._cache.incr(STAT_PREFIX + name, amount, default=0)
 
     def counter(self, name: str) -> int:
         """Returns a persistent counter."""
-        return int(self._cache.get(STAT_PREFIX + name, 0))
+        with self._sqlite():
+            return int(self._cache.get(STAT_PREFIX + name, 0))
 
     @contextmanager
     def single_flight(self, key: str) -> Iterator[None]:
         """Holds an exclusive lock on ``key`` across processes while its answer is fetched."""
         lock_dir = self.path / "locks"
-        lock_dir.mkdir(exist_ok=True)
-        fd = os.open(lock_dir / f"{key}.lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            lock_dir.mkdir(exist_ok=True)
+            fd = os.open(lock_dir / f"{key}.lock", os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise path_problem(exc, "FM cache lock") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX)
             yield
@@ -150,25 +191,44 @@ def open_store(spec: Store | Path | str | None = None) -> Store:
     return DiskStore(spec)
 
 
+@dataclass(frozen=True)
+class _Parsed:
+    """The lines of a cassette folder: every one in order, the first of each key, and where
+    the lines that are not JSON objects are (their key is unknown, so they never match)."""
+
+    lines: list[tuple[str, str, str]]
+    """(key, JSON text, "file:line") of every non-blank line, in file and line order."""
+    copies: dict[str, list[tuple[str, str]]]
+    """key -> every (JSON text, "file:line") of that key, first first."""
+    unreadable: list[str]
+    """"file:line" of each line that is not a JSON object."""
+
+
 # Parsed cassette folders, keyed by the folder and its files' names, sizes and mtimes: a
 # process that opens many gateways (a test session, a sweep driver) reads each folder once.
-_PARSED: dict[tuple, dict[str, tuple[str, str]]] = {}
+_PARSED: dict[tuple, _Parsed] = {}
 
 
-def _parse_cassettes(paths: list[Path]) -> dict[str, tuple[str, str]]:
-    """Returns key -> (JSON text, "file:line") of every line of the cassettes (first wins)."""
-    lines: dict[str, tuple[str, str]] = {}
+def _parse_cassettes(paths: list[Path]) -> _Parsed:
+    """Reads every line of the cassettes, keyed by the key each line says it has."""
+    lines: list[tuple[str, str, str]] = []
+    copies: dict[str, list[tuple[str, str]]] = {}
+    unreadable: list[str] = []
     for path in paths:
-        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        # A damaged byte spoils only its line: it fails that entry's checksum, with file:line.
+        text = path.read_text(encoding="utf-8", errors="replace")
+        for n, line in enumerate(text.splitlines(), 1):
             if not line.strip():
                 continue
             where = f"{path}:{n}"
             try:
-                key = json.loads(line).get("key", f"?{where}")
+                key = str(json.loads(line).get("key", f"?{where}"))
             except (json.JSONDecodeError, AttributeError):
-                key = f"?{where}"  # reported by verify; never matches a real key
-            lines.setdefault(key, (line, where))
-    return lines
+                key = f"?{where}"  # never matches a real key; verify reports it
+                unreadable.append(where)
+            lines.append((key, line, where))
+            copies.setdefault(key, []).append((line, where))
+    return _Parsed(lines, copies, unreadable)
 
 
 class CassetteLayer:
@@ -176,23 +236,35 @@ class CassetteLayer:
 
     def __init__(self, folder: Path | str | None = None) -> None:
         self.folder = Path(folder or DEFAULT_CASSETTES)
-        self._lines: dict[str, tuple[str, str]] | None = None
+        self._parsed: _Parsed | None = None
 
-    def _load(self) -> dict[str, tuple[str, str]]:
-        if self._lines is None:
+    def _load(self) -> _Parsed:
+        if self._parsed is None:
             paths = sorted(self.folder.glob("*.jsonl")) if self.folder.is_dir() else []
-            stamp = (str(self.folder.resolve()),
-                     tuple((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in paths))
-            if stamp not in _PARSED:
-                _PARSED[stamp] = _parse_cassettes(paths)
-            self._lines = _PARSED[stamp]
-        return self._lines
+            try:
+                stamp = (str(self.folder.resolve()),
+                         tuple((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in paths))
+                if stamp not in _PARSED:
+                    _PARSED[stamp] = _parse_cassettes(paths)
+            except OSError as exc:
+                raise path_problem(exc, "cassette") from None
+            self._parsed = _PARSED[stamp]
+        return self._parsed
 
     def get_raw(self, key: str) -> tuple[str, str] | None:
-        """Returns (JSON text, "file:line") of ``key``, or None."""
-        return self._load().get(key)
+        """Returns (JSON text, "file:line") of the first line of ``key``, or None."""
+        copies = self._load().copies.get(key)
+        return copies[0] if copies else None
+
+    def get_all(self, key: str) -> list[tuple[str, str]]:
+        """Returns (JSON text, "file:line") of every line of ``key``, first first."""
+        return list(self._load().copies.get(key, ()))
 
     def items(self) -> Iterator[tuple[str, str, str]]:
-        """Yields (key, JSON text, where) for every cassette line."""
-        for key, (line, where) in self._load().items():
-            yield key, line, where
+        """Yields (key, JSON text, where) for every cassette line, duplicates included."""
+        yield from self._load().lines
+
+    def unreadable(self) -> list[str]:
+        """Returns "file:line" of each cassette line that is not a JSON object."""
+        return list(self._load().unreadable)
+

@@ -29,20 +29,25 @@ def _die_with_parent() -> None:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
+    # Importing the registries is the cost of this command (~1.5 s, nearly all of it torch,
+    # which every method module imports to define its networks): names and summaries come
+    # from the registered objects themselves (STYLE.md rule 2), not from a second list.
     from benchmark.harness.config import PROFILE_DIR, load_profile
     from envs import TASKS
     from methods import METHODS
 
-    print("tasks:")
-    for name in TASKS:
-        spec = TASKS.get(name)
-        print(f"  {name:<12} {spec.summary}  [{spec.env_id}, {spec.episode_steps} steps]")
-    print("methods:")
-    for name in METHODS:
-        print(f"  {name:<12} {METHODS.get(name).summary()}")
-    print("profiles:")
-    for path in sorted(PROFILE_DIR.glob("*.toml")):
-        print(f"  {path.stem:<12} {load_profile(str(path)).description}")
+    def section(title: str, rows: list[tuple[str, str]]) -> None:
+        print(f"{title}:")
+        width = max((len(name) for name, _ in rows), default=0)
+        for name, text in rows:
+            print(f"  {name:<{width}}  {text}")
+
+    tasks = [(name, TASKS.get(name)) for name in TASKS]
+    section("tasks", [(name, f"{spec.summary}  [{spec.env_id}, {spec.episode_steps} steps]")
+                      for name, spec in tasks])
+    section("methods", [(name, METHODS.get(name).summary()) for name in METHODS])
+    section("profiles", [(path.stem, load_profile(str(path)).description)
+                         for path in sorted(PROFILE_DIR.glob("*.toml"))])
     return 0
 
 
@@ -83,29 +88,46 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         load_results,
         markdown_table,
     )
-    from benchmark.harness.sweep import log_tail, parse_names, parse_seeds, plan_sweep, run_local
+    from benchmark.harness.sweep import (
+        SweepInterrupted,
+        interrupted_summary,
+        log_tail,
+        parse_names,
+        parse_seeds,
+        plan_sweep,
+        run_local,
+    )
     from envs import TASKS
     from methods import METHODS
 
     _check_executor_options(args)
+    seeds = parse_seeds(args.seeds)
     tasks = parse_names(args.tasks, TASKS.names(), "task")
     methods = parse_names(args.methods, METHODS.names(), "method")
-    seeds = parse_seeds(args.seeds)
     from benchmark.harness.cli_fm import cli_models
 
     runs = plan_sweep(tasks, methods, seeds, args.profile, tuple(args.set or ()), args.results,
                       tuple(sorted(cli_models(args).items())),
                       only_supported=args.methods.strip() == "all")
-    if args.executor == "ray":
-        from benchmark.harness.ray_sweep import RayOptions, run_ray
+    try:
+        if args.executor == "ray":
+            from benchmark.harness.ray_sweep import RayOptions, run_ray
 
-        options = RayOptions(args.ray_address, args.ray_cpus, args.ray_gpus, args.ray_retries,
-                             args.ray_sync_s, args.workers)
-        states = run_ray(runs, lambda slots: make_display(slots, args.plain), args.fm_mode,
-                         options)
-    else:
-        workers = args.workers or 1
-        states = run_local(runs, workers, make_display(workers, args.plain), args.fm_mode)
+            options = RayOptions(args.ray_address, args.ray_cpus, args.ray_gpus,
+                                 args.ray_retries, args.ray_sync_s, args.workers)
+            states = run_ray(runs, lambda slots: make_display(slots, args.plain), args.fm_mode,
+                             options)
+        else:
+            workers = args.workers or 1
+            states = run_local(runs, workers, make_display(workers, args.plain), args.fm_mode)
+    except SweepInterrupted as stop:
+        import shlex
+
+        again = shlex.join(["rsbench", *sys.argv[1:]]) if sys.argv[1:2] == ["sweep"] else \
+            "the same rsbench sweep command"
+        print(f"\ninterrupted: every worker stopped; {interrupted_summary(stop.states)}.\n"
+              f"To resume, run the same command again: {again}", file=sys.stderr)
+        return 130
     failed = [s for s in states if s.state == "failed"]
     dirs = [s.planned.run_dir for s in states]
     table = final_success(load_results(dirs), load_manifests(dirs))
@@ -283,6 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     except RsbenchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # stdout closed early (`rsbench cache stats | head`): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as exc:  # a path the command was given (or derived) that cannot be used
         if exc.filename is None:
             raise

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -12,9 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from benchmark.errors import RsbenchError
+from benchmark.errors import ConfigError, FolderError, RsbenchError, path_problem
 from benchmark.fm.backends import is_standin
 from benchmark.fm.config import MODES, PAPER_MODELS, FMConfig, fm_mode, with_model_overrides
+from benchmark.fm.errors import FMCutOff
 from benchmark.fm.request import ROLES
 
 
@@ -60,15 +63,16 @@ def _stage_context(task, stage: str, args: argparse.Namespace, gateway) -> tuple
             images = episode.frames
             context["summary"] = summary
     if stage in ("refine", "vlm_only", "repair"):
-        program = Path(args.program).read_text() if args.program else _ask_initial(task, gateway)
+        program = _read_program(args.program) if args.program else _ask_initial(task, gateway)
         values.update(program=program.strip(), version=args.version,
                       next_version=args.version + 1, code=program.strip(),
                       category="forbidden", error="(example) the checker's message")
         context.update(program=program, version=args.version + 1, code=program)
     if stage == "refine":
-        diagnosis = args.diagnosis or gateway.complete(
+        diagnosis = args.diagnosis or _whole(gateway.complete(
             "critic", render(task, "critic", n_frames=len(episode.frames)), episode.frames,
-            {"task": task.name, "stage": "critic", "summary": summary}).text
+            {"task": task.name, "stage": "critic", "summary": summary}), gateway,
+            "the critic's diagnosis the refine prompt needs").text
         values["diagnosis"] = diagnosis
         context["diagnosis"] = diagnosis
     if stage in ("policy", "planner"):
@@ -87,8 +91,9 @@ def _l2r_request(task, stage: str, gateway) -> tuple[list[dict], dict, list]:
     context: dict[str, Any] = {"task": task.name, "stage": "l2r_motion"}
     if stage == "l2r_motion":
         return motion_prompt(task), context, []
-    description = gateway.complete("coder", motion_prompt(task), context=context,
-                                   meta={"task": task.name, "stage": "l2r_motion"}).text.strip()
+    motion = gateway.complete("coder", motion_prompt(task), context=context,
+                              meta={"task": task.name, "stage": "l2r_motion"})
+    description = _whole(motion, gateway, "the motion description l2r_params needs").text.strip()
     context = {"task": task.name, "stage": stage, "description": description, "attempt": 0}
     return params_prompt(task, description), context, []
 
@@ -100,28 +105,77 @@ def _ask_initial(task, gateway) -> str:
     answer = gateway.complete("coder", render(task, "initial"), (),
                               {"task": task.name, "stage": "initial", "version": 1},
                               meta={"task": task.name, "stage": "initial"})
+    answer = _whole(answer, gateway, "the initial program this stage starts from")
     return extract_code(answer.text, task.reward_signature.function)
 
 
+def _read_program(path: str) -> str:
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise path_problem(exc, "program file (--program)") from None
+    except UnicodeDecodeError:
+        raise FolderError(f"cannot use program file (--program) {path}: it is not UTF-8 "
+                          "text; give the Python file of a reward program") from None
+
+
+def cut_off_message(response, max_tokens: int, what: str = "the answer") -> str:
+    """Says that ``what`` was cut off at the length limit and how to get a whole one."""
+    return (f"{what} was cut off at the length limit (finish_reason=length, "
+            f"fm.max_tokens={max_tokens}, key {response.key[:16]}); a method would not use "
+            "it. Raise the limit (fm ask: --max-tokens N; run or sweep: --set "
+            "fm.max_tokens=N; a new limit is a new cache key) or ask for a shorter answer")
+
+
+def _whole(response, gateway, what: str):
+    """Returns ``response`` when it is complete; raises FMCutOff when it was cut off."""
+    if response.cut_off:
+        raise FMCutOff(cut_off_message(response, gateway.cfg.max_tokens, what))
+    return response
+
+
+# Settings ``fm ask`` takes from its options: name -> (lowest value, the rule in words).
+_ASK_LIMITS: dict[str, tuple[float, str]] = {
+    "timeout_s": (1e-3, "> 0 seconds"), "retries": (0, ">= 0"), "max_tokens": (1, ">= 1")}
+
+
 def make_gateway(args: argparse.Namespace, cfg: FMConfig | None = None):
-    """Builds a gateway from the command line's models, mode and api base."""
+    """Builds a gateway from the command line's models, mode, api base, timeout, retries
+    and answer length limit."""
     from benchmark.fm.gateway import FMGateway
 
     cfg = with_model_overrides(cfg or FMConfig(), cli_models(args))
+    changes = {name: getattr(args, name) for name in _ASK_LIMITS
+               if getattr(args, name, None) is not None}
+    for name, value in changes.items():
+        low, rule = _ASK_LIMITS[name]
+        if not value >= low:
+            raise ConfigError(f"--{name.replace('_', '-')} must be {rule}, got {value}")
     if getattr(args, "api_base", None):
-        import dataclasses
-
-        cfg = dataclasses.replace(cfg, api_base=args.api_base)
+        changes["api_base"] = args.api_base
+    try:
+        cfg = dataclasses.replace(cfg, **changes)
+    except ValueError as exc:
+        raise ConfigError(f"fm settings cannot be used: {exc}") from None
     return FMGateway(cfg, fm_mode(args.fm_mode))
 
 
 def cmd_ask(args: argparse.Namespace) -> int:
+    try:
+        return _ask(args)
+    except FMCutOff as exc:  # an answer the asked stage depends on was cut off: exit 1
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+def _ask(args: argparse.Namespace) -> int:
+    import methods  # noqa: F401  (methods declare the prompt stages they ask)
     from benchmark.fm.prompts import STAGES, render
     from envs import get_task
 
+    role = STAGES.get(args.stage).role
     task = get_task(args.task)
     gateway = make_gateway(args)
-    role = STAGES.get(args.stage).role
     if args.stage in ("l2r_motion", "l2r_params"):
         messages, context, images = _l2r_request(task, args.stage, gateway)
     else:
@@ -129,6 +183,14 @@ def cmd_ask(args: argparse.Namespace) -> int:
         messages = render(task, args.stage, **values)
     response = gateway.complete(role, messages, images, context, sample=args.sample,
                                 meta={"task": task.name, "stage": args.stage})
+    _print_exchange(messages, images, role, response)
+    if response.cut_off:
+        print(f"error: {cut_off_message(response, gateway.cfg.max_tokens)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _print_exchange(messages: list[dict], images: list, role: str, response) -> None:
     for m in messages:
         print(f"----- {m['role']} -----\n{m['content']}")
     if images:
@@ -137,8 +199,8 @@ def cmd_ask(args: argparse.Namespace) -> int:
     standin = " (offline stand-in)" if is_standin(response.model) else ""
     print(f"----- model: {response.model}{standin}; cached: {response.cached}; "
           f"key: {response.key[:16]}; recorded latency: {response.latency_s:.3f} s; "
-          f"tokens: {response.usage.get('total_tokens', 0)}")
-    return 0
+          f"tokens: {response.usage.get('total_tokens', 0)}"
+          + ("; cut off at the length limit" if response.cut_off else ""))
 
 
 def _store(args):
@@ -214,15 +276,15 @@ def cache_bench(n: int) -> int:
 
 def add_parsers(sub) -> None:
     """Registers ``fm`` and ``cache`` under the main parser's subcommands."""
-    import methods  # noqa: F401  (methods declare the prompt stages they ask)
-    from benchmark.fm.prompts import STAGES
-
     fm = sub.add_parser("fm", help="talk to the foundation-model gateway")
     fm_sub = fm.add_subparsers(dest="fm_command", required=True, metavar="COMMAND")
     ask = fm_sub.add_parser("ask", help="render one stage's prompt, ask its model, print both")
     ask.add_argument("--task", required=True, help="task whose prompts are used")
-    ask.add_argument("--stage", required=True, choices=STAGES.names(),
-                     help="prompt stage (declared by the methods that ask it)")
+    # The stages are declared by the methods that ask them; importing the methods (torch)
+    # to list them here would make every rsbench command a second slower to start.
+    ask.add_argument("--stage", required=True,
+                     help="prompt stage, declared by the methods that ask it (initial, critic, "
+                          "refine, repair, ...; an unknown name lists them all)")
     ask.add_argument("--program", default=None,
                      help="file with the current program (refine, vlm_only, repair; default: the "
                           "coder's answer to the initial stage)")
@@ -233,6 +295,15 @@ def add_parsers(sub) -> None:
     ask.add_argument("--sample", type=int, default=0, help="sample index (part of the key)")
     ask.add_argument("--api-base", default=None,
                      help="base URL of an OpenAI-compatible server for openai/... models")
+    defaults = FMConfig()
+    ask.add_argument("--timeout-s", type=float, default=None, metavar="SECONDS",
+                     help=f"timeout of one live request (default: {defaults.timeout_s:g})")
+    ask.add_argument("--retries", type=int, default=None, metavar="N",
+                     help="retries after a rate limit (429), a timeout or a refused "
+                          f"connection (default: {defaults.retries})")
+    ask.add_argument("--max-tokens", type=int, default=None, metavar="N",
+                     help="answer length limit sent to live models, part of the cache key "
+                          f"(default: {defaults.max_tokens})")
     add_fm_options(ask)
     ask.set_defaults(func=cmd_ask)
 

@@ -1,4 +1,8 @@
-"""``rsbench demo`` and ``rsbench render``: a task's scripted demonstration and its scene."""
+"""``rsbench demo`` and ``rsbench render``: a task's scripted demonstration and its scene.
+
+The tasks, Gymnasium and MuJoCo are imported by the commands, not by this module, so that
+building the CLI's parser (every ``rsbench`` command) does not import them.
+"""
 
 from __future__ import annotations
 
@@ -6,13 +10,9 @@ import argparse
 import time
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
 from benchmark.errors import RsbenchError
-from benchmark.fm.request import to_png
-from benchmark.harness.evaluation import evaluate
-from envs import get_task
 
 
 def demo_success(task_name: str, episodes: int) -> tuple[float, float]:
@@ -21,6 +21,9 @@ def demo_success(task_name: str, episodes: int) -> tuple[float, float]:
     Uses the evaluation protocol of every method (``evaluate``); the
     rate counts the policy's own time too.
     """
+    from benchmark.harness.evaluation import evaluate
+    from envs import get_task
+
     task = get_task(task_name)
     steps = 0
 
@@ -41,6 +44,11 @@ def render_initial(task_name: str, seed: int, out_path: str | Path, size: int = 
     Returns the path and the median time (s) of ``repeat`` renders of the frame (the first,
     which builds the GL context, not counted when ``repeat`` > 1).
     """
+    import gymnasium as gym
+
+    from benchmark.fm.request import to_png
+    from envs import get_task
+
     task = get_task(task_name)
     env = gym.make(task.env_id, max_episode_steps=task.episode_steps, render_mode="rgb_array",
                    width=size, height=size)

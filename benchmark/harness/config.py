@@ -16,6 +16,14 @@ A run's config resolves as: dataclass defaults < [run] / [agent] < [methods.M] <
 [tasks.T.run] / [tasks.T.agent] < [tasks.T.methods.M] < --set.
 Every key and value is checked against the dataclass it configures; mistakes name the key,
 the file and the closest valid key.
+
+Every numeric field has a valid range, checked here before a config is built (so before any
+run folder exists). A range is declared once, in the annotation of the field where the field
+is defined (``hidden: Annotated[int, Range(ge=1)] = 256``, see ``benchmark/ranges.py``). A
+method's Config that spells out a shared group's fields (``AgentConfig``, ``TwoLevelConfig``,
+``FeedbackConfig``: tests check that the copies agree) takes the group's ranges by field name
+and declares only its own fields' ranges; ``field_ranges`` merges the two. A test fails when a
+numeric field of any config has no range.
 """
 
 from __future__ import annotations
@@ -26,12 +34,16 @@ import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from benchmark.errors import ConfigError, UnknownNameError, closest, unknown_name_message
 from benchmark.fm.config import FMConfig, with_model_overrides
+from benchmark.ranges import Range, check_ranges, declared_ranges, out_of_range
 from envs import TASKS, get_task
 from methods import METHODS, get_method
+from methods.core.hierarchy import TwoLevelConfig
+from methods.core.reward_synthesis import FeedbackConfig
+from methods.core.sac import AgentConfig
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -40,31 +52,40 @@ else:  # pragma: no cover
 
 PROFILE_DIR = Path(__file__).parent / "profiles"
 
+SHARED_PARTS: tuple[type, ...] = (AgentConfig, TwoLevelConfig, FeedbackConfig)
+"""The field groups of the shared learners; a Config with all of a group's fields has its
+ranges."""
+
+
+def field_ranges(cls: type) -> dict[str, Range]:
+    """Returns field -> valid Range of the config dataclass ``cls``: those of each shared
+    group whose fields it has, then its own declared ones (which win)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    out: dict[str, Range] = {}
+    for part in SHARED_PARTS:
+        if {f.name for f in dataclasses.fields(part)} <= names:
+            out.update(declared_ranges(part))
+    out.update(declared_ranges(cls))
+    return out
+
 
 @dataclass(frozen=True)
 class RunConfig:
     """The harness schedule of one run; the same protocol for every method."""
 
-    total_steps: int = 10_000
+    total_steps: Annotated[int, Range(ge=0)] = 10_000
     """Environment steps to train for."""
-    eval_every: int = 2_000
+    eval_every: Annotated[int, Range(ge=1)] = 2_000
     """Steps between evaluations; every evaluation is followed by a checkpoint."""
-    eval_episodes: int = 10
+    eval_episodes: Annotated[int, Range(ge=1)] = 10
     """Episodes per evaluation, on the task's fixed eval seeds."""
-    torch_threads: int = 1
+    torch_threads: Annotated[int, Range(ge=1)] = 1
     """torch intra-op threads (fixed, so results do not depend on the machine's load)."""
     device: str = "cpu"
     """torch device to train on ("cpu" or "cuda")."""
 
     def __post_init__(self) -> None:
-        if self.total_steps < 0:
-            raise ValueError(f"total_steps must be >= 0, got {self.total_steps}")
-        if self.eval_every <= 0:
-            raise ValueError(f"eval_every must be > 0, got {self.eval_every}")
-        if self.eval_episodes <= 0:
-            raise ValueError(f"eval_episodes must be > 0, got {self.eval_episodes}")
-        if self.torch_threads <= 0:
-            raise ValueError(f"torch_threads must be > 0, got {self.torch_threads}")
+        check_ranges(self)
 
 
 @dataclass(frozen=True)
@@ -137,11 +158,12 @@ def _agent_values(values: dict[str, Any], config_cls: type) -> dict[str, Any]:
 def _check_agent(data: dict[str, Any], where: str, path: Path) -> None:
     """Each [agent] key must configure some method; each value must suit every such one."""
     values = _section(data, "agent", where, path)
-    configs = [METHODS.get(name).Config for name in METHODS]
-    known = sorted({f.name for c in configs for f in dataclasses.fields(c)})
+    configs = {name: METHODS.get(name).Config for name in METHODS}
+    known = sorted({f.name for c in configs.values() for f in dataclasses.fields(c)})
     _check_keys(values, known, f"[{where}agent]", path)
-    for config_cls in configs:
-        build_config(config_cls, _agent_values(values, config_cls), f"[{where}agent]", path)
+    for name, config_cls in configs.items():
+        build_config(config_cls, _agent_values(values, config_cls),
+                     f"[{where}agent] (as method {name} reads it)", path)
 
 
 def _check_profile(data: dict[str, Any], path: Path) -> None:
@@ -225,12 +247,23 @@ def coerce(value: Any, hint: Any, key: str, where: str, path: Path | str) -> Any
     raise ConfigError(f"'{key}' in {where}: unsupported config field type {hint!r}")
 
 
-def build_config(cls: type, values: dict[str, Any], where: str, path: Path | str) -> Any:
-    """Builds the frozen dataclass ``cls`` from ``values``, rejecting unknown or mistyped keys."""
+def build_config(cls: type, values: dict[str, Any], where: str, path: Path | str,
+                 shown_as: str = "") -> Any:
+    """Builds the frozen dataclass ``cls`` from ``values``, rejecting unknown or mistyped keys
+    and values outside their range.
+
+    ``shown_as`` is the one key of ``values`` as the user wrote it (``method.hidden`` for
+    ``--set method.hidden=0``); a refusal names it instead of the section and the file.
+    """
     hints = typing.get_type_hints(cls)
     valid = [f.name for f in dataclasses.fields(cls)]
     _check_keys(values, valid, where, Path(path) if not isinstance(path, Path) else path)
     kwargs = {k: coerce(v, hints[k], k, where, path) for k, v in values.items()}
+    ranges = field_ranges(cls)
+    for key, value in kwargs.items():
+        if key in ranges and value is not None and value not in ranges[key]:
+            raise ConfigError(out_of_range(cls, key, values[key], ranges[key], shown_as,
+                                           "" if shown_as else f" in {where} of {path}"))
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:
@@ -314,17 +347,19 @@ def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...]
     }
     for text in overrides:
         section, key, value = parse_override(text)
+        shown = f"{section}.{key}"
         if section == "run":
-            build_config(RunConfig, {key: value}, "[run]", "--set")
+            build_config(RunConfig, {key: value}, "[run]", "--set", shown)
             run_values[key] = value
         elif section == "fm":
-            build_config(FMConfig, {key: value}, "[fm]", "--set")
+            build_config(FMConfig, {key: value}, "[fm]", "--set", shown)
             fm_values[key] = value
         elif section in ("method", method):
-            build_config(config_cls, {key: value}, f"[methods.{method}]", "--set")
+            build_config(config_cls, {key: value}, f"[methods.{method}]", "--set", shown)
             method_values[key] = value
         elif section in METHODS:
-            build_config(METHODS.get(section).Config, {key: value}, f"[methods.{section}]", "--set")
+            build_config(METHODS.get(section).Config, {key: value}, f"[methods.{section}]",
+                         "--set", shown)
         else:
             raise ConfigError(
                 f"override '{text}': "

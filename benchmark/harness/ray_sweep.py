@@ -24,7 +24,6 @@ import math
 import os
 import signal
 import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,8 +32,8 @@ from typing import Any
 from benchmark.errors import RsbenchError, RunError
 from benchmark.harness.ray_worker import RunTask, read_folder, run_task, write_folder
 from benchmark.harness.run_folder import RUN_LOG, FolderLock
-from benchmark.harness.runner import PlannedRun, run_status
-from benchmark.harness.sweep import RunState
+from benchmark.harness.runner import PlannedRun
+from benchmark.harness.sweep import RunState, SweepInterrupted, initial_states
 
 LOOPBACK_HOSTS = ("localhost", "::1")
 
@@ -225,13 +224,9 @@ class RayDriver:
             write_folder(state.planned.run_dir, msg["files"], state.planned)
             flight.synced_step = msg.get("step", flight.synced_step)
         if msg["kind"] == "started":
-            state.state, state.started, state.first_step = "running", time.monotonic(), None
+            state.started_now()
         elif msg["kind"] == "progress":
-            state.step, state.total = msg["step"], msg["total"]
-            if state.first_step is None:
-                state.first_step = state.step
-            if msg["state"] == "skipped":
-                state.state = "skipped"
+            state.report(msg["state"], msg["step"], msg["total"])
         elif msg["kind"] == "exit":
             code = msg["returncode"]
             self._finish(flight, code, None if code == 0 else f"exit {code}")
@@ -264,22 +259,30 @@ class RayDriver:
         self.flights.pop(flight.gen, None)
         flight.lock.__exit__(None, None, None)
 
-    def cancel_all(self) -> None:
-        """Stops every run still in flight (the sweep was interrupted) and frees its folder."""
+    def cancel_all(self) -> list[RunState]:
+        """Stops every run still in flight (the sweep was interrupted) and frees its folder.
+
+        Returns their states. A cancelled task's worker is killed, and its child run with it
+        (cli._die_with_parent); the run folder keeps what was last synced.
+        """
+        stopped = []
         for flight in list(self.flights.values()):
             self.ray.cancel(flight.gen, force=True)
             flight.done = True
             flight.lock.__exit__(None, None, None)
+            stopped.append(flight.state)
         self.flights.clear()
+        return stopped
 
 
 def run_ray(runs: list[PlannedRun], make_display: Callable[[int], Any], fm_mode: str | None,
             options: RayOptions) -> list[RunState]:
-    """Runs the planned runs as Ray tasks; returns their final states (as ``run_local``)."""
-    states = [RunState(r, total=r.config.run.total_steps) for r in runs]
-    for s in states:
-        if run_status(s.planned) == "finished":
-            s.state, s.step = "skipped", s.total
+    """Runs the planned runs as Ray tasks; returns their final states (as ``run_local``).
+
+    Raises:
+        SweepInterrupted: on Ctrl-C, once every task in flight is cancelled.
+    """
+    states = initial_states(runs)
     pending = [s for s in states if s.state == "pending"]
     if not pending:  # nothing to run: no cluster needed
         display = make_display(1)
@@ -297,6 +300,8 @@ def run_ray(runs: list[PlannedRun], make_display: Callable[[int], Any], fm_mode:
         _warn_unshared_cache(driver.env, pending, options)
         display = make_display(driver.slots([s.planned for s in pending]))
         _drive(driver, states, pending, display)
+    except KeyboardInterrupt:  # before the first submission: nothing to stop
+        raise SweepInterrupted(states) from None
     finally:
         signal.signal(signal.SIGTERM, previous)
         ray.shutdown()
@@ -311,8 +316,9 @@ def _drive(driver: RayDriver, states: list[RunState], pending: list[RunState], d
     # At most two runs a slot in flight: Ray keeps the slots busy, while the driver holds
     # fewer folder locks and the object store fewer resume folders.
     window = 2 * driver.slots([s.planned for s in pending])
-    display.start(states)
+    interrupted = False
     try:
+        display.start(states)
         while pending or driver.flights:
             while pending and len(driver.flights) < window:
                 state = pending.pop(0)
@@ -326,9 +332,15 @@ def _drive(driver: RayDriver, states: list[RunState], pending: list[RunState], d
                 driver.submit(_Flight(state, lock))
             driver.poll()
             display.update(states)
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
-        driver.cancel_all()
+        for state in driver.cancel_all():
+            # "pending": submitted but not started on a worker yet.
+            state.state = "interrupted" if state.state == "running" else state.state
         display.stop(states)
+    if interrupted:
+        raise SweepInterrupted(states)
 
 
 def _check_fits(ray: Any, runs: list[RunState], options: RayOptions) -> None:

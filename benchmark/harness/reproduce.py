@@ -5,13 +5,17 @@ manifest (profile, task, method, seed, overrides, FM models), which must give th
 id, then trained again in a scratch folder with ``--fm-mode replay`` against an empty local
 cache, so every model answer must come from ``results/cassettes/``. The new ``evals.csv`` is
 compared byte for byte with the stored one; each run gets a verdict, and the command exits 1
-on any difference, failure or changed configuration.
+on any difference, failure or changed configuration. A line is printed as each replay ends,
+with its verdict; the scratch folder is removed at the end unless a run differs (then it is
+kept for comparison and named) or ``--keep`` is given.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
+import sys
 import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -64,50 +68,78 @@ def verdict(stored: Path, replayed: Path) -> str | None:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from benchmark.harness.progress import make_display
-    from benchmark.harness.sweep import log_tail, parse_seeds, run_local
+    from benchmark.harness.progress import PlainDisplay
+    from benchmark.harness.sweep import SweepInterrupted, log_tail, parse_seeds, run_local
 
+    if args.workers < 1:
+        raise RsbenchError(f"--workers must be >= 1, got {args.workers}")
     methods = args.methods.split(",") if args.methods else None
     seeds = parse_seeds(args.seeds) if args.seeds else None
     runs = stored_runs(args.results, args.task, methods, seeds)
     if not runs:
         raise RsbenchError(f"no finished runs of task '{args.task}' under {args.results}")
+    scratch = args.work is None  # a folder of our own, removed unless asked or needed
     work = Path(args.work or tempfile.mkdtemp(prefix="rsbench-reproduce-"))
     # An empty local cache: every answer a replay needs must come from the cassettes.
     os.environ["RSBENCH_FM_CACHE"] = str(work / "fm-cache")
     if args.cassettes:
         os.environ["RSBENCH_CASSETTES"] = str(args.cassettes)
-    planned, problems = [], {}
+    planned, failures = [], {}
     for run_dir in runs:
         p, problem = replan(run_dir, work)
         if problem:
-            problems[run_dir] = problem
+            failures[run_dir] = problem
         else:
             planned.append((run_dir, p))
     print(f"reproducing {len(planned)} of {len(runs)} stored {args.task} runs in {work} "
           f"(--fm-mode replay, empty local cache)", flush=True)
-    states = run_local([p for _, p in planned], args.workers, make_display(args.workers, True),
-                       "replay")
-    failures = dict(problems)
-    for (run_dir, _), state in zip(planned, states):
-        if state.state == "failed":
-            failures[run_dir] = ("the replay failed: "
-                                 + log_tail(state.planned.run_dir).replace("\n", " | "))
-        else:
+    stored_of = {p.run_dir: run_dir for run_dir, p in planned}
+
+    def judge(state) -> str:
+        """Returns the verdict of a replay that has just ended (printed on its line)."""
+        run_dir = stored_of[state.planned.run_dir]
+        if state.state == "interrupted":
+            return ""
+        if state.state != "failed":
             diff = verdict(run_dir, state.planned.run_dir)
-            if diff:
-                failures[run_dir] = diff
+        else:
+            diff = "the replay failed: " + log_tail(state.planned.run_dir).replace("\n", " | ")
+        if diff:
+            failures[run_dir] = diff
+        return f"DIFFERS: {diff}" if diff else f"same as {run_dir}"
+
+    display = PlainDisplay(args.workers, describe=judge)
+    try:
+        run_local([p for _, p in planned], args.workers, display, "replay")
+    except SweepInterrupted as stop:
+        done = sum(s.state in ("finished", "skipped", "failed") for s in stop.states)
+        print(f"interrupted after {done} of {len(planned)} replays; "
+              + _tidy(work, scratch, args.keep, keep_reason=None), file=sys.stderr)
+        return 130
     for run_dir in runs:
         print(f"{'DIFFERS' if run_dir in failures else 'same   '}  {run_dir}"
               + (f": {failures[run_dir]}" if run_dir in failures else ""))
     print(f"{len(runs) - len(failures)} of {len(runs)} runs reproduced their {EVALS} exactly")
+    print(_tidy(work, scratch, args.keep, "to compare" if failures else None))
     return 1 if failures else 0
+
+
+def _tidy(work: Path, scratch: bool, keep: bool, keep_reason: str | None) -> str:
+    """Removes the scratch folder unless it is the user's, asked for, or needed; says which."""
+    if not scratch:
+        return f"the replays are in {work} (--work)"
+    if keep or keep_reason:
+        why = f"{keep_reason}; " if keep_reason and not keep else ""
+        return (f"the replays are kept in {work} ({why}each run's run.log and evals.csv); "
+                "remove it when done")
+    shutil.rmtree(work, ignore_errors=True)
+    return f"removed the scratch folder {work} (--keep keeps it)"
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("reproduce", help="re-run a task's stored runs from the cassettes and "
                                          "compare their evaluations",
-                       description=__doc__.split("\n\n")[0])
+                       description=__doc__.split("\n\n")[0].replace("``", "`"))
     p.add_argument("--task", required=True, help="task whose stored runs are re-run")
     p.add_argument("--results", type=Path, default=Path("results/runs"),
                    help="results root holding the stored runs (default: results/runs)")
@@ -117,7 +149,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="only these seeds, as a range 0-2 or a list 0,2 (default: all)")
     p.add_argument("--workers", type=int, default=2, help="runs at a time (default: 2)")
     p.add_argument("--work", default=None,
-                   help="scratch folder for the replays (default: a new temporary folder)")
+                   help="folder for the replays, kept (default: a new temporary folder, removed "
+                        "at the end unless a run differs or --keep is given)")
+    p.add_argument("--keep", action="store_true",
+                   help="keep the temporary folder of the replays and print its path")
     p.add_argument("--cassettes", type=Path, default=None,
                    help="cassette folder (default: results/cassettes)")
     p.set_defaults(func=cmd_reproduce)

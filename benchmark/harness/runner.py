@@ -100,7 +100,8 @@ def plan(spec: RunSpec, results_root: Path | None = None, out: Path | None = Non
 
 
 def run_status(planned: PlannedRun) -> str:
-    """Returns "new", "finished", "running", "interrupted", "failed", or raises if the folder is foreign.
+    """Returns "new", "finished", "running", "interrupted" or "failed"; raises if the folder
+    belongs to another configuration.
 
     It only reads, so it needs no lock (a finished run in a read-only tree is skipped).
     """
@@ -108,11 +109,14 @@ def run_status(planned: PlannedRun) -> str:
         return "new"
     manifest = read_manifest(planned.run_dir)
     if manifest.get("run_id") != planned.run_id:
-        raise FolderError(
-            f"results folder {planned.run_dir} belongs to another configuration "
-            f"(run id {manifest.get('run_id')}, this run is {planned.run_id}); nothing was "
-            "changed. Use --out (or --results) to write elsewhere, or move that folder aside."
-        )
+        message = (f"results folder {planned.run_dir} belongs to another configuration "
+                   f"(run id {manifest.get('run_id')}, this run is {planned.run_id}); nothing "
+                   "was changed. Use --out (or --results) to write elsewhere, or move that "
+                   "folder aside.")
+        if manifest.get("status") == "failed" and not (planned.run_dir / CHECKPOINT).exists():
+            message += (f" That run failed before its first checkpoint ({manifest.get('error')})"
+                        f"; if it was a mistake, remove it: rm -r {planned.run_dir}")
+        raise FolderError(message)
     return str(manifest.get("status", "running"))
 
 

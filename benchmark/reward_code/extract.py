@@ -19,6 +19,13 @@ Extraction rule (what a coder model's answer usually looks like, and what we tak
    first line that looks like code (``import``, ``from``, ``def``, ``#``, ``@``, ``name =``)
    and trailing lines are dropped until it parses (a closing sentence after the code).
 4. Nothing found: ``RewardCodeError("extract", ...)``.
+
+An unclosed block is kept on purpose, now that each answer says why the model stopped: an
+answer cut off at the length limit never gets here (methods/core/reward_repair.py refuses it
+as ``cut_off`` before extraction), so an unclosed block is one from an answer that finished,
+whose model left the closing fence out, and its code is checked like any other. Entries
+recorded before finish reasons were kept count as finished; for them the parse and the probe
+are the guard.
 """
 
 from __future__ import annotations
@@ -39,6 +46,8 @@ CATEGORIES: tuple[str, ...] = (
     "memory",  # it ran out of its memory budget
     "too_slow",  # a realistic batch takes longer than the time budget
     "nondeterministic",  # two calls differ, or a row's reward depends on the other rows
+    "cut_off",  # the model stopped at its length limit: never compiled, even if what came
+    # before the cut parses (methods/core/reward_repair.py); no checker of a file raises it
 )
 """Failure categories; ``RewardCodeError.category`` is always one of these."""
 

@@ -15,11 +15,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple, cast
+from typing import Annotated, Any, NamedTuple, cast
 
 import numpy as np
 
 from benchmark.context import RunContext
+from benchmark.ranges import Range
 from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer
 from methods.core.deploy import SubgoalMap, TwoLevelPolicy
@@ -143,34 +144,25 @@ class EpisodeLog:
 class TwoLevelConfig(AgentConfig):
     """What the two-level learner reads from a method's config: the SAC fields (applied to
     both levels) and these. A method's Config spells all of them out; the learner gets its
-    part with ``config_part``, which runs the checks below."""
+    part with ``config_part``, which checks the declared ranges (``AgentConfig``'s too)."""
 
-    k: int = 10
+    k: Annotated[int, Range(ge=1)] = 10
     """Low-level steps per subgoal."""
-    subgoal_eps: float = 0.05
+    subgoal_eps: Annotated[float, Range(gt=0)] = 0.05
     """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
-    subgoal_reach: float = 0.3
+    subgoal_reach: Annotated[float, Range(ge=0, le=1)] = 0.3
     """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
     where the window starts of at most f times each subgoal entry's range (relative subgoals
     as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
-    demo_episodes: int = 0
+    demo_episodes: Annotated[int, Range(ge=0)] = 0
     """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
     and kitchen)."""
-    bc_weight: float = 1.0
+    bc_weight: Annotated[float, Range(ge=0)] = 1.0
     """Weight of the behaviour-cloning term when demonstrations are used."""
-    high_future_p: float = 0.8
+    high_future_p: Annotated[float, Range(ge=0, le=1)] = 0.8
     """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
     the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
     the window's return and the program's reward are computed for that goal."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.k < 1:
-            raise ValueError(f"k must be >= 1, got {self.k}")
-        if not 0.0 <= self.subgoal_reach <= 1.0:
-            raise ValueError(f"subgoal_reach must be in [0, 1], got {self.subgoal_reach}")
-        if not 0.0 <= self.high_future_p <= 1.0:
-            raise ValueError(f"high_future_p must be in [0, 1], got {self.high_future_p}")
 
 
 class HighTargets(NamedTuple):

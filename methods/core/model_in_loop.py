@@ -5,7 +5,9 @@ stage's prompt with the observation as JSON, rounded so that prompts (and so cac
 not depend on float noise below the precision a model could use; offline stand-ins read the
 same rounded state from ``context``.
 An answer is one fenced JSON list of numbers; anything else is a ``ModelAnswerError`` whose
-message says what was wrong, for the caller to count and handle without losing the run.
+message says what was wrong, for the caller to count and handle without losing the run. An
+answer cut off at the length limit is one too, even when what came before the cut reads as a
+list: the list may be missing entries, or digits of its last number.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 
 from benchmark.context import RunContext
 from benchmark.errors import RsbenchError
-from benchmark.fm.prompts import PromptStage, ask_stage
+from benchmark.fm.prompts import PromptStage, ask_stage, cut_off_phrase
 from benchmark.reward_code.extract import fenced_blocks
 from envs.base import TaskSpec
 
@@ -72,9 +74,12 @@ def ask_vector(ctx: RunContext, task: TaskSpec, stage: PromptStage, obs: dict[st
     given the observation and frames.
 
     Raises:
-        ModelAnswerError: the answer could not be read as such a vector.
+        ModelAnswerError: the answer could not be read as such a vector, or was cut off.
     """
     state = state_payload(obs, decimals)
     answer = ask_stage(ctx.fm, stage, task, frames, context={"state": state},
                        state=json.dumps(state))
+    if answer.cut_off:
+        raise ModelAnswerError(f"the answer was {cut_off_phrase(ctx.fm.cfg.max_tokens)} "
+                               f"before it ended: {answer.text[-80:]!r}")
     return ControlAnswer(parse_vector(answer.text, sizes), answer.latency_s, answer.cached)

@@ -9,6 +9,12 @@ or not, is stored with the run:
 - ``save_dir/attempts.jsonl``: one JSON line per attempt (version, attempt, category,
   message, accepted, file, answer text, probe timings), appended in order.
 
+An answer that was cut off at the length limit (``FMResponse.cut_off``) is never compiled,
+though a cut can leave code that parses (``return -d * 1`` of ``return -d * 10.0 + ...``): it
+is a refused attempt of category ``cut_off``, saved like the others, and the coder is asked
+again, shorter, through the repair stage. Both calls go through the gateway and are recorded,
+so a replay takes the same path.
+
 ``ask_repair`` errors (e.g. a replay-cache miss in the FM gateway) propagate: a repair that
 could not be asked is not a failed attempt, and hiding it would make runs irreproducible.
 """
@@ -19,19 +25,23 @@ import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 
-from benchmark.fm.gateway import FMGateway
-from benchmark.fm.prompts import ask_stage, declare_stage
-from benchmark.reward_code.extract import RewardCodeError
+from benchmark.fm.gateway import FMGateway, FMResponse
+from benchmark.fm.prompts import ask_stage, cut_off_phrase, declare_stage
+from benchmark.reward_code.extract import RewardCodeError, extract_code
 from benchmark.reward_code.probe import Limits
 from benchmark.reward_code.program import RewardProgram, compile_reward
 from envs.base import TaskSpec
 
 REPAIR = declare_stage("repair", "coder")
 """A refused program sent back with the sandbox's message (DESIGN.md section 4)."""
+
+CoderAnswer: TypeAlias = str | FMResponse
+"""An answer to synthesize: the gateway's response, which says whether the model was cut off,
+or plain text, which counts as complete (a program the suite composed, a test's answer)."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +78,11 @@ class SynthesisResult:
         """True when one of the attempts was accepted (so ``program`` is new)."""
         return any(a.accepted for a in self.attempts)
 
+    @property
+    def all_cut_off(self) -> bool:
+        """True when every answer was cut off at the length limit (none could be used)."""
+        return all(a.category == "cut_off" for a in self.attempts)
+
 
 def _header(version: int, attempt: Attempt) -> str:
     outcome = "accepted" if attempt.accepted else f"refused [{attempt.category}]"
@@ -90,8 +105,25 @@ def _save(save_dir: Path, version: int, attempt: Attempt) -> Path:
     return path
 
 
-def _attempt(index: int, text: str, task: TaskSpec, states: dict[str, np.ndarray] | None,
-             limits: Limits | None) -> tuple[Attempt, RewardProgram | None, RewardCodeError | None]:
+def cut_off_error(text: str, task: TaskSpec, max_tokens: int | None) -> RewardCodeError:
+    """The refusal of an answer cut off at the length limit, with what code it has (to save)."""
+    try:
+        code: str | None = extract_code(text, task.reward_signature.function)
+    except RewardCodeError:
+        code = None
+    return RewardCodeError(
+        "cut_off", f"your answer was {cut_off_phrase(max_tokens)} before it ended; answer "
+        "again, shorter: only the function, no explanation.", code=code)
+
+
+def _attempt(index: int, answer: CoderAnswer, task: TaskSpec,
+             states: dict[str, np.ndarray] | None, limits: Limits | None,
+             max_tokens: int | None) -> tuple[Attempt, RewardProgram | None,
+                                              RewardCodeError | None]:
+    text = answer if isinstance(answer, str) else answer.text
+    if not isinstance(answer, str) and answer.cut_off:  # never compiled: it may still parse
+        cut = cut_off_error(text, task, max_tokens)
+        return Attempt(index, text, cut.code, cut.category, cut.message, False), None, cut
     try:
         program = compile_reward(text, task, states=states, limits=limits)
     except RewardCodeError as exc:
@@ -103,9 +135,9 @@ def _attempt(index: int, text: str, task: TaskSpec, states: dict[str, np.ndarray
 
 
 def synthesize(
-    initial: str | Callable[[], str],
+    initial: CoderAnswer | Callable[[], CoderAnswer],
     task: TaskSpec,
-    ask_repair: Callable[[str, RewardCodeError], str],
+    ask_repair: Callable[[str, RewardCodeError], CoderAnswer],
     *,
     max_repairs: int = 2,
     previous: RewardProgram | None = None,
@@ -114,6 +146,7 @@ def synthesize(
     log_event: Callable[..., Any] | None = None,
     states: dict[str, np.ndarray] | None = None,
     limits: Limits | None = None,
+    max_tokens: int | None = None,
 ) -> SynthesisResult:
     """Compiles the coder's answer, asking for up to ``max_repairs`` repairs on failure.
 
@@ -121,7 +154,8 @@ def synthesize(
         initial: the coder's first answer, or a callable that asks for it.
         task: the task the reward program is for.
         ask_repair: called with the failing code (the answer itself when no code could be
-            extracted) and the error; returns the coder's next answer.
+            extracted) and the error; returns the coder's next answer. A cut-off answer comes
+            back here too, with category ``cut_off``.
         max_repairs: repairs asked for at most, after the initial answer.
         previous: the program in use so far, kept when every attempt fails.
         version: the reward version being synthesized (names the saved files).
@@ -130,11 +164,12 @@ def synthesize(
             (e.g. ``RunContext.event``).
         states: recorded probe states (see ``compile_reward``).
         limits: probe and guard limits.
+        max_tokens: the answers' length limit, named in the message on a cut-off answer.
     """
-    text = initial() if callable(initial) else initial
+    answer = initial() if callable(initial) else initial
     attempts: list[Attempt] = []
     for index in range(max_repairs + 1):
-        attempt, program, error = _attempt(index, text, task, states, limits)
+        attempt, program, error = _attempt(index, answer, task, states, limits, max_tokens)
         attempts.append(attempt)
         saved = _save(Path(save_dir), version, attempt) if save_dir is not None else None
         if log_event is not None:
@@ -146,21 +181,21 @@ def synthesize(
         if index == max_repairs:
             break
         assert error is not None  # a failed attempt always carries its error
-        text = ask_repair(error.code if error.code is not None else text, error)
+        answer = ask_repair(error.code if error.code is not None else attempt.text, error)
     return SynthesisResult(previous, attempts)
 
 
 def gateway_repairer(fm: FMGateway, task: TaskSpec, version: int,
-                     role: str = "coder") -> Callable[[str, RewardCodeError], str]:
+                     role: str = "coder") -> Callable[[str, RewardCodeError], FMResponse]:
     """Returns an ``ask_repair`` that sends the checker's message to the model of ``role``
     (the coder, or a single VLM that writes programs) via the gateway.
 
     The request is the task's ``repair`` prompt; the offline stand-in coder reads the failing
     code from ``context`` (live models see it in the prompt).
     """
-    def ask(code: str, error: RewardCodeError) -> str:
+    def ask(code: str, error: RewardCodeError) -> FMResponse:
         context = {"code": code, "version": version, "category": error.category}
         return ask_stage(fm, REPAIR, task, role=role, context=context, code=code,
-                         category=error.category, error=error.message).text
+                         category=error.category, error=error.message)
 
     return ask

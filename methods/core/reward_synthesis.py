@@ -4,23 +4,34 @@ Every model call goes through the run's FM gateway (``ctx.fm``) and every progra
 the sandbox (benchmark/reward_code), with up to ``max_repairs`` repairs; each attempt is saved
 under the run's ``reward_versions/``. Shared by the methods that synthesize high-level
 rewards; ``FeedbackLoop`` is the event trigger and refinement of DESIGN.md section 1, step 4.
+
+An answer cut off at the length limit is never used as a complete one: a program's goes back
+to the model through the repair stage (methods/core/reward_repair.py), and a cut-off critic
+diagnosis is dropped, so that stagnation asks for no refinement (the event says why).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
 from benchmark.context import RunContext
 from benchmark.errors import RunError
-from benchmark.fm.prompts import PromptStage, ask_stage, declare_stage
+from benchmark.fm.prompts import (
+    PromptStage,
+    all_cut_off_message,
+    ask_stage,
+    cut_off_phrase,
+    declare_stage,
+)
+from benchmark.ranges import Range, check_ranges
 from benchmark.reward_code import compile_reward
 from envs.base import TaskSpec, record_episode
 from methods.core.hierarchy import EpisodeLog
-from methods.core.reward_repair import gateway_repairer, synthesize
+from methods.core.reward_repair import CoderAnswer, SynthesisResult, gateway_repairer, synthesize
 from methods.core.sac import config_part
 from methods.core.stagnation import StagnationDetector
 
@@ -37,16 +48,19 @@ class FeedbackConfig:
     """The settings of the event trigger and refinement (``FeedbackLoop``), as a method's
     Config spells them out; the loop reads them with ``config_part``."""
 
-    window: int = 20
+    window: Annotated[int, Range(ge=2, note="a slope needs two averages")] = 20
     """Episodes in the moving average eta_w of training success."""
-    slope_eps: float = 0.002
+    slope_eps: Annotated[float, Range(ge=0)] = 0.002
     """|slope| of eta_w (per episode) under which training counts as stagnating."""
-    level: float = 0.6
+    level: Annotated[float, Range(ge=0, le=1)] = 0.6
     """eta_w under which a stagnation triggers a refinement."""
-    max_versions: int = 5
+    max_versions: Annotated[int, Range(ge=1)] = 5
     """Most reward versions a run may reach (version 1 included)."""
-    critic_frames: int = 4
+    critic_frames: Annotated[int, Range(ge=1)] = 4
     """Frames of the failed episode shown to the critic."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 class RewardSynthesizer:
@@ -61,12 +75,12 @@ class RewardSynthesizer:
         self.version = 0
         self.sources: list[str] = []
 
-    def _synthesize(self, text: str, version: int):
+    def _synthesize(self, answer: CoderAnswer, version: int) -> SynthesisResult:
         repairer = gateway_repairer(self.ctx.fm, self.task, version, self.role)
-        return synthesize(text, self.task, repairer,
+        return synthesize(answer, self.task, repairer,
                           max_repairs=self.max_repairs, previous=self.program, version=version,
                           save_dir=self.ctx.reward_dir,
-                          log_event=self.ctx.event)
+                          log_event=self.ctx.event, max_tokens=self.ctx.fm.cfg.max_tokens)
 
     def _accept(self, program: Any, reason: str) -> None:
         self.program, self.version = program, self.version + 1
@@ -78,7 +92,10 @@ class RewardSynthesizer:
         """Asks the coder for version 1 from the instruction and the reward API."""
         answer = ask_stage(self.ctx.fm, INITIAL, self.task, role=self.role,
                            context={"version": 1})
-        result = self._synthesize(answer.text, 1)
+        result = self._synthesize(answer, 1)
+        if result.program is None and result.all_cut_off:
+            why = all_cut_off_message(len(result.attempts), self.ctx.fm.cfg.max_tokens)
+            raise RunError(f"no initial reward program: {why}; see {self.ctx.reward_dir}")
         if result.program is None:
             raise RunError(f"no initial reward program was accepted after {self.max_repairs} "
                            f"repairs; see {self.ctx.reward_dir}")
@@ -101,9 +118,12 @@ class RewardSynthesizer:
                            role=self.role, context=context, program=current.strip(),
                            version=self.version, next_version=nxt, diagnosis=diagnosis,
                            n_frames=len(frames))
-        result = self._synthesize(answer.text, nxt)
+        result = self._synthesize(answer, nxt)
         if result.accepted:
             self._accept(result.program, stage.name)
+        elif result.all_cut_off:  # version m stays; say why in one place
+            self.ctx.event("reward_kept", version=self.version, reason=all_cut_off_message(
+                len(result.attempts), self.ctx.fm.cfg.max_tokens))
         return result.accepted
 
     def __call__(self, next_achieved: np.ndarray, subgoal: np.ndarray, goal: np.ndarray,
@@ -135,10 +155,12 @@ def failure_evidence(task: TaskSpec, episode: EpisodeLog,
 
 
 def critic_diagnosis(task: TaskSpec, ctx: RunContext, frames: Sequence[np.ndarray],
-                     summary: dict[str, Any]) -> str:
-    """Asks the critic (a VLM, or the stand-in) why the episode in the frames failed."""
-    return ask_stage(ctx.fm, CRITIC, task, frames, context={"summary": summary},
-                     n_frames=len(frames)).text.strip()
+                     summary: dict[str, Any]) -> str | None:
+    """Asks the critic (a VLM, or the stand-in) why the episode in the frames failed; None
+    when its answer was cut off at the length limit (half a diagnosis is not used)."""
+    answer = ask_stage(ctx.fm, CRITIC, task, frames, context={"summary": summary},
+                       n_frames=len(frames))
+    return None if answer.cut_off else answer.text.strip()
 
 
 class FeedbackLoop:
@@ -169,15 +191,21 @@ class FeedbackLoop:
         """Diagnosis of the latest failure and a rewritten program."""
         assert self.last_failure is not None
         frames, summary = failure_evidence(self.task, self.last_failure, self.cfg.critic_frames)
+        why: dict[str, str] = {}  # only for a skipped refinement, so other events keep their bytes
         if self.single_vlm_stage is not None:
             diagnosis = None  # in the program's answer, saved under reward_versions/
             accepted = self.reward.refine("", frames, summary, stage=self.single_vlm_stage)
         else:
             diagnosis = critic_diagnosis(self.task, self.ctx, frames, summary)
-            accepted = self.reward.refine(diagnosis)
+            if diagnosis is None:
+                accepted = False
+                why["skipped"] = (f"the critic's answer was "
+                                  f"{cut_off_phrase(self.ctx.fm.cfg.max_tokens)}; no refinement")
+            else:
+                accepted = self.reward.refine(diagnosis)
         self.ctx.event("stagnation", eta=self.stagnation.eta, diagnosis=diagnosis,
                        accepted=accepted, reward_version=self.reward.version,
-                       failed_episode_seed=self.last_failure.seed)
+                       failed_episode_seed=self.last_failure.seed, **why)
 
     def after_episode(self, episode: EpisodeLog) -> None:
         """The trigger: remember the latest failure; refine when success stagnates."""

@@ -8,53 +8,54 @@ import copy
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import numpy as np
 import torch
 
+from benchmark.ranges import Range, check_ranges
 from methods.core.nets import SquashedGaussianActor, TwinQ
 
 
 @dataclass(frozen=True)
 class AgentConfig:
     """The fields of a goal-conditioned SAC+HER learner, as every learning method's Config has
-    them (a Config spells them out, or extends this class; tests check that copies agree)."""
+    them (a Config spells them out, or extends this class; tests check that copies agree).
+    A copy takes the range declared here (``benchmark/harness/config.py``)."""
 
-    hidden: int = 256
+    hidden: Annotated[int, Range(ge=1)] = 256
     """Units per hidden layer (paper: 512)."""
-    layers: int = 3
+    layers: Annotated[int, Range(ge=1)] = 3
     """Hidden layers of actors and critics (paper: 3)."""
     activation: str = "relu"
     """Hidden activation: relu, tanh or elu (paper: tanh)."""
-    lr: float = 1e-3
+    lr: Annotated[float, Range(gt=0)] = 1e-3
     """Adam learning rate (paper: 1e-3)."""
-    batch_size: int = 256
+    batch_size: Annotated[int, Range(ge=1)] = 256
     """Transitions per gradient step (paper: 1024)."""
-    gamma: float = 0.98
+    gamma: Annotated[float, Range(ge=0, lt=1)] = 0.98
     """Discount factor."""
-    tau: float = 0.05
+    tau: Annotated[float, Range(gt=0, le=1)] = 0.05
     """Polyak rate of the target critics."""
-    alpha: float = 0.05
+    alpha: Annotated[float, Range(gt=0)] = 0.05
     """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
-    future_p: float = 0.8
+    future_p: Annotated[float, Range(ge=0, le=1)] = 0.8
     """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
-    random_eps: float = 0.2
+    random_eps: Annotated[float, Range(ge=0, le=1)] = 0.2
     """Probability of a uniformly random action while training (paper: 0.2)."""
-    noise_eps: float = 0.05
+    noise_eps: Annotated[float, Range(ge=0)] = 0.05
     """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
-    update_ratio: float = 1.0
+    update_ratio: Annotated[float, Range(gt=0)] = 1.0
     """Gradient steps per environment step."""
-    buffer_episodes: int = 5_000
+    buffer_episodes: Annotated[int, Range(ge=1)] = 5_000
     """Replay capacity in episodes."""
-    warmup_episodes: int = 2
+    warmup_episodes: Annotated[int, Range(ge=0)] = 2
     """Episodes of random actions before learning starts."""
 
     def __post_init__(self) -> None:
         if self.activation not in ("relu", "tanh", "elu"):
             raise ValueError(f"activation must be relu, tanh or elu, got '{self.activation}'")
-        if not 0.0 <= self.future_p <= 1.0:
-            raise ValueError(f"future_p must be in [0, 1], got {self.future_p}")
+        check_ranges(self)
 
     def sac_params(self, learn_alpha: bool = False,
                    target_clip: tuple[float, float] | None = None) -> SACParams:

@@ -90,13 +90,23 @@ def test_rate_limit_retries_are_bounded(tmp_path, server):
     assert len(server.requests) == 3
 
 
-@pytest.mark.parametrize("failure", [500, "malformed"])
-def test_server_error_and_malformed_body_give_one_clear_error(tmp_path, server, failure):
-    server.script = [failure]
+def test_server_error_gives_one_clear_error(tmp_path, server):
+    server.script = [500]
     with pytest.raises(FMProviderError) as err:
         _gateway(tmp_path, server).complete("coder", MSG)
     assert "provider 'openai', model 'openai/tiny', status 500" in str(err.value)
-    assert err.value.status == 500
+    assert err.value.status == 500 and len(server.requests) == 1
+
+
+@pytest.mark.parametrize("failure", ["malformed", "html"])
+def test_a_200_that_is_not_json_says_so(tmp_path, server, failure):
+    server.script = [failure]
+    with pytest.raises(FMProviderError) as err:
+        _gateway(tmp_path, server).complete("coder", MSG)
+    assert err.value.status == 200 and "status 500" not in str(err.value)
+    assert f"the server at {server.base_url} answered 200 with a body that is not JSON" in str(
+        err.value)
+    assert len(server.requests) == 1  # not retried: the same server would answer the same
 
 
 def test_budget_stops_spending(tmp_path, server):

@@ -20,6 +20,45 @@ def test_list_shows_every_task_and_method(capsys):
         assert f"  {name} " in out
 
 
+def test_list_aligns_each_section_on_its_longest_name(capsys):
+    assert main(["list"]) == 0
+    sections = capsys.readouterr().out.split("\n")
+    for title in ("tasks:", "methods:", "profiles:"):
+        start = sections.index(title) + 1
+        rows = []
+        for line in sections[start:]:
+            if not line.startswith("  "):
+                break
+            rows.append(line)
+        name_width = max(len(r[2:].split(" ", 1)[0]) for r in rows)
+        assert {r[2 + name_width:4 + name_width] for r in rows} == {"  "}, title
+        assert all(r[4 + name_width] != " " for r in rows), title
+
+
+def _parsers(parser, path=("rsbench",)):
+    """Yields (command path, parser) for the parser and every subcommand under it."""
+    import argparse
+
+    yield " ".join(path), parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for choice in action._choices_actions:
+                yield " ".join((*path, choice.dest)), choice
+            for name, sub in action.choices.items():
+                yield from _parsers(sub, (*path, name))
+
+
+def test_help_texts_carry_no_docstring_markup():
+    for where, item in _parsers(build_parser()):
+        texts = [getattr(item, "description", None), getattr(item, "help", None)]
+        texts += [a.help for a in getattr(item, "_actions", [])]
+        for text in texts:
+            assert "``" not in (text or ""), f"{where}: {text}"
+    out = subprocess.run([*RSBENCH, "reproduce", "--help"], capture_output=True,
+                         text=True).stdout
+    assert "`rsbench reproduce`: re-run stored runs" in out and "``" not in out
+
+
 @pytest.mark.parametrize("command", ["run", "sweep", "results", "figures", "latency",
                                      "reproduce"])
 def test_help_describes_every_option(command):

@@ -6,7 +6,7 @@ from benchmark.errors import ConfigError, UnknownNameError
 from benchmark.harness.config import PROFILE_DIR, RunConfig, build_config, load_profile, resolve
 
 
-@pytest.mark.parametrize("name", ["smoke", "quick", "paper", "case_study"])
+@pytest.mark.parametrize("name", sorted(p.stem for p in PROFILE_DIR.glob("*.toml")))
 def test_builtin_profiles_resolve_for_every_task_and_method(name):
     from envs import TASKS
     from methods import METHODS
@@ -92,7 +92,8 @@ def test_overrides_are_typed_against_the_dataclass():
 
 
 def test_values_are_validated():
-    with pytest.raises(ConfigError, match="eval_every must be > 0"):
+    with pytest.raises(ConfigError, match=r"eval_every = 0 in \[run\] of x.toml is out of "
+                       r"range: it must be >= 1 \(Steps between evaluations"):
         build_config(RunConfig, {"eval_every": 0}, "[run]", "x.toml")
 
 

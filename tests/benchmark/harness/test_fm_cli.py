@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 from fm_server import FakeOpenAI
@@ -68,3 +69,119 @@ def test_replay_miss_is_a_clear_error(env):
                     "--fm-mode", "replay")
     assert miss.returncode == 2
     assert "replay miss" in miss.stderr and "empty" in miss.stderr
+
+
+# A block cut mid-expression that still parses (the issue's probe): only finish_reason tells.
+CUT = ("Here it is.\n```python\ndef compute_reward(a, s, g, api):\n"
+       "    return -api.goal_distance(a, g) * 1")
+
+
+@pytest.fixture
+def ask(isolated_fm_cache, monkeypatch, capsys):
+    """Runs ``rsbench ARGS`` in this process (no interpreter start, litellm imported once)
+    against the test's own cache (``fm-cache``) and cassettes; returns (exit code, stdout,
+    stderr)."""
+    from benchmark.harness.cli import main
+
+    monkeypatch.setenv("OPENAI_API_KEY", "test-key")
+    monkeypatch.delenv("RSBENCH_FM_CACHE", raising=False)
+
+    def run(*args: str) -> tuple[int, str, str]:
+        code = main(list(args))
+        out = capsys.readouterr()
+        return code, out.out, out.err
+
+    return run
+
+
+def test_a_cut_off_answer_is_shown_refused_and_asked_again_with_a_higher_limit(ask):
+    server = FakeOpenAI(CUT).start()
+    server.finish_reason = "length"
+    args = ["fm", "ask", "--task", "reach", "--stage", "initial", "--coder-model",
+            "openai/loopback", "--api-base", server.base_url]
+    try:
+        code, out, err = ask(*args)
+        assert code == 1, err
+        assert "return -api.goal_distance(a, g) * 1" in out  # shown, for a look
+        assert "cut off at the length limit" in out
+        assert ("error: the answer was cut off at the length limit (finish_reason=length, "
+                "fm.max_tokens=1024") in err and "--max-tokens" in err
+        code, out, err = ask(*args)  # the cut answer is cached, and still refused
+        assert code == 1 and "cached: True" in out and "cut off" in err
+        server.finish_reason = "stop"
+        code, out, err = ask(*args, "--max-tokens", "4096")
+        assert code == 0, err
+        assert "cached: False" in out and len(server.requests) == 2
+        assert server.requests[1]["max_tokens"] == 4096
+    finally:
+        server.stop()
+
+
+def test_a_cut_off_answer_a_stage_starts_from_is_refused(ask):
+    server = FakeOpenAI(CUT).start()
+    server.finish_reason = "length"
+    try:
+        code, _, err = ask("fm", "ask", "--task", "reach", "--stage", "repair",
+                           "--coder-model", "openai/loopback", "--api-base", server.base_url)
+    finally:
+        server.stop()
+    assert code == 1 and len(server.requests) == 1  # the repair prompt itself is not asked
+    assert "error: the initial program this stage starts from was cut off" in err
+
+
+def test_timeout_and_retries_bound_a_hanging_server(ask):
+    from benchmark.fm.backends import _litellm
+
+    _litellm()  # imported before the clock starts: the bound is on the asking
+    server = FakeOpenAI().start()
+    server.delay_s = 60.0
+    start = time.perf_counter()
+    try:
+        code, _, err = ask("fm", "ask", "--task", "reach", "--stage", "initial",
+                           "--coder-model", "openai/loopback", "--api-base", server.base_url,
+                           "--timeout-s", "0.5", "--retries", "1")
+    finally:
+        server.stop()
+    assert time.perf_counter() - start < 10  # 2 x 0.5 s and a 1 s backoff; defaults: minutes
+    assert code == 2 and len(server.requests) == 2
+    assert "status timeout: gave up after 2 tries: no answer within fm.timeout_s=0.5 s" in err
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--retries", "-1", "--retries must be >= 0, got -1"),
+    ("--timeout-s", "0", "--timeout-s must be > 0 seconds, got 0.0"),
+    ("--max-tokens", "0", "--max-tokens must be >= 1, got 0")])
+def test_ask_limits_out_of_range_are_refused(ask, option, value, message):
+    code, _, err = ask("fm", "ask", "--task", "reach", "--stage", "initial", option, value)
+    assert code == 2 and message in err
+
+
+def test_a_damaged_sqlite_cache_is_named_by_every_command(env, ask, tmp_path):
+    assert ask("fm", "ask", "--task", "reach", "--stage", "initial")[0] == 0
+    cache = tmp_path / "fm-cache"
+    db = cache / "cache.db"
+    db.write_bytes(db.read_bytes()[:100] + b"garbage" * 2000)
+    named = f"error: the FM cache {cache} is damaged: SQLite cannot read {db}"
+    for args in (["cache", "stats"], ["fm", "ask", "--task", "reach", "--stage", "initial"]):
+        code, _, err = ask(*args)
+        assert code == 2 and named in err and "Move the folder aside" in err, (args, err)
+    # And as a user's process ends.
+    verify = _rsbench({**env, "RSBENCH_FM_CACHE": str(cache)}, "cache", "verify")
+    assert verify.returncode == 2 and named in verify.stderr
+    assert "Traceback" not in verify.stderr
+
+
+def test_paths_that_cannot_be_used_are_named(ask, tmp_path):
+    file = tmp_path / "file"
+    file.write_text("")
+    probes = [
+        (["cache", "stats", "--cache", str(file), "--cassettes", str(tmp_path / "none")],
+         f"cannot use FM cache folder {file}: a regular file stands where a folder is needed"),
+        (["cache", "import", "--cache", str(tmp_path / "c"), "/missing.jsonl"],
+         "cannot use cassette /missing.jsonl: it does not exist"),
+        (["fm", "ask", "--task", "reach", "--stage", "repair", "--program", "/missing"],
+         "cannot use program file (--program) /missing: it does not exist"),
+    ]
+    for args, message in probes:
+        code, _, err = ask(*args)
+        assert code == 2 and message in err, (args, err)

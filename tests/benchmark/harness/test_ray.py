@@ -175,3 +175,24 @@ def test_failed_ray_runs_are_listed_and_the_sweep_exits_nonzero(tmp_path, ray_ad
     assert "2 of 2 runs failed" in err and "(exit 1)" in err and "nosuchdevice" in err
     for run in find_runs(tmp_path):
         assert json.loads((run / "manifest.json").read_text())["status"] == "failed"
+
+
+def test_ctrl_c_cancels_the_ray_tasks_and_says_how_to_resume(tmp_path, ray_address):
+    sweep = _sweep(tmp_path, str(tmp_path / "cache"), "--methods", "random", "--seeds", "0",
+                   "--executor", "ray", "--ray-address", ray_address, "--ray-sync-s", "0",
+                   "--set", "run.total_steps=3000")
+    target = tmp_path / "smoke" / "reach" / "random" / "seed0"
+    deadline = time.monotonic() + 120
+    while not (target / "checkpoint.pt").exists():  # the driver holds a mid-run checkpoint
+        assert time.monotonic() < deadline and sweep.poll() is None, "sweep ended too soon"
+        time.sleep(0.02)
+    sweep.send_signal(signal.SIGINT)
+    out, err = sweep.communicate(timeout=120)
+    assert sweep.returncode == 130, err[-3000:]
+    assert "Traceback" not in err
+    assert "kept: 0 finished, 1 interrupted with a checkpoint (they resume from it)" in err
+    assert "To resume, run the same command again: rsbench sweep" in err
+    deadline = time.monotonic() + 30
+    while _run_child(["--method", "random", "--seed", "0"]) is not None:  # the worker's run
+        assert time.monotonic() < deadline, "the cancelled run is still running"
+        time.sleep(0.2)

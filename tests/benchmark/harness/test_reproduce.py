@@ -43,3 +43,33 @@ def test_a_changed_result_or_a_missing_answer_is_reported(stored, capsys):
     # Without the cassette the replay cannot answer the coder: a failure, not a silent pass.
     assert _reproduce(root, root / "empty", root / "work2") == 1
     assert "the replay failed" in capsys.readouterr().out
+
+
+def test_each_replay_prints_its_verdict_and_the_scratch_folder_goes(stored, capsys,
+                                                                     monkeypatch):
+    root, run_dir, cassettes = stored
+    scratch_parent = root / "tmp"
+    scratch_parent.mkdir()
+    monkeypatch.setattr("tempfile.tempdir", str(scratch_parent))
+    assert main(["reproduce", "--task", "reach", "--results", str(root / "results"),
+                 "--cassettes", str(cassettes), "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "reach/llm_static/seed0: finished (200/200 steps) eta" in out
+    assert f": same as {run_dir}\n" in out
+    assert "removed the scratch folder" in out
+    assert list(scratch_parent.iterdir()) == []
+
+
+def test_a_differing_replay_keeps_and_names_its_scratch_folder(stored, capsys, monkeypatch):
+    root, run_dir, cassettes = stored
+    scratch_parent = root / "tmp"
+    scratch_parent.mkdir()
+    monkeypatch.setattr("tempfile.tempdir", str(scratch_parent))
+    evals = run_dir / "evals.csv"
+    evals.write_text(evals.read_text().replace(",2,", ",3,", 1))
+    assert main(["reproduce", "--task", "reach", "--results", str(root / "results"),
+                 "--cassettes", str(cassettes), "--workers", "1"]) == 1
+    out = capsys.readouterr().out
+    (scratch,) = scratch_parent.iterdir()
+    assert ": DIFFERS: evals.csv line" in out
+    assert f"the replays are kept in {scratch} (to compare; " in out

@@ -98,6 +98,11 @@ def test_failing_run_is_marked_failed_with_its_reason(tmp_path):
         execute(planned)
     manifest = json.loads((planned.run_dir / "manifest.json").read_text())
     assert manifest["status"] == "failed" and "nosuchdevice" in manifest["error"]
+    # The corrected command is told that the folder holds nothing trained, and how to clear it.
+    corrected = plan(RunSpec("smoke", "reach", "random", 0), tmp_path)
+    with pytest.raises(FolderError, match="failed before its first checkpoint .*nosuchdevice.*"
+                                          "remove it: rm -r"):
+        execute(corrected)
 
 
 def test_ctrl_c_marks_the_run_interrupted_and_it_resumes(tmp_path):

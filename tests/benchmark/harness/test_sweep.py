@@ -1,3 +1,4 @@
+import json
 import os
 import signal
 import subprocess
@@ -107,3 +108,74 @@ def test_executor_options_are_checked(capsys):
     assert "--ray-address needs --executor ray" in capsys.readouterr().err
     assert main([*base, "--executor", "ray", "--ray-address", "h:6379", "--workers", "2"]) == 2
     assert "leave out --workers" in capsys.readouterr().err
+
+
+def test_seed_count_is_capped_before_the_range_is_expanded():
+    with pytest.raises(RsbenchError, match=r"names at least 100,000,000,001 seeds; at most 10,000"):
+        parse_seeds("0-100000000000")
+    with pytest.raises(RsbenchError, match="at most 10,000"):
+        parse_seeds("0-5000,6000-11000")  # each range fits, the two together do not
+    assert len(parse_seeds("0-9999")) == 10_000
+
+
+def test_repeated_names_plan_one_run_each_in_order():
+    assert parse_names("sac,random,sac,random", ["random", "sac"], "method") == ["sac", "random"]
+
+
+def test_a_sweep_of_too_many_runs_is_refused_before_planning(tmp_path, capsys):
+    from benchmark.harness.cli import main
+
+    assert main(["sweep", "--tasks", "reach,maze", "--methods", "random,sac", "--seeds", "0-9999",
+                 "--profile", "smoke", "--results", str(tmp_path)]) == 2
+    assert "would plan 40,000 runs (4 task-method pairs x 10000 seeds)" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+def test_ctrl_c_stops_the_workers_says_what_was_kept_and_the_same_command_resumes(tmp_path):
+    cmd = [*RSBENCH, "sweep", "--tasks", "reach", "--methods", "random,random", "--seeds", "0",
+           "--workers", "1", "--results", str(tmp_path), "--profile", "smoke",
+           *SMOKE[2:]]
+    first = tmp_path / "smoke" / "reach" / "random" / "seed0"
+    sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (first / "checkpoint.pt").exists():  # the first run has started
+        assert time.monotonic() < deadline and sweep.poll() is None, "sweep ended too soon"
+        time.sleep(0.02)
+    sweep.send_signal(signal.SIGINT)
+    out, err = sweep.communicate(timeout=60)
+    assert sweep.returncode == 130, err
+    assert "Traceback" not in err
+    assert ("interrupted: every worker stopped; kept: 0 finished, 1 interrupted with a "
+            "checkpoint (they resume from it).") in err
+    assert "To resume, run the same command again: rsbench sweep --tasks reach" in err
+    assert "reach/random/seed0: interrupted" in out
+    assert not _pids_with_parent(sweep.pid)
+    assert json.loads((first / "manifest.json").read_text())["status"] != "finished"
+
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    runs = find_runs(tmp_path, status="finished")
+    assert len(runs) == 1  # "random,random" planned one run
+    steps = [line.split(",")[0] for line in (first / "evals.csv").read_text().splitlines()[1:]]
+    assert steps == [str(s) for s in range(0, 601, 100)]  # resumed: none lost or doubled
+
+
+def test_the_interrupted_summary_counts_what_was_kept(tmp_path):
+    from types import SimpleNamespace
+
+    from benchmark.harness.sweep import RunState, interrupted_summary
+
+    def state(name: str, seed: int, checkpoint: bool = False) -> RunState:
+        run_dir = tmp_path / f"seed{seed}"
+        run_dir.mkdir()
+        if checkpoint:
+            (run_dir / "checkpoint.pt").write_bytes(b"")
+        spec = SimpleNamespace(task="reach", method="sac", seed=seed)
+        return RunState(SimpleNamespace(spec=spec, run_dir=run_dir), state=name)  # type: ignore
+
+    states = [state("finished", 0), state("skipped", 1), state("interrupted", 2, True),
+              state("interrupted", 3), state("failed", 4), state("pending", 5)]
+    assert interrupted_summary(states) == (
+        "kept: 2 finished (1 before this sweep), 1 interrupted with a checkpoint (they resume "
+        "from it), 1 interrupted before their first checkpoint (they start over), 1 failed, "
+        "1 not started")
