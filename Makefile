@@ -11,7 +11,7 @@ SEEDS   ?= 0-4
 PROFILE ?= quick
 WORKERS ?= 2
 
-.PHONY: setup setup-ray test lint bench figures reproduce latency compare-sb3 clean-venv
+.PHONY: setup setup-ray test lint bench figures reproduce latency compare-sb3 speed clean-venv
 
 setup: $(STAMP)
 
@@ -72,6 +72,14 @@ STEPS ?= 5000
 compare-sb3: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,compare]'
 	MUJOCO_GL=egl $(BIN)/python -m benchmark.studies.compare_sb3 --steps $(STEPS)
+
+# Env steps/s of each method family at the quick profile's sizes on one core, beside the
+# env-only rate and SB3 SAC+HER (installs the extra); about 15 min with the defaults. Options
+# go in SPEED_ARGS, e.g. make speed SPEED_ARGS="--tasks maze --methods sac,hier --steps 2000".
+SPEED_ARGS ?=
+speed: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,compare]'
+	MUJOCO_GL=egl $(BIN)/rsbench speed $(SPEED_ARGS)
 
 clean-venv:
 	rm -rf $(VENV)

@@ -12,6 +12,11 @@ without extras reads ``int``), so nothing that enters a run id changes. A config
 a config (``benchmark/harness/config.py``), so a bad value is refused, naming the key, the
 value and the range, before any run folder exists. A refusal quotes the first sentence of
 the field's docstring, so the range's reason is written once, under the field.
+
+A field added to a config after results were committed carries ``AddedLater()`` in its
+annotation too: while it holds its default it is left out of the run id
+(``ResolvedConfig.identity()``), so committed runs keep their ids and a changed value still
+makes another configuration.
 """
 
 from __future__ import annotations
@@ -64,6 +69,24 @@ class Range:
         if high is not None:
             return f"{'<' if self.lt is not None else '<='} {high:g}"
         return "a finite number"
+
+
+@dataclass(frozen=True)
+class AddedLater:
+    """Marks a config field added after results were committed: at its default it stays out
+    of the run id (the runs from before it resolve to their old ids)."""
+
+    why: str = ""
+    """What the field added (e.g. the issue), for a reader of the annotation."""
+
+
+def added_later(cls: type) -> frozenset[str]:
+    """Returns the fields of the dataclass ``cls`` marked ``AddedLater`` (inherited ones
+    included)."""
+    hints = typing.get_type_hints(cls, include_extras=True)
+    return frozenset(f.name for f in dataclasses.fields(cls)
+                     if any(isinstance(extra, AddedLater)
+                            for extra in getattr(hints.get(f.name), "__metadata__", ())))
 
 
 def declared_ranges(cls: type) -> dict[str, Range]:

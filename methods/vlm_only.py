@@ -100,6 +100,13 @@ class VLMOnlyConfig:
     """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
     the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
     the window's return and the program's reward are computed for that goal."""
+    high_update_ratio: float = 0.0
+    """Gradient steps of the high level per environment step; 0: as ``update_ratio`` (one
+    high-level step per low-level step, the schedule before issue 17). One per high-level
+    transition is update_ratio / k."""
+    n_batches: int = 0
+    """0: the per-step ratios above; n > 0: n gradient steps at each level after every
+    training episode, whatever its length (the paper's n_batches, with n_cycles 1)."""
     hindsight_actions: bool = False
     """Must stay false: hindsight action transitions are HAC's (methods/hac.py); the field
     is kept so that this method's run ids stay as they were."""

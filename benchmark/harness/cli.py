@@ -278,6 +278,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_task_parsers(sub)
     add_latency_parsers(sub)
     add_reproduce_parsers(sub)
+    from benchmark.harness.speed import add_parsers as add_speed_parsers
+    add_speed_parsers(sub)
 
     p = sub.add_parser("results", help="print final success of stored runs as Markdown")
     p.add_argument("roots", nargs="*", type=Path, help="run folders or roots holding them "

@@ -38,7 +38,7 @@ from typing import Annotated, Any
 
 from benchmark.errors import ConfigError, UnknownNameError, closest, unknown_name_message
 from benchmark.fm.config import FMConfig, with_model_overrides
-from benchmark.ranges import Range, check_ranges, declared_ranges, out_of_range
+from benchmark.ranges import Range, added_later, check_ranges, declared_ranges, out_of_range
 from envs import TASKS, get_task
 from methods import METHODS, get_method
 from methods.core.hierarchy import TwoLevelConfig
@@ -66,6 +66,29 @@ def field_ranges(cls: type) -> dict[str, Range]:
         if {f.name for f in dataclasses.fields(part)} <= names:
             out.update(declared_ranges(part))
     out.update(declared_ranges(cls))
+    return out
+
+
+def fields_added_later(cls: type) -> frozenset[str]:
+    """Returns the fields of the config dataclass ``cls`` marked ``AddedLater``: its own and
+    those of each shared group whose fields it has (a copy takes the group's marker, as it
+    takes its range)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    out = set(added_later(cls))
+    for part in SHARED_PARTS:
+        if {f.name for f in dataclasses.fields(part)} <= names:
+            out |= added_later(part)
+    return frozenset(out & names)
+
+
+def config_identity(config: Any) -> dict[str, Any]:
+    """Returns a config dataclass as plain data without the ``AddedLater`` fields that hold
+    their default: a field added after results were committed leaves their run ids as they
+    were until it is changed (then the run is another configuration, as it should be)."""
+    out, added = dataclasses.asdict(config), fields_added_later(type(config))
+    for f in dataclasses.fields(config):
+        if f.name in added and out[f.name] == f.default:
+            del out[f.name]
     return out
 
 
@@ -309,9 +332,10 @@ class ResolvedConfig:
         """Returns what defines the run's results (hashed into the run id).
 
         FM settings count only for the roles the method uses, and only those that change
-        answers (models, sampling), not retries, budgets or the server address.
+        answers (models, sampling), not retries, budgets or the server address. A field
+        marked ``AddedLater`` counts only once it leaves its default (``config_identity``).
         """
-        out = {"run": dataclasses.asdict(self.run), "method": dataclasses.asdict(self.method)}
+        out = {"run": config_identity(self.run), "method": config_identity(self.method)}
         if self.fm is not None and self.fm_roles:
             out["fm"] = self.fm.identity(self.fm_roles)
         return out

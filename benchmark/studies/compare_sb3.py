@@ -1,8 +1,10 @@
 """The suite's ``sac`` against stable-baselines3 SAC + HerReplayBuffer, side by side.
 
 Same environment, network sizes (3x256 ReLU), batch (256), update ratio (one gradient step
-per environment step), discount, Polyak rate, fixed entropy temperature, HER "future" with
-4 sampled goals (= relabelling probability 0.8), and the same number of environment steps.
+per environment step, taken after each episode), discount, Polyak rate, fixed entropy
+temperature, HER "future" with 4 sampled goals (= relabelling probability 0.8), and the same
+number of environment steps; SB3's side is built by ``benchmark.harness.speed.sb3_sac_her``,
+which ``rsbench speed`` times too.
 Prints, per task, success after the budget (fixed eval seeds, deterministic policy) and
 environment steps per second including updates, with the ratios suite/SB3.
 
@@ -39,19 +41,26 @@ def _task(env_id: str):
                     reward_api=ReachRewardAPI, demo_policy=reach_demo)
 
 
+def _config(task: Any, steps: int) -> Any:
+    """The SACConfig both learners are set from (SHARED, one update per step, HER k=4)."""
+    from methods.sac import SACConfig
+
+    return SACConfig(hidden=SHARED["hidden"], layers=SHARED["layers"],
+                     batch_size=SHARED["batch"], lr=SHARED["lr"], gamma=SHARED["gamma"],
+                     tau=SHARED["tau"], alpha=SHARED["alpha"], update_ratio=1.0,
+                     buffer_episodes=max(steps // task.episode_steps + 1, 10))
+
+
 def run_suite(env_id: str, steps: int, seed: int, episodes: int) -> dict[str, float]:
     """Trains the suite's sac for ``steps`` steps; returns success and steps/s."""
     from benchmark.context import RunContext
     from benchmark.harness.evaluation import evaluate
     from benchmark.runlog import RunLog
-    from methods.sac import SAC, SACConfig
+    from methods.sac import SAC
 
     torch.manual_seed(seed)
     task = _task(env_id)
-    cfg = SACConfig(hidden=SHARED["hidden"], layers=SHARED["layers"],
-                    batch_size=SHARED["batch"], lr=SHARED["lr"], gamma=SHARED["gamma"],
-                    tau=SHARED["tau"], alpha=SHARED["alpha"], update_ratio=1.0,
-                    buffer_episodes=max(steps // task.episode_steps + 1, 10))
+    cfg = _config(task, steps)
     with tempfile.TemporaryDirectory() as tmp:
         log = RunLog(Path(tmp))
         log.open(None)
@@ -68,25 +77,17 @@ def run_suite(env_id: str, steps: int, seed: int, episodes: int) -> dict[str, fl
 
 def run_sb3(env_id: str, steps: int, seed: int, episodes: int) -> dict[str, float]:
     """Trains stable-baselines3 SAC with HER for ``steps`` steps; returns success, steps/s."""
-    import gymnasium as gym
-    from stable_baselines3 import SAC, HerReplayBuffer
-
     from benchmark.harness.evaluation import evaluate
+    from benchmark.harness.speed import sb3_sac_her
 
     task = _task(env_id)
-    env = gym.make(env_id)
-    model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
-                replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
-                learning_rate=SHARED["lr"], buffer_size=max(steps, 1000),
-                learning_starts=2 * task.episode_steps, batch_size=SHARED["batch"],
-                tau=SHARED["tau"], gamma=SHARED["gamma"], train_freq=1, gradient_steps=1,
-                ent_coef=SHARED["alpha"], seed=seed, device="cpu",
-                policy_kwargs={"net_arch": [SHARED["hidden"]] * SHARED["layers"]})
+    model = sb3_sac_her(task, _config(task, steps), seed, max(steps, 1000))
     start = time.perf_counter()
     model.learn(total_timesteps=steps)
     wall = time.perf_counter() - start
     result = evaluate(task, lambda obs: model.predict(obs, deterministic=True)[0], episodes)
-    return {"success": result.success_rate, "steps_per_s": steps / wall, "steps": steps}
+    return {"success": result.success_rate, "steps_per_s": model.num_timesteps / wall,
+            "steps": model.num_timesteps}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,7 +20,7 @@ from typing import Annotated, Any, NamedTuple, cast
 import numpy as np
 
 from benchmark.context import RunContext
-from benchmark.ranges import Range
+from benchmark.ranges import AddedLater, Range
 from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer
 from methods.core.deploy import SubgoalMap, TwoLevelPolicy
@@ -163,6 +163,19 @@ class TwoLevelConfig(AgentConfig):
     """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
     the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
     the window's return and the program's reward are computed for that goal."""
+    high_update_ratio: Annotated[float, Range(ge=0), AddedLater("issue 17")] = 0.0
+    """Gradient steps of the high level per environment step; 0: as ``update_ratio`` (one
+    high-level step per low-level step, the schedule before issue 17). One per high-level
+    transition is update_ratio / k."""
+    n_batches: Annotated[int, Range(ge=0), AddedLater("issue 17")] = 0
+    """0: the per-step ratios above; n > 0: n gradient steps at each level after every
+    training episode, whatever its length (the paper's n_batches, with n_cycles 1)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.n_batches and self.high_update_ratio:
+            raise ValueError("high_update_ratio applies to the per-step schedule; with "
+                             f"n_batches = {self.n_batches} leave it 0")
 
 
 class HighTargets(NamedTuple):
@@ -201,6 +214,11 @@ class TwoLevelHooks:
     actor_term: ActorTerm | None = None
     """An extra loss on the high-level actor (normalised inputs, sampled actions) -> scalar
     tensor, added at every high-level update."""
+
+
+def _joined(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Returns normalised [observation, goal] as float32 (copied only when not already)."""
+    return np.concatenate([obs, goal], -1).astype(np.float32, copy=False)
 
 
 def stored_targets(batch: HighBatch, reward_of: RewardOf) -> HighTargets:
@@ -253,18 +271,24 @@ class TwoLevelLearner:
         self.high_buffer = HighBuffer(cfg.buffer_episodes, horizon, cfg.k, self.obs_dim,
                                       self.goal_dim, self.sub.dim)
         self.demo_buffer: EpisodeBuffer | None = None
-        self.episodes, self.update_debt = 0, 0.0
+        self.episodes, self.update_debt, self.high_update_debt = 0, 0.0, 0.0
         self._deploy: tuple[int, np.ndarray] | None = None
         if cfg.demo_episodes:
             self.add_demonstrations(cfg.demo_episodes)
 
     def low_input(self, obs: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
         """Returns the low level's normalised input [observation, subgoal]."""
-        return np.concatenate([self.obs_norm(obs), self.sub_norm(subgoal)], -1).astype(np.float32)
+        return _joined(self.obs_norm(obs), self.sub_norm(subgoal))
 
     def high_input(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Returns the high level's normalised input [observation, goal]."""
-        return np.concatenate([self.obs_norm(obs), self.goal_norm(goal)], -1).astype(np.float32)
+        return _joined(self.obs_norm(obs), self.goal_norm(goal))
+
+    def _update_inputs(self, obs: np.ndarray, next_obs: np.ndarray, goal: np.ndarray,
+                       goal_norm: Normalizer) -> tuple[np.ndarray, np.ndarray]:
+        """Returns a batch's inputs before and after its transitions, the goal normalised once."""
+        g = goal_norm(goal)
+        return _joined(self.obs_norm(obs), g), _joined(self.obs_norm(next_obs), g)
 
     def rollout(self) -> EpisodeLog:
         """Plays one training episode with exploration at both levels and stores it."""
@@ -341,20 +365,33 @@ class TwoLevelLearner:
             self.sub_norm.update(achieved)
 
     def train(self, steps: int) -> list[dict[str, float]]:
-        """Takes ``update_ratio`` gradient steps per environment step at each level."""
-        cfg = self.cfg
-        due, self.update_debt = due_updates(self.update_debt, steps, cfg.update_ratio,
-                                            self.episodes >= cfg.warmup_episodes)
+        """Takes the gradient steps that ``steps`` env steps owe each level (``n_batches``,
+        ``update_ratio``, ``high_update_ratio``), a low-level step before each high-level one."""
+        low_due, high_due = self._due(steps)
+        if self.hooks.propose is not None:  # no high level to train
+            high_due = 0
         losses = []
-        for _ in range(due):
-            low = self._low_update()
-            if self.hooks.propose is not None:  # no high level to train
-                losses.append({"low_critic": low["critic_loss"]})
-                continue
-            high, high_r = self._high_update()
-            losses.append({"low_critic": low["critic_loss"], "high_critic": high["critic_loss"],
-                           "high_reward": float(np.mean(high_r))})
+        for i in range(max(low_due, high_due)):
+            out: dict[str, float] = {}
+            if i < low_due:
+                out["low_critic"] = self._low_update()["critic_loss"]
+            if i < high_due:
+                high, high_r = self._high_update()
+                out.update(high_critic=high["critic_loss"], high_reward=float(np.mean(high_r)))
+            losses.append(out)
         return losses
+
+    def _due(self, steps: int) -> tuple[int, int]:
+        """Returns the (low, high) gradient steps owed after ``steps`` env steps."""
+        cfg, ready = self.cfg, self.episodes >= self.cfg.warmup_episodes
+        if cfg.n_batches:
+            return (cfg.n_batches, cfg.n_batches) if ready else (0, 0)
+        due, self.update_debt = due_updates(self.update_debt, steps, cfg.update_ratio, ready)
+        if not cfg.high_update_ratio:  # today's schedule: one high step per low step
+            return due, due
+        high_due, self.high_update_debt = due_updates(self.high_update_debt, steps,
+                                                      cfg.high_update_ratio, ready)
+        return due, high_due
 
     def _low_update(self) -> dict[str, float]:
         """One low-level step on a HER batch, with the demonstrations' imitation term."""
@@ -367,8 +404,8 @@ class TwoLevelLearner:
         # DESIGN.md section 1: the low level is rewarded -1[||s' - g|| > eps].
         reached = np.linalg.norm(b.next_achieved - b.goal, axis=-1) <= cfg.subgoal_eps
         reward = reached.astype(np.float32) - 1.0
-        return self.low.update(self.low_input(b.obs, b.goal), b.action, reward,
-                               self.low_input(b.next_obs, b.goal), bc=bc, bc_weight=cfg.bc_weight)
+        x, next_x = self._update_inputs(b.obs, b.next_obs, b.goal, self.sub_norm)
+        return self.low.update(x, b.action, reward, next_x, bc=bc, bc_weight=cfg.bc_weight)
 
     def high_rewards(self, h: HighBatch, action: np.ndarray) -> np.ndarray:
         """Returns the rewards of a sampled batch for high-level ``action``, by
@@ -388,8 +425,8 @@ class TwoLevelLearner:
         h = self.high_buffer.sample(self.cfg.batch_size, self.rng, self.cfg.high_future_p)
         targets = self.hooks.high_targets or stored_targets
         action, reward, done = targets(h, lambda a: self.high_rewards(h, a))
-        out = self.high.update(self.high_input(h.obs, h.goal), action, reward,
-                               self.high_input(h.next_obs, h.goal), done=done,
+        x, next_x = self._update_inputs(h.obs, h.next_obs, h.goal, self.goal_norm)
+        out = self.high.update(x, action, reward, next_x, done=done,
                                actor_term=self.hooks.actor_term)
         return out, reward
 
@@ -407,9 +444,10 @@ class TwoLevelLearner:
                 on_episode(episode)
             losses += self.train(episode.steps)
         self.ctx.log("train/success_rate", float(np.mean(successes)))
-        for name in ("high_reward", "low_critic", "high_critic") if losses else ():
-            if name in losses[0]:
-                self.ctx.log(f"train/{name}", float(np.mean([x[name] for x in losses])))
+        for name in ("high_reward", "low_critic", "high_critic"):
+            values = [x[name] for x in losses if name in x]  # a level may have had no step
+            if values:
+                self.ctx.log(f"train/{name}", float(np.mean(values)))
 
     def reset_episode(self) -> None:
         """Forgets the deployed policy's current subgoal (a new episode starts)."""
@@ -445,7 +483,8 @@ class TwoLevelLearner:
                  "low_buffer": self.low_buffer.state_dict(),
                  "high_buffer": self.high_buffer.state_dict(),
                  "norms": [n.state_dict() for n in (self.obs_norm, self.goal_norm, self.sub_norm)],
-                 "episodes": self.episodes, "update_debt": self.update_debt}
+                 "episodes": self.episodes, "update_debt": self.update_debt,
+                 "high_update_debt": self.high_update_debt}
         if self.demo_buffer is not None:
             state["demo_buffer"] = self.demo_buffer.state_dict()
         return state
@@ -461,6 +500,8 @@ class TwoLevelLearner:
         if "demo_buffer" in state and self.demo_buffer is not None:
             self.demo_buffer.load_state_dict(state["demo_buffer"])
         self.episodes, self.update_debt = state["episodes"], state["update_debt"]
+        # Checkpoints from before high_update_ratio existed owe the high level nothing apart.
+        self.high_update_debt = state.get("high_update_debt", 0.0)
 
 
 def two_level_state(learner: TwoLevelLearner) -> dict[str, Any]:

@@ -103,11 +103,17 @@ def explore(agent: SACAgent, x: np.ndarray, rng: np.random.Generator, random_eps
     return np.clip(action, -1.0, 1.0).astype(np.float32)
 
 
-def polyak_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
-    """target <- (1 - tau) * target + tau * source, in place."""
+def polyak_update(target: torch.nn.Module | list[torch.Tensor],
+                  source: torch.nn.Module | list[torch.Tensor], tau: float) -> None:
+    """target <- (1 - tau) * target + tau * source, in place, for two modules or two lists of
+    their parameters (a learner keeps the lists, saving two module walks per update)."""
+    targets: list[torch.Tensor] = (target if isinstance(target, list)
+                                   else list(target.parameters()))
+    sources: list[torch.Tensor] = (source if isinstance(source, list)
+                                   else list(source.parameters()))
     with torch.no_grad():
         # One fused call over all tensors instead of two kernels per parameter.
-        torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+        torch._foreach_lerp_(targets, sources, tau)
 
 
 class SACAgent:
@@ -129,6 +135,9 @@ class SACAgent:
         self.critic = TwinQ(in_dim + act_dim, net.hidden, net.layers,
                             net.activation).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        # The parameter lists, walked once (loading a state copies into these tensors).
+        self._critic_params: list[torch.Tensor] = list(self.critic.parameters())
+        self._target_params: list[torch.Tensor] = list(self.critic_target.parameters())
         # fused Adam: one kernel per step for all parameters (the per-tensor loop was a
         # fifth of an update's time on a CPU).
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=net.lr, fused=True)
@@ -167,13 +176,17 @@ class SACAgent:
         xt, a, next_xt = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
                           for v in (x, action, next_x))
         r = torch.as_tensor(reward, dtype=torch.float32, device=self.device)
-        not_done = 1.0 - torch.as_tensor(done if done is not None else np.zeros(len(r)),
-                                         dtype=torch.float32, device=self.device)
+        alpha = self.alpha  # the temperature of this step's targets and actor loss
         # Critic: soft Bellman target from the target critics' minimum.
         with torch.no_grad():
             next_a, next_logp = self.actor(next_xt)
             next_q = self.critic_target(torch.cat([next_xt, next_a], -1)).min(0).values
-            target = r + gamma * not_done * (next_q - self.alpha * next_logp)
+            soft_q = next_q - alpha * next_logp
+            if done is not None:
+                not_done = 1.0 - torch.as_tensor(done, dtype=torch.float32, device=self.device)
+                target = r + gamma * not_done * soft_q
+            else:  # gamma * 1.0 is gamma exactly: the same numbers, two kernels fewer
+                target = r + gamma * soft_q
             if params.target_clip is not None:  # HER: returns of -1/0 rewards lie in [-1/(1-g), 0]
                 target = target.clamp(*params.target_clip)
         q = self.critic(torch.cat([xt, a], -1))
@@ -183,10 +196,12 @@ class SACAgent:
         self.critic_opt.step()
         # Actor: maximise the critics' minimum plus entropy; critics are not updated here.
         pi_a, logp = self.actor(xt)
-        self.critic.requires_grad_(False)
+        for p in self._critic_params:
+            p.requires_grad_(False)
         pi_q = self.critic(torch.cat([xt, pi_a], -1)).min(0).values
-        self.critic.requires_grad_(True)
-        actor_loss = (self.alpha * logp - pi_q).mean()
+        for p in self._critic_params:
+            p.requires_grad_(True)
+        actor_loss = (alpha * logp - pi_q).mean()
         if bc is not None and bc_weight > 0:
             demo_x, demo_a = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
                               for v in bc)
@@ -207,7 +222,7 @@ class SACAgent:
             alpha_loss.backward()
             self.alpha_opt.step()
             out["alpha"] = self.alpha.item()
-        polyak_update(self.critic_target, self.critic, tau)
+        polyak_update(self._target_params, self._critic_params, tau)
         return out
 
     def state_dict(self) -> dict[str, Any]:

@@ -245,7 +245,9 @@ def test_hindsight_actions_are_refused_outside_hac(method):
 
 
 # The key names of a two-level learner's checkpoint, as every stored run has them.
-LEARNER_KEYS = ["low", "high", "low_buffer", "high_buffer", "norms", "episodes", "update_debt"]
+# high_update_debt came with high_update_ratio (issue 17); a state without it still loads.
+LEARNER_KEYS = ["low", "high", "low_buffer", "high_buffer", "norms", "episodes", "update_debt",
+                "high_update_debt"]
 HIGH_BUFFER_KEYS = ["obs", "goal", "action", "achieved", "length", "missed_test", "size",
                     "next_slot"]
 METHOD_KEYS = {"hier": ["learner", "rng"], "hac": ["learner", "rng"],
