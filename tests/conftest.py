@@ -36,6 +36,18 @@ def contract_tasks() -> list[str]:
 
 
 @pytest.fixture
+def server(monkeypatch):
+    """A real OpenAI-compatible server on 127.0.0.1 (tests/fm_server.py); the provider's key
+    variable is set to a dummy."""
+    from fm_server import FakeOpenAI
+
+    monkeypatch.setenv("OPENAI_API_KEY", "test-key")
+    srv = FakeOpenAI().start()
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture
 def isolated_fm_cache(tmp_path, monkeypatch):
     """Points the FM gateway's default store and cassettes at the test's own folder, so a
     test neither reads the committed cassettes nor writes the local cache."""

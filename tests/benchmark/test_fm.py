@@ -27,14 +27,6 @@ from benchmark.fm.store import DiskStore
 MSG = [{"role": "user", "content": "Write a reward for reaching the goal."}]
 
 
-@pytest.fixture
-def server(monkeypatch):
-    monkeypatch.setenv("OPENAI_API_KEY", "test-key")  # the provider's own variable
-    srv = FakeOpenAI().start()
-    yield srv
-    srv.stop()
-
-
 def _gateway(tmp_path: Path, server: FakeOpenAI, mode: str = "auto", **cfg) -> FMGateway:
     config = FMConfig(coder_model="openai/tiny", critic_model="openai/tiny-vision",
                       api_base=server.base_url, backoff_s=0.01, timeout_s=5, **cfg)

@@ -30,14 +30,6 @@ def _ctx(i: int) -> dict:
     return {"task": "reach", "stage": "initial", "version": i}
 
 
-@pytest.fixture
-def server(monkeypatch):
-    monkeypatch.setenv("OPENAI_API_KEY", "test-key")
-    srv = FakeOpenAI().start()
-    yield srv
-    srv.stop()
-
-
 def _live(tmp_path: Path, server: FakeOpenAI, mode: str = "auto", **cfg) -> FMGateway:
     config = FMConfig(coder_model="openai/tiny", api_base=server.base_url, backoff_s=0.01,
                       **{"timeout_s": 5, **cfg})
@@ -56,6 +48,13 @@ def _cassette(tmp_path: Path, n: int) -> list[str]:
     out = tmp_path / "recorded.jsonl"
     export(DiskStore(tmp_path / "recorder"), out)
     return out.read_text().splitlines()
+
+
+def _tampered(line: str) -> dict:
+    """The entry of a cassette line with its answer changed (its checksum no longer holds)."""
+    entry = json.loads(line)
+    entry["response"]["text"] = "tampered"
+    return entry
 
 
 def _key_of(line: str) -> str:
@@ -151,8 +150,7 @@ def test_verify_checks_every_copy_of_a_key(tmp_path):
     lines = _cassette(tmp_path, 2)
     folder = tmp_path / "cassettes"
     folder.mkdir()
-    tampered = json.loads(lines[0])
-    tampered["response"]["text"] = "tampered"
+    tampered = _tampered(lines[0])
     (folder / "a.jsonl").write_text("\n".join(lines) + "\n")
     (folder / "b.jsonl").write_text(canonical_json(tampered) + "\n" + lines[1] + "\n")
     empty = DiskStore(tmp_path / "empty")
@@ -170,8 +168,7 @@ def test_a_damaged_first_copy_falls_back_to_a_whole_one(tmp_path):
     lines = _cassette(tmp_path, 1)
     folder = tmp_path / "cassettes"
     folder.mkdir()
-    tampered = json.loads(lines[0])
-    tampered["response"]["text"] = "tampered"
+    tampered = _tampered(lines[0])
     (folder / "a.jsonl").write_text(canonical_json(tampered) + "\n")
     (folder / "b.jsonl").write_text(lines[0] + "\n")
     with pytest.warns(UserWarning, match="checksum mismatch"):

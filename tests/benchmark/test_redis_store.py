@@ -11,7 +11,6 @@ import threading
 import time
 
 import pytest
-from fm_server import FakeOpenAI
 from services import free_port, redis_server, require
 from test_fm import HAMMER, MSG
 
@@ -39,14 +38,6 @@ def redis_url(redis_base):
     url = f"{redis_base}/0"
     redis.Redis.from_url(url).flushdb()
     return url
-
-
-@pytest.fixture
-def server(monkeypatch):
-    monkeypatch.setenv("OPENAI_API_KEY", "test-key")
-    srv = FakeOpenAI().start()
-    yield srv
-    srv.stop()
 
 
 def _entries(n: int) -> list[dict]:
