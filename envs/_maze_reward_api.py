@@ -1,18 +1,16 @@
-"""What ``maze`` and ``maze_wall`` share above the simulation: grid reward API, summaries,
-the stand-in critic and the stand-in reward terms.
+"""What ``maze`` and ``maze_wall`` share above the simulation: the grid reward API, the
+stand-in coder's reward terms, the scripted demonstration and planner.
 
-Directions in every text (summaries, diagnoses, prompts) are those of the top-down frames:
-row 0 at the top (far from the robot), column 0 at the left.
+Directions in every text (API docs, prompts) are those of the top-down frames: row 0 at the
+top (far from the robot), column 0 at the left.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from envs._fetch import every
 from envs._maze_scene import (
     CELL_M,
     GRID_HIGH,
@@ -82,104 +80,39 @@ class GridRewardAPI:
 
 SPARSE = ("np.where(api.goal_distance(achieved, goal) < api.success_distance, 0.0, -1.0)")
 
-DENSE_TERMS = (
-    DenseTerm("goal_distance", ("from the goal",),
-              "-api.goal_distance(achieved, goal) / api.cell_size", 0.1,
-              "dense progress toward the goal corner, in cells"),
-    DenseTerm("gate_route", ("gate", "wall"),
-              "-api.route_distance(achieved, goal) / api.cell_size", 0.1,
-              "distance along the way through the gates, so a wall between the gripper and "
-              "the goal no longer looks like progress"),
-    DenseTerm("subgoal_distance", ("drifted", "wandered"),
-              "-api.goal_distance(achieved, subgoal) / api.cell_size", 0.05,
-              "reward reaching the proposed subgoal, so the gripper follows the plan"),
-)
-"""Terms in the order refinements add them; the maze_wall case study relies on the order
-(distance to the goal first; the gate route once the critic sees the gripper stuck at the
-wall)."""
+GOAL_DISTANCE = DenseTerm(
+    "goal_distance", "-api.goal_distance(achieved, goal) / api.cell_size", 0.1,
+    "dense progress toward the goal corner, in cells",
+    calls_for=(r"ended [^.]*the goal marker \((near|far from) it",
+               r"closest to the goal marker in frame \d+ and then moved away"),
+    in_instruction=r"\b(navigate|move|go) to\b")
+"""Paid for when the critic saw the gripper end away from the goal marker; the instruction
+("navigate to ...") asks for it from version 1."""
+
+SUBGOAL_DISTANCE = DenseTerm(
+    "subgoal_distance", "-api.goal_distance(achieved, subgoal) / api.cell_size", 0.05,
+    "reward reaching the proposed subgoal, so the gripper follows the plan",
+    calls_for=(r"the gripper barely moved", r"moved around but ended where it started"))
+"""Paid for when the critic saw the gripper go nowhere."""
+
+WALL_SEEN = (r"stayed (above|below|left of|right of) the (horizontal|vertical) wall",)
+"""What the critic says when the gripper never crossed a wall: a door-aware distance is
+called for (each task writes it with its own door_positions)."""
 
 
-# --- episode summaries and the stand-in critic ------------------------------------------------
+def door_distance(door: str, other_side: str, name: str = "door_route") -> DenseTerm:
+    """The term a coder writes once told the gripper stayed on the wrong side of a wall:
+    the way to the goal through ``door`` (an expression of a door's (x, y)) while
+    ``other_side`` (a boolean expression) holds, the straight distance after."""
+    via = f"api.goal_distance(achieved, {door}) + api.goal_distance({door}, goal)"
+    return DenseTerm(
+        name, f"-np.where({other_side}, {via}, api.goal_distance(achieved, goal)) / "
+        "api.cell_size", 0.1,
+        "distance to the goal by way of the wall's opening while the wall is in between, so "
+        "pressing into the wall no longer looks like progress", calls_for=WALL_SEEN)
 
 
-def _direction(d_row: float, d_col: float) -> str:
-    """Returns 'up'/'down'/'left'/'right' words for a step in grid coordinates."""
-    words = []
-    if abs(d_row) > 0.5:
-        words.append("down" if d_row > 0 else "up")
-    if abs(d_col) > 0.5:
-        words.append("right" if d_col > 0 else "left")
-    return " and ".join(words) if words else "here"
-
-
-def _blocking_wall(walls: np.ndarray, xy: np.ndarray) -> str | None:
-    """Names the side on which a wall cell touches the gripper (within 1.5 cm), or None."""
-    row, col = cell_of(xy)
-    offset = (np.array([GRID_X_MAX_M, GRID_Y_MAX_M]) - xy) / CELL_M - np.array([row, col])
-    sides = (("below", 1, 0, 1 - offset[0]), ("above", -1, 0, offset[0]),
-             ("to its right", 0, 1, 1 - offset[1]), ("to its left", 0, -1, offset[1]))
-    for name, dr, dc, gap_cells in sides:
-        r, c = row + dr, col + dc
-        if 0 <= r < GRID_N and 0 <= c < GRID_N and walls[r, c] > 0.5 and gap_cells < 0.6:
-            return f"the wall cell {name} (row {r}, col {c})"
-    return None
-
-
-def maze_summary(records: list[dict[str, Any]], gates: list[tuple[int, int]], api: Any,
-                 room_name: Callable[[np.ndarray], str]) -> dict[str, Any]:
-    """Privileged summary of a maze episode for the stand-in critic.
-
-    Args:
-        records: the episode's per-step records (obs dict as lists plus ``info``).
-        gates: the episode's gate cells.
-        api: the task's reward API (its batched ``route_distance`` and ``next_door``).
-        room_name: names the part of the maze a table (x, y) lies in.
-    """
-    obs = np.array([r["observation"] for r in records])
-    achieved = np.array([r["achieved_goal"] for r in records])
-    goal = np.asarray(records[-1]["desired_goal"])
-    xy, walls = obs[:, :2], obs[-1, 6:6 + GRID_N * GRID_N].reshape(GRID_N, GRID_N)
-    dist = np.linalg.norm(xy - goal[:2], axis=1)
-    cells = [tuple(c) for c in cell_of(xy).tolist()]
-    visited = [cells[0]] + [c for prev, c in zip(cells, cells[1:]) if c != prev]
-    last = achieved[-1:]
-    goals = goal[None, :]
-    door = api.next_door(last, goals)[0]
-    moved = float(np.linalg.norm(xy[-1] - xy[max(0, len(xy) - 10)]))
-    return {
-        "steps": len(records), "goal": goal[:2].round(3).tolist(),
-        "goal_cell": cell_of(goal[:2]).tolist(), "start_cell": list(cells[0]),
-        "end_cell": list(cells[-1]), "end_xy": xy[-1].round(3).tolist(),
-        "end_room": room_name(xy[-1]), "final_distance": round(float(dist[-1]), 3),
-        "min_distance": round(float(dist.min()), 3), "min_step": int(dist.argmin()),
-        "route_distance": round(float(api.route_distance(last, goals)[0]), 3),
-        "next_gate_cell": cell_of(door).tolist(), "next_gate_xy": np.round(door, 3).tolist(),
-        "moved_last_10_steps": round(moved, 3), "blocked_by": _blocking_wall(walls, xy[-1]),
-        "gripper_track": every(xy), "visited_cells": [list(c) for c in visited[-25:]],
-        "gates": [[int(v) for v in g] for g in gates],
-        "walls": ["".join("#" if w > 0.5 else "." for w in row) for row in walls],
-        "success": bool(dist[-1] < SUCCESS_M),
-    }
-
-
-def maze_diagnose(summary: dict[str, Any]) -> str:
-    """Stand-in critic: where and why a maze episode failed, in one or two sentences."""
-    if summary["success"]:
-        return "The gripper reached the goal corner; no failure to diagnose."
-    row, col = summary["end_cell"]
-    text = (f"The gripper ended in the {summary['end_room']}, at row {row}, "
-            f"col {col}, {summary['final_distance']:.2f} m from the goal in the bottom-right "
-            "corner")
-    if summary["blocked_by"] and summary["moved_last_10_steps"] < 0.02:
-        text += f", pressed against {summary['blocked_by']}"
-    gate = summary["next_gate_cell"]
-    if gate == summary["goal_cell"]:
-        return text + "; nothing blocks the way, it stopped short of the corner."
-    g_row, g_col = gate
-    way = _direction(g_row - row, g_col - col)
-    return text + (f". The way to the goal leads through the gate at row {g_row}, col "
-                   f"{g_col} ({way} of it); the straight line to the goal runs into a wall, "
-                   f"and the route through the gates is {summary['route_distance']:.2f} m.")
+# --- the scripted stand-ins (demo, planner) ---------------------------------------------------
 
 
 def sample_points(n: int, rng: np.random.Generator, walls: np.ndarray | None) -> np.ndarray:

@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from benchmark.fm.standins import STANDIN_TASKS, DenseTerm, StandInKnowledge
+from benchmark.fm.vision import Palette
 from benchmark.registry import Registry
 from benchmark.reward_code.signature import RewardSignature
 
@@ -108,8 +109,10 @@ class TaskSpec:
     """The function synthesized high-level reward programs define."""
     standin: StandInKnowledge | None = None
     """Knowledge of the offline stand-in models for this task."""
-    episode_summary: Callable[[list[dict[str, Any]]], dict[str, Any]] | None = None
-    """Privileged summary of an episode (list of per-step records) for the stand-in critic."""
+    palette: Palette | None = None
+    """What the task's frames look like (``envs/scenes.py``): the colours the critic prompt
+    states (``$scene``) and the only scene knowledge of the critic stand-in; None where none
+    was measured (the critic stand-in then recognises nothing)."""
     camera: str = "external"
     """Camera name (or description) used for frames."""
     tags: tuple[str, ...] = field(default_factory=tuple)

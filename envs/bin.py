@@ -29,24 +29,23 @@ import numpy as np
 
 from envs._fetch import (
     ASSET_DIR,
+    BLOCK_AWAY,
     BLOCK_HALF_M,
     OBJECT_ROBOT,
     TABLE_TOP_M,
     FetchObjectEnv,
     ObjectRewardAPI,
     block_pos,
-    every,
     grasp_action,
     grip_pos,
-    held_steps,
     hide_mocap_crosshair,
     holds_block,
     initialize_from_model,
     load_template,
     move_action,
-    object_track,
 )
 from envs.base import DenseTerm, StandInKnowledge, SubgoalSpace, TaskSpec, register_task
+from envs.scenes import BIN
 
 ENV_ID = "rsbench/Bin-v0"
 EPISODE_STEPS = 60
@@ -201,81 +200,30 @@ def next_waypoint(obs: dict[str, Any]) -> list[float]:
     return bin_target.tolist()
 
 
-def episode_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """Privileged summary of a bin episode: block and gripper tracks, grasp, bin, heights."""
-    track = object_track(records)
-    target = np.asarray(records[-1]["desired_goal"])[:3]
-    block, grip = track["block"], track["grip"]
-    reach = np.linalg.norm(block - grip, axis=1)
-    held = held_steps(track)
-    offset = block[:, :2] - target[:2]
-    over = np.all(np.abs(offset) < BIN_INNER_HALF_M, axis=1)
-    return {
-        "steps": len(records), "bin_centre": target[:2].round(3).tolist(),
-        "bin_inner_half_size": BIN_INNER_HALF_M, "bin_rim_height": BIN_RIM_Z_M,
-        "block_start": block[0].round(3).tolist(), "block_end": block[-1].round(3).tolist(),
-        "gripper_end": grip[-1].round(3).tolist(), "block_track": every(block),
-        "gripper_track": every(grip), "min_gripper_block": round(float(reach.min()), 3),
-        "min_gripper_block_step": int(reach.argmin()), "held_steps": int(held.sum()),
-        "held_at_end": bool(held[-1]),
-        "max_height_above_rim": round(float((block[:, 2] - BIN_RIM_Z_M).max()), 3),
-        "ever_over_bin_above_rim": bool(np.any(over & (block[:, 2] > BIN_RIM_Z_M))),
-        "end_offset_from_bin": offset[-1].round(3).tolist(),
-        "end_distance_from_bin": round(float(np.linalg.norm(offset[-1])), 3),
-        "end_inside_footprint": bool(over[-1]),
-        "success": bool(in_bin(block[-1], target)),
-    }
-
-
-def _side_words(offset: np.ndarray) -> str:
-    """Returns where a horizontal offset points, in the robot's frame."""
-    axis = int(np.argmax(np.abs(offset)))
-    words = (("toward the robot", "away from the robot"),
-             ("to the robot's right", "to the robot's left"))
-    return words[axis][int(offset[axis] > 0)]
-
-
-def diagnose(summary: dict[str, Any]) -> str:
-    """Stand-in critic: where and why a bin episode failed, in one or two sentences."""
-    if summary["success"]:
-        return "The block rests inside the bin; no failure to diagnose."
-    if summary["min_gripper_block"] > 0.03:
-        return (f"The gripper never reached the block: it came no closer than "
-                f"{summary['min_gripper_block']:.2f} m (step {summary['min_gripper_block_step']})"
-                f", and the block stayed on the table "
-                f"{summary['end_distance_from_bin']:.2f} m from the bin centre.")
-    distance = summary["end_distance_from_bin"]
-    side = _side_words(np.asarray(summary["end_offset_from_bin"]))
-    if summary["max_height_above_rim"] < 0.0:
-        return (f"The block was never lifted above the bin's rim ({BIN_RIM_Z_M - TABLE_TOP_M:.2f}"
-                f" m high): its highest point was {-summary['max_height_above_rim']:.2f} m below "
-                f"the rim, and it ended outside the bin, {distance:.2f} m from the bin centre, "
-                f"{side}.")
-    if summary["end_inside_footprint"]:
-        return (f"The block is over the bin, {summary['block_end'][2] - BIN_FLOOR_Z_M:.2f} m above "
-                "its floor, but was never released into it; the gripper still holds it."
-                if summary["held_at_end"] else
-                "The block is over the bin but has not come to rest on its floor.")
-    return (f"The block was lifted above the rim but ended outside the bin, {distance:.2f} m "
-            f"from the bin centre, {side}; it was not carried over the bin before release.")
-
-
 STANDIN = StandInKnowledge(
     sparse_expression="np.where(api.inside_bin(achieved, goal), 0.0, -1.0)",
     dense_terms=(
-        DenseTerm("gripper_to_block", ("never reached",),
-                  "-api.gripper_object_distance(achieved)", 1.0,
-                  "bring the gripper to the block first"),
-        DenseTerm("above_rim", ("rim", "lifted"),
+        DenseTerm("gripper_to_block",
+                  "-api.gripper_object_distance(achieved)",
+                  1.0,
+                  "bring the gripper to the block first",
+                  calls_for=(r"the block did not move",),
+                  in_instruction=r"\bpick\b"),
+        DenseTerm("above_rim",
                   "np.where(api.bin_distance_xy(achieved, goal) > api.bin_inner_half_size, "
-                  "np.minimum(api.height_above_rim(achieved), 0.0), 0.0)", 2.0,
+                  "np.minimum(api.height_above_rim(achieved), 0.0), 0.0)",
+                  2.0,
                   "outside the bin, penalise being lower than the rim, so the block is lifted "
-                  "over the walls"),
-        DenseTerm("block_to_bin", ("from the bin centre", "outside the bin", "released"),
-                  "-api.bin_distance_xy(achieved, goal)", 1.0,
-                  "dense progress of the block toward the bin centre"),
+                  "over the walls",
+                  calls_for=(r"the block did not move",
+                             r"the block moved \d+ pixels but never rose")),
+        DenseTerm("block_to_bin",
+                  "-api.bin_distance_xy(achieved, goal)",
+                  1.0,
+                  "dense progress of the block toward the bin centre",
+                  calls_for=(BLOCK_AWAY + "bin",),
+                  in_instruction=r"\b(inside|into|in) the bin\b"),
     ),
-    diagnose=diagnose,
     policy_action=lambda obs: bin_demo(obs).tolist(),
     next_waypoint=next_waypoint,
 )
@@ -296,7 +244,7 @@ TASK = register_task(
         demo_policy=bin_demo,
         sample_reward_inputs=sample_reward_inputs,
         standin=STANDIN,
-        episode_summary=episode_summary,
+        palette=BIN,
         camera="free camera 1.25 m from the table centre, azimuth 150 deg, elevation -30 deg",
         tags=("manipulation", "fetch"),
         robot=OBJECT_ROBOT,

@@ -36,10 +36,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs import _kitchen_critic as critic
 from envs import _kitchen_demo as demo
 from envs import _kitchen_scene as scene
 from envs.base import DenseTerm, StandInKnowledge, SubgoalSpace, TaskSpec, register_task
+from envs.scenes import KITCHEN
 
 with contextlib.redirect_stderr(io.StringIO()):  # gymnasium_robotics prints an Adroit notice
     from gymnasium_robotics.core import GoalEnv
@@ -270,22 +270,34 @@ STANDIN = StandInKnowledge(
     sparse_expression="np.where(np.logical_and(api.microwave_done(achieved), "
                       "api.knob_done(achieved)), 0.0, -1.0)",
     dense_terms=(
-        DenseTerm("handle_distance", ("handle",),
+        DenseTerm("handle_distance",
                   "np.where(api.microwave_done(achieved), 0.0, -api.handle_distance(achieved))",
-                  1.0, "bring the hand to the microwave handle while the door is still shut"),
-        DenseTerm("door_progress", ("door",), "api.microwave_progress(achieved)", 1.0,
-                  "reward opening the door toward its target angle"),
-        DenseTerm("knob_distance", ("far from the knob",),
+                  1.0,
+                  "bring the hand to the microwave handle while the door is still shut",
+                  calls_for=(r"the microwave did not move",)),
+        DenseTerm("door_progress",
+                  "api.microwave_progress(achieved)",
+                  1.0,
+                  "reward opening the door toward its target angle",
+                  calls_for=(r"the microwave did not move",),
+                  in_instruction=r"\bopen the microwave\b"),
+        DenseTerm("knob_distance",
                   "np.where(api.microwave_done(achieved), -api.knob_distance(achieved), 0.0)",
-                  0.5, "once the door is open, bring the hand to the knob"),
-        DenseTerm("knob_progress", ("knob", "burner"),
+                  0.5,
+                  "once the door is open, bring the hand to the knob",
+                  calls_for=(r"the red burner glow never appeared",)),
+        DenseTerm("knob_progress",
                   "np.where(api.microwave_done(achieved), api.knob_progress(achieved), 0.0)",
-                  1.0, "reward turning the knob, but only after the door is open"),
-        DenseTerm("subgoal_distance", ("drifted", "subgoal"),
-                  "-api.subgoal_distance(achieved, subgoal)", 0.5,
-                  "reward reaching the proposed joint state, so the arm stays on course"),
+                  1.0,
+                  "reward turning the knob, but only after the door is open",
+                  calls_for=(r"the red burner glow never appeared",),
+                  in_instruction=r"\bturn the [\w-]+ knob\b"),
+        DenseTerm("subgoal_distance",
+                  "-api.subgoal_distance(achieved, subgoal)",
+                  0.5,
+                  "reward reaching the proposed joint state, so the arm stays on course",
+                  calls_for=(r"the arm barely moved",)),
     ),
-    diagnose=critic.diagnose,
     policy_action=lambda obs: kitchen_demo({k: np.asarray(v) for k, v in obs.items()}).tolist(),
     next_waypoint=next_waypoint,
 )
@@ -306,7 +318,7 @@ TASK = register_task(
         demo_policy=kitchen_demo,
         sample_reward_inputs=sample_reward_inputs,
         standin=STANDIN,
-        episode_summary=critic.episode_summary,
+        palette=KITCHEN,
         camera="free camera behind the robot's right shoulder (kitchen.CAMERA)",
         tags=("long-horizon", "paper"),
         robot=demo.ROBOT,

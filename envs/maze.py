@@ -25,23 +25,19 @@ Deviations from the paper, and decisions it leaves open:
 
 from __future__ import annotations
 
-import itertools
-from typing import Any
-
 import gymnasium as gym
 import numpy as np
 
 from envs._maze_reward_api import (
-    DENSE_TERMS,
     GOAL_CELL,
+    GOAL_DISTANCE,
     SPARSE,
+    SUBGOAL_DISTANCE,
     GridRewardAPI,
+    door_distance,
     maze_demo,
-    maze_diagnose,
-    maze_summary,
     maze_waypoint,
     sample_points,
-    table_xy,
 )
 from envs._maze_scene import (
     GRID_HIGH,
@@ -54,6 +50,7 @@ from envs._maze_scene import (
     four_rooms,
 )
 from envs.base import StandInKnowledge, SubgoalSpace, TaskSpec, register_task
+from envs.scenes import MAZE
 
 ENV_ID = "rsbench/Maze-v0"
 EPISODE_STEPS = 100
@@ -63,32 +60,6 @@ if ENV_ID not in gym.registry:
                  kwargs={"layout": "four_rooms"}, max_episode_steps=EPISODE_STEPS)
 
 ROOM_NAMES = ("top-left room", "top-right room", "bottom-left room", "bottom-right room")
-GATE_ROOMS = ((0, 1), (2, 3), (0, 2), (1, 3))
-"""Rooms (indices into ROOM_NAMES) each gate joins, in the achieved vector's gate order."""
-
-
-def _gate_routes() -> tuple[list[tuple[int, ...]], np.ndarray]:
-    """Returns every sequence of up to three distinct gates, and which lead from room a to b.
-
-    Rooms are rectangles, so the shortest way between two points is straight segments
-    through gate centres; all sequences of distinct gates cover every way worth taking.
-    """
-    routes = [r for k in range(4) for r in itertools.permutations(range(4), k)]
-    leads = np.zeros((4, 4, len(routes)), dtype=bool)
-    for start, (i, route) in itertools.product(range(4), enumerate(routes)):
-        room = start
-        for gate in route:
-            if room not in GATE_ROOMS[gate]:
-                break
-            room = sum(GATE_ROOMS[gate]) - room
-        else:
-            leads[start, room, i] = True
-    return routes, leads
-
-
-ROUTES, ROUTE_LEADS = _gate_routes()
-
-
 class MazeRewardAPI(GridRewardAPI):
     """Reward API of ``maze``. Rows of achieved/subgoal/goal are (x, y, 4 gate (x, y) pairs).
 
@@ -139,46 +110,6 @@ class MazeRewardAPI(GridRewardAPI):
         right = grid[..., 1] >= lines[..., 0] + 0.5
         return 2 * below.astype(int) + right.astype(int)
 
-    @classmethod
-    def _best_route(cls, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Returns (length (N,), index into ROUTES (N,)) of the shortest way from a to b."""
-        layout = a if np.asarray(a).shape[-1] >= 10 else b
-        gates = cls.door_positions(layout)
-        p, q = table_xy(a), table_xy(b)
-        to_gate = np.linalg.norm(gates - p[..., None, :], axis=-1)
-        from_gate = np.linalg.norm(gates - q[..., None, :], axis=-1)
-        between = np.linalg.norm(gates[..., :, None, :] - gates[..., None, :, :], axis=-1)
-        lengths = []
-        for route in ROUTES:
-            if not route:
-                lengths.append(np.linalg.norm(p - q, axis=-1))
-                continue
-            length = to_gate[..., route[0]] + from_gate[..., route[-1]]
-            for g, h in itertools.pairwise(route):
-                length = length + between[..., g, h]
-            lengths.append(length)
-        lengths = np.stack(lengths, axis=-1)
-        leads = ROUTE_LEADS[cls.room_of(p, layout), cls.room_of(q, layout)]
-        lengths = np.where(leads, lengths, np.inf)
-        return lengths.min(axis=-1), lengths.argmin(axis=-1)
-
-    @classmethod
-    def route_distance(cls, achieved: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """Returns the length (m) of the shortest way from achieved to goal via gates, (N,).
-
-        The way is straight segments through gate centres (rooms are rectangles)."""
-        return cls._best_route(achieved, goal)[0]
-
-    @classmethod
-    def next_door(cls, achieved: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """Returns the first gate (x, y) on the shortest way to goal (goal's if none), (N, 2)."""
-        _, best = cls._best_route(achieved, goal)
-        first = np.array([r[0] if r else -1 for r in ROUTES])[best]
-        layout = achieved if np.asarray(achieved).shape[-1] >= 10 else goal
-        gates = cls.door_positions(layout)
-        picked = np.take_along_axis(gates, np.maximum(first, 0)[..., None, None], axis=-2)
-        return np.where((first >= 0)[..., None], picked[..., 0, :], table_xy(goal))
-
 
 def sample_reward_inputs(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
     """Draws N (achieved, subgoal, goal) rows from random mazes: gripper in a free cell,
@@ -192,19 +123,17 @@ def sample_reward_inputs(n: int, rng: np.random.Generator) -> dict[str, np.ndarr
     return {"achieved": achieved, "subgoal": subgoal, "goal": goal}
 
 
-def episode_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """Privileged summary of a maze episode: path, walls, gates, where and how it ended."""
-    api = MazeRewardAPI()
-    achieved = np.asarray(records[-1]["achieved_goal"])
-    gates = [tuple(c) for c in cell_of(api.door_positions(achieved)).tolist()]
-    name = lambda xy: ROOM_NAMES[int(api.room_of(xy, achieved))]  # noqa: E731
-    return maze_summary(records, gates, api, name)
-
+DOOR_ROUTE = door_distance(
+    "np.where((api.goal_distance(achieved, api.door_positions(achieved)[:, 1]) < "
+    "api.goal_distance(achieved, api.door_positions(achieved)[:, 3]))[:, None], "
+    "api.door_positions(achieved)[:, 1], api.door_positions(achieved)[:, 3])",
+    "api.room_of(achieved, achieved) != 3")
+"""The way into the goal's (bottom-right) room through the nearer of its two doors (door
+names 1 and 3 join it), as a coder reading door_names would write it."""
 
 STANDIN = StandInKnowledge(
     sparse_expression=SPARSE,
-    dense_terms=DENSE_TERMS,
-    diagnose=maze_diagnose,
+    dense_terms=(GOAL_DISTANCE, DOOR_ROUTE, SUBGOAL_DISTANCE),
     policy_action=lambda obs: maze_demo(obs).tolist(),
     next_waypoint=maze_waypoint,
 )
@@ -223,7 +152,7 @@ TASK = register_task(
         demo_policy=maze_demo,
         sample_reward_inputs=sample_reward_inputs,
         standin=STANDIN,
-        episode_summary=episode_summary,
+        palette=MAZE,
         camera="top-down free camera over the grid (robot at the bottom edge, row 0 at the top)",
         tags=("long-horizon", "navigation", "fetch"),
         robot=MAZE_ROBOT,

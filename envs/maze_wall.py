@@ -15,22 +15,19 @@ reward API knows the opening as a constant. 120 steps an episode; the demo needs
 
 from __future__ import annotations
 
-from typing import Any
-
 import gymnasium as gym
 import numpy as np
 
 from envs._maze_reward_api import (
-    DENSE_TERMS,
     GOAL_CELL,
+    GOAL_DISTANCE,
     SPARSE,
+    SUBGOAL_DISTANCE,
     GridRewardAPI,
+    door_distance,
     maze_demo,
-    maze_diagnose,
-    maze_summary,
     maze_waypoint,
     sample_points,
-    table_xy,
 )
 from envs._maze_scene import (
     GRID_HIGH,
@@ -43,6 +40,7 @@ from envs._maze_scene import (
     wall_case_study,
 )
 from envs.base import StandInKnowledge, SubgoalSpace, TaskSpec, register_task
+from envs.scenes import MAZE
 
 ENV_ID = "rsbench/MazeWall-v0"
 EPISODE_STEPS = 120
@@ -81,24 +79,6 @@ class MazeWallRewardAPI(GridRewardAPI):
         """Returns True for table points above (on the start side of) the wall, shape (N,)."""
         return cls.grid_coordinates(points)[..., 0] < WALL_ROW + 0.5
 
-    @classmethod
-    def route_distance(cls, achieved: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """Returns the length (m) of the shortest way from achieved to goal, (N,).
-
-        Straight when both are on one side of the wall, else through the opening's centre."""
-        p, q = table_xy(achieved), table_xy(goal)
-        door = cell_centre(*OPENING_CELL)
-        direct = np.linalg.norm(p - q, axis=-1)
-        around = np.linalg.norm(p - door, axis=-1) + np.linalg.norm(door - q, axis=-1)
-        return np.where(cls.above_wall(p) == cls.above_wall(q), direct, around)
-
-    @classmethod
-    def next_door(cls, achieved: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """Returns the opening (x, y) if the wall parts achieved and goal, else goal's, (N, 2)."""
-        p, q = table_xy(achieved), table_xy(goal)
-        split = (cls.above_wall(p) != cls.above_wall(q))[..., None]
-        return np.where(split, cell_centre(*OPENING_CELL), q)
-
 
 def sample_reward_inputs(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
     """Draws N (achieved, subgoal, goal) rows: gripper in a free cell, subgoal anywhere on
@@ -109,18 +89,12 @@ def sample_reward_inputs(n: int, rng: np.random.Generator) -> dict[str, np.ndarr
             "goal": np.tile(cell_centre(*GOAL_CELL), (n, 1))}
 
 
-def episode_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """Privileged summary of a maze_wall episode: path, wall, opening, where it ended."""
-    api = MazeWallRewardAPI()
-    name = lambda xy: ("upper half (above the wall)" if api.above_wall(xy)  # noqa: E731
-                       else "lower half (below the wall)")
-    return maze_summary(records, [OPENING_CELL], api, name)
-
+DOOR_ROUTE = door_distance("api.door_positions(achieved)[:, 0]", "api.above_wall(achieved)")
+"""The way to the goal through the wall's one opening while the gripper is above the wall."""
 
 STANDIN = StandInKnowledge(
     sparse_expression=SPARSE,
-    dense_terms=DENSE_TERMS,
-    diagnose=maze_diagnose,
+    dense_terms=(GOAL_DISTANCE, DOOR_ROUTE, SUBGOAL_DISTANCE),
     policy_action=lambda obs: maze_demo(obs).tolist(),
     next_waypoint=maze_waypoint,
 )
@@ -139,7 +113,7 @@ TASK = register_task(
         demo_policy=maze_demo,
         sample_reward_inputs=sample_reward_inputs,
         standin=STANDIN,
-        episode_summary=episode_summary,
+        palette=MAZE,
         camera="top-down free camera over the grid (robot at the bottom edge, row 0 at the top)",
         tags=("case-study", "navigation", "fetch"),
         robot=MAZE_ROBOT,

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
-from functools import cache, partial
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,7 @@ from envs.base import (
     TaskSpec,
     register_task,
 )
+from envs.scenes import PALETTES
 
 EPISODE_STEPS = 500  # Meta-World's max_path_length
 SUCCESS_DISTANCE_M = 0.05  # SawyerXYZEnv.TARGET_RADIUS; tasks may use their own
@@ -229,51 +230,30 @@ def _demo_for(env_name: str):
     return demo
 
 
-def episode_summary(records: list[dict[str, Any]], tracked: str = "object") -> dict[str, Any]:
-    """Privileged summary for the stand-in critic (positions in metres)."""
-    achieved = np.array([r["achieved_goal"] for r in records])
-    goal = np.asarray(records[-1]["desired_goal"])
-    hand = np.array([r["observation"][:3] for r in records])
-    dist = np.linalg.norm(achieved - goal, axis=1)
-    return {
-        "steps": len(records), "tracked": tracked, "goal": goal.round(3).tolist(),
-        "achieved_start": achieved[0].round(3).tolist(),
-        "achieved_end": achieved[-1].round(3).tolist(), "hand_end": hand[-1].round(3).tolist(),
-        "final_distance": round(float(dist[-1]), 3), "min_distance": round(float(dist.min()), 3),
-        "min_step": int(dist.argmin()) + 1,
-        "success": bool(records[-1].get("info", {}).get("is_success", False)),
-    }
-
-
-def diagnose(summary: dict[str, Any]) -> str:
-    """Stand-in critic: where the tracked point ended relative to the goal."""
-    if summary["success"]:
-        return "The task succeeded; no failure to diagnose."
-    error = np.asarray(summary["goal"]) - np.asarray(summary["achieved_end"])
-    axis = int(np.argmax(np.abs(error)))
-    names = ["x (sideways)", "y (forward)", "z (height)"]
-    text = (f"The {summary['tracked']} ended {summary['final_distance']:.3f} m from the goal at "
-            f"{summary['goal']}; the largest error is {abs(error[axis]):.3f} m along "
-            f"{names[axis]}.")
-    if summary["min_distance"] < summary["final_distance"] - 0.02:
-        text += (f" It came within {summary['min_distance']:.3f} m at step "
-                 f"{summary['min_step']} and then drifted away.")
-    return text
-
-
 def _standin(demo) -> StandInKnowledge:
     return StandInKnowledge(
         sparse_expression="np.where(api.goal_distance(achieved, goal) < api.success_distance, "
                           "0.0, -1.0)",
         dense_terms=(
-            DenseTerm("goal_distance", ("from the goal",), "-api.goal_distance(achieved, goal)",
-                      1.0, "dense progress toward the goal position"),
-            DenseTerm("height_error", ("z (height)",), "-np.abs(achieved[:, 2] - goal[:, 2])",
-                      0.5, "the failure was mostly in height"),
-            DenseTerm("subgoal_distance", ("drifted",), "-api.goal_distance(achieved, subgoal)",
-                      0.5, "reward reaching the proposed subgoal, so the object stays on course"),
+            DenseTerm("goal_distance",
+                      "-api.goal_distance(achieved, goal)",
+                      1.0,
+                      "dense progress toward the goal position",
+                      calls_for=(r"ended [^.]*the goal marker \((near|far from) it",
+                                 r"closest to the goal marker in frame \d+ and then moved away"),
+                      in_instruction=r"\b(move|bring) [\w' ]+ to the goal\b"),
+            DenseTerm("height_error",
+                      "-np.abs(achieved[:, 2] - goal[:, 2])",
+                      0.5,
+                      "bring the tracked point to the goal's height",
+                      calls_for=(r"never rose",)),
+            DenseTerm("subgoal_distance",
+                      "-api.goal_distance(achieved, subgoal)",
+                      0.5,
+                      "reward reaching the proposed subgoal, so the object stays on course",
+                      calls_for=(r"the gripper barely moved",
+                                 r"moved around but ended where it started")),
         ),
-        diagnose=diagnose,
         policy_action=lambda obs: demo({k: np.asarray(v) for k, v in obs.items()}).tolist(),
         next_waypoint=lambda obs: list(obs["desired_goal"]),
     )
@@ -303,7 +283,7 @@ def _register(env_name: str) -> None:
         demo_policy=demo,
         sample_reward_inputs=sample_reward_inputs,
         standin=_standin(demo),
-        episode_summary=partial(episode_summary, tracked=mover.removeprefix("task's ")),
+        palette=PALETTES.get(f"mw/{env_name}"),
         camera=CAMERA_NAME,
         tags=tags,
         robot=ROBOT,

@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs._fetch import (
+    BLOCK_AWAY,
     BLOCK_HALF_M,
     FETCH_ASSETS,
     OBJECT_ROBOT,
@@ -33,16 +34,14 @@ from envs._fetch import (
     FetchObjectEnv,
     ObjectRewardAPI,
     block_pos,
-    every,
     grasp_action,
     grip_pos,
-    held_steps,
     hide_mocap_crosshair,
     holds_block,
     move_action,
-    object_track,
 )
 from envs.base import DenseTerm, StandInKnowledge, SubgoalSpace, TaskSpec, register_task
+from envs.scenes import PICK_PLACE
 
 ENV_ID = "rsbench/PickPlace-v0"
 EPISODE_STEPS = 50
@@ -140,76 +139,29 @@ def next_waypoint(obs: dict[str, Any]) -> list[float]:
     return (block_pos(obs) + np.array([0.0, 0.0, 0.10])).tolist()
 
 
-def episode_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """Privileged summary of a pick_place episode: block and gripper tracks, grasp, heights."""
-    track = object_track(records)
-    goal = np.asarray(records[-1]["desired_goal"])[:3]
-    block, grip = track["block"], track["grip"]
-    reach = np.linalg.norm(block - grip, axis=1)
-    held = held_steps(track)
-    dist = np.linalg.norm(block - goal, axis=1)
-    lift = block[:, 2] - REST_HEIGHT_M
-    return {
-        "steps": len(records), "goal": goal.round(3).tolist(),
-        "block_start": block[0].round(3).tolist(), "block_end": block[-1].round(3).tolist(),
-        "gripper_end": grip[-1].round(3).tolist(), "block_track": every(block),
-        "gripper_track": every(grip), "min_gripper_block": round(float(reach.min()), 3),
-        "min_gripper_block_step": int(reach.argmin()), "held_steps": int(held.sum()),
-        "held_at_end": bool(held[-1]), "max_lift": round(float(lift.max()), 3),
-        "final_lift": round(float(lift[-1]), 3), "final_distance": round(float(dist[-1]), 3),
-        "min_distance": round(float(dist.min()), 3),
-        "finger_width_end": round(float(track["width"][-1]), 3),
-        "success": bool(dist[-1] < SUCCESS_M),
-    }
-
-
-def _offset_words(error: np.ndarray) -> str:
-    """Returns the largest component of a position error in words ('0.12 m too low')."""
-    axis = int(np.argmax(np.abs(error)))
-    names = (("toward the robot", "away from the robot"),
-             ("to the robot's right", "to the robot's left"), ("too low", "too high"))
-    return f"{abs(error[axis]):.2f} m {names[axis][int(error[axis] > 0)]}"
-
-
-def diagnose(summary: dict[str, Any]) -> str:
-    """Stand-in critic: where and why a pick_place episode failed, in one or two sentences."""
-    if summary["success"]:
-        return "The block was raised to the goal; no failure to diagnose."
-    if summary["min_gripper_block"] > 0.03:
-        return (f"The gripper never reached the block: it came no closer than "
-                f"{summary['min_gripper_block']:.2f} m (step {summary['min_gripper_block_step']})"
-                f" and the block stayed on the table at {summary['block_end'][:2]}.")
-    if summary["max_lift"] < 0.03:
-        width = summary["finger_width_end"]
-        fingers = ("closed on nothing" if width < 0.03 else "stayed open" if width > 0.06
-                   else "closed around it but the arm did not rise")
-        return (f"The gripper reached the block but never lifted it; its fingers {fingers}, so "
-                f"the block is still on the table, {GOAL_HEIGHT_M - REST_HEIGHT_M:.2f} m below "
-                "the goal height.")
-    error = np.asarray(summary["block_end"]) - np.asarray(summary["goal"])
-    if not summary["held_at_end"] and summary["final_lift"] < 0.02:
-        return (f"The block was lifted to {summary['max_lift']:.2f} m above the table and then "
-                f"dropped; it ended back on the table {summary['final_distance']:.2f} m from "
-                "the goal.")
-    return (f"The block was held and lifted but ended {summary['final_distance']:.2f} m from "
-            f"the goal, {_offset_words(error)}.")
-
-
 STANDIN = StandInKnowledge(
     sparse_expression="np.where(api.goal_distance(achieved, goal) < api.success_distance, "
                       "0.0, -1.0)",
     dense_terms=(
-        DenseTerm("gripper_to_block", ("never reached", "reach"),
-                  "-api.gripper_object_distance(achieved)", 1.0,
-                  "bring the gripper to the block first"),
-        DenseTerm("block_height", ("lift", "on the table", "dropped"),
+        DenseTerm("gripper_to_block",
+                  "-api.gripper_object_distance(achieved)",
+                  1.0,
+                  "bring the gripper to the block first",
+                  calls_for=(r"the block did not move",),
+                  in_instruction=r"\bpick\b"),
+        DenseTerm("block_height",
                   "np.clip(api.lift_height(achieved), 0.0, api.goal_height - api.table_height)",
-                  2.0, "reward raising the block off the table, up to the goal height"),
-        DenseTerm("block_to_goal", ("from the goal",),
-                  "-api.distance(api.object_position(achieved), api.goal_position(goal))", 1.0,
-                  "dense progress of the block toward the goal"),
+                  2.0,
+                  "reward raising the block off the table, up to the goal height",
+                  calls_for=(r"the block did not move",
+                             r"the block moved \d+ pixels but never rose"),
+                  in_instruction=r"\b(raise|lift)\b"),
+        DenseTerm("block_to_goal",
+                  "-api.distance(api.object_position(achieved), api.goal_position(goal))",
+                  1.0,
+                  "dense progress of the block toward the goal",
+                  calls_for=(BLOCK_AWAY + "goal marker",)),
     ),
-    diagnose=diagnose,
     policy_action=lambda obs: pick_place_demo(obs).tolist(),
     next_waypoint=next_waypoint,
 )
@@ -229,7 +181,7 @@ TASK = register_task(
         demo_policy=pick_place_demo,
         sample_reward_inputs=sample_reward_inputs,
         standin=STANDIN,
-        episode_summary=episode_summary,
+        palette=PICK_PLACE,
         camera="free camera 1.25 m from the table centre, azimuth 150 deg, elevation -30 deg",
         tags=("manipulation", "fetch"),
         robot=OBJECT_ROBOT,

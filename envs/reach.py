@@ -70,47 +70,29 @@ def reach_demo(obs: dict[str, np.ndarray]) -> np.ndarray:
     return action
 
 
-def episode_summary(records: list[dict]) -> dict:
-    """Privileged summary of an episode for the stand-in critic (positions in metres)."""
-    grip = np.array([r["achieved_goal"] for r in records])
-    goal = np.asarray(records[-1]["desired_goal"])
-    dist = np.linalg.norm(grip - goal, axis=1)
-    return {
-        "steps": len(records), "goal": goal.round(3).tolist(),
-        "gripper_start": grip[0].round(3).tolist(), "gripper_end": grip[-1].round(3).tolist(),
-        "final_distance": round(float(dist[-1]), 3), "min_distance": round(float(dist.min()), 3),
-        "min_step": int(dist.argmin()), "success": bool(dist[-1] < SUCCESS_DISTANCE_M),
-    }
-
-
-def diagnose(summary: dict) -> str:
-    """Stand-in critic: where and why a reach episode failed, in one or two sentences."""
-    if summary["success"]:
-        return "The gripper reached the goal; no failure to diagnose."
-    error = np.asarray(summary["goal"]) - np.asarray(summary["gripper_end"])
-    axis = int(np.argmax(np.abs(error)))
-    names = ["x (forward)", "y (sideways)", "z (height)"]
-    side = ("below" if error[2] > 0 else "above") if axis == 2 else "off"
-    text = (f"The gripper ended {summary['final_distance']:.3f} m from the goal; the largest "
-            f"error is {abs(error[axis]):.3f} m along {names[axis]}, the gripper is {side} it.")
-    if summary["min_distance"] < summary["final_distance"] - 0.02:
-        text += (f" It came within {summary['min_distance']:.3f} m at step "
-                 f"{summary['min_step']} and then drifted away.")
-    return text
-
-
 STANDIN = StandInKnowledge(
     sparse_expression="np.where(api.goal_distance(achieved, goal) < api.success_distance, "
                       "0.0, -1.0)",
     dense_terms=(
-        DenseTerm("goal_distance", ("from the goal",), "-api.goal_distance(achieved, goal)",
-                  1.0, "dense progress toward the goal position"),
-        DenseTerm("height_error", ("z (height)",), "-np.abs(achieved[:, 2] - goal[:, 2])",
-                  0.5, "the failure was mostly in height"),
-        DenseTerm("subgoal_distance", ("drifted",), "-api.goal_distance(achieved, subgoal)",
-                  0.5, "reward reaching the proposed subgoal, so the gripper stays on course"),
+        DenseTerm("goal_distance",
+                  "-api.goal_distance(achieved, goal)",
+                  1.0,
+                  "dense progress toward the goal position",
+                  calls_for=(r"ended [^.]*the goal marker \((near|far from) it",
+                             r"closest to the goal marker in frame \d+ and then moved away"),
+                  in_instruction=r"\b(move|bring) [\w' ]+ to the goal\b"),
+        DenseTerm("height_error",
+                  "-np.abs(achieved[:, 2] - goal[:, 2])",
+                  0.5,
+                  "the failure was mostly in height",
+                  calls_for=()),
+        DenseTerm("subgoal_distance",
+                  "-api.goal_distance(achieved, subgoal)",
+                  0.5,
+                  "reward reaching the proposed subgoal, so the gripper stays on course",
+                  calls_for=(r"the gripper barely moved",
+                             r"moved around but ended where it started")),
     ),
-    diagnose=diagnose,
     policy_action=lambda obs: reach_demo({k: np.asarray(v) for k, v in obs.items()}).tolist(),
     next_waypoint=lambda obs: list(obs["desired_goal"]),
 )
@@ -132,7 +114,6 @@ TASK = register_task(
         demo_policy=reach_demo,
         sample_reward_inputs=sample_reward_inputs,
         standin=STANDIN,
-        episode_summary=episode_summary,
         camera="external",
         tags=("sanity",),
         # FetchReach's 10-entry observation has the finger joints at 3:5; its fingers are

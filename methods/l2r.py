@@ -217,7 +217,7 @@ def params_prompt(task: TaskSpec, description: str) -> list[dict[str, str]]:
                   target_high=f"{high:g}", max_weight=f"{WEIGHT_RANGE[1]:g}")
 
 
-def standin_motion(task: TaskSpec, context: dict[str, Any]) -> str:
+def standin_motion(task: TaskSpec, context: dict[str, Any], messages: list[dict]) -> str:
     """The offline stand-in's motion descriptor: the instruction, then the terms that shape
     the motion in the task's order, each with its purpose. Terms over the subgoal follow a
     plan, not the motion itself, so they are left out (and not named, so no weight goes to
@@ -231,13 +231,11 @@ def standin_motion(task: TaskSpec, context: dict[str, Any]) -> str:
             f"terms describe.\n\n```text\n{body}\n```\n")
 
 
-def standin_params(task: TaskSpec, context: dict[str, Any]) -> str:
+def standin_params(task: TaskSpec, context: dict[str, Any], messages: list[dict]) -> str:
     """The offline stand-in's reward coder: the default weight for every term the
-    description names (or one of whose keywords it uses), and the task's own success
-    threshold as the target."""
+    description names, and the task's own success threshold as the target."""
     text = str(context.get("description", "")).lower()
-    weights = {t.name: t.weight for t in task.standin.dense_terms
-               if mentions(t.name, text) or any(k.lower() in text for k in t.keywords)}
+    weights = {t.name: t.weight for t in task.standin.dense_terms if mentions(t.name, text)}
     # Rounded so a threshold such as 0.06 - 0.025 reads 0.035, not 0.034999999999999996.
     params = {"weights": weights, "success_distance": round(task.success_threshold, 6)}
     return ("Stand-in coder: default weights for the terms the description names.\n\n"

@@ -21,7 +21,7 @@ import numpy as np
 
 from benchmark.context import RunContext
 from benchmark.fm.prompts import declare_stage
-from benchmark.fm.standins import refine_answer
+from benchmark.fm.standins import frame_diagnosis, refine_answer
 from benchmark.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
@@ -36,10 +36,12 @@ from methods.core.reward_synthesis import FeedbackConfig, FeedbackLoop, RewardSy
 from methods.core.sac import config_part
 
 
-def standin_single_vlm(task: TaskSpec, context: dict[str, Any]) -> str:
-    """The offline stand-ins as one VLM: the stand-in critic's diagnosis of the episode, then
-    the stand-in coder's rewrite for it, in one answer."""
-    diagnosis = task.standin.diagnose(context["summary"])
+def standin_single_vlm(task: TaskSpec, context: dict[str, Any], messages: list[dict]) -> str:
+    """The offline stand-ins as one VLM: the stand-in critic's diagnosis of the frames, then
+    the stand-in coder's rewrite for it, in one answer. Under the stand-ins this is the
+    critic-then-coder of vgrs in one answer, so vlm_only and vgrs coincide (RQ3 needs live
+    models); the results say so where they do."""
+    diagnosis = frame_diagnosis(task, messages)
     return refine_answer(task, context, diagnosis, show_diagnosis=True)
 
 

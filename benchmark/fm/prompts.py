@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from benchmark.errors import RsbenchError, UnknownNameError, unknown_name_message
+from benchmark.fm.observations import describe
 from benchmark.registry import Registry
 
 if TYPE_CHECKING:
@@ -35,9 +36,11 @@ class PromptStage:
     """The template's file stem and the ``stage`` of every request's context."""
     role: str
     """The FM role that answers (``coder``, ``critic``, ``policy``, ``planner``)."""
-    standin: Callable[[Any, dict[str, Any]], str] | None = None
-    """How the offline stand-in answers this stage, (task, context) -> answer text, for a
-    stage the stand-ins' own roles do not cover (benchmark/fm/standins.py)."""
+    standin: Callable[[Any, dict[str, Any], list[dict[str, Any]]], str] | None = None
+    """How the offline stand-in answers this stage, (task, context, messages) -> answer text,
+    for a stage the stand-ins' own roles do not cover (benchmark/fm/standins.py). It reads
+    what the model would read: the messages (their text and attached PNG frames); context
+    holds only the task and stage names and values the prompt states."""
 
 
 STAGES: Registry[PromptStage] = Registry("prompt stage")
@@ -45,7 +48,8 @@ STAGES: Registry[PromptStage] = Registry("prompt stage")
 
 
 def declare_stage(name: str, role: str,
-                  standin: Callable[[Any, dict[str, Any]], str] | None = None) -> PromptStage:
+                  standin: Callable[[Any, dict[str, Any], list[dict[str, Any]]], str] | None = None,
+                  ) -> PromptStage:
     """Declares (registers) a prompt stage and returns it."""
     stage = PromptStage(name, role, standin)
     STAGES.add(name, stage)
@@ -79,6 +83,8 @@ def base_vars(task) -> dict[str, str]:
         "reward_api": describe_api(task.reward_api()),
         "coordinates": f"positions are in metres in the robot's world frame; subgoals set {bounds}",
         "episode_steps": str(task.episode_steps),
+        "scene": describe(task.palette) if getattr(task, "palette", None) else
+        "(No colours are given for this scene.)",
     }
 
 

@@ -69,6 +69,20 @@ def attach_images(messages: Sequence[dict[str, Any]], images: Sequence[bytes]) -
     return out
 
 
+def images_in(messages: Sequence[dict[str, Any]]) -> list[bytes]:
+    """Returns the PNG bytes of every image attached to ``messages`` as a data URL, in order
+    (what ``attach_images`` added; what a vision model receives)."""
+    found = []
+    for message in messages:
+        content = message.get("content")
+        for part in content if isinstance(content, list) else ():
+            url = part.get("image_url", {}).get("url", "") if part.get("type") == "image_url" \
+                else ""
+            if url.startswith("data:image/png;base64,"):
+                found.append(base64.b64decode(url.split(",", 1)[1]))
+    return found
+
+
 def _keyed_content(content: Any) -> Any:
     """Replaces every image part of a message's content with the hash of its PNG bytes."""
     if isinstance(content, str):

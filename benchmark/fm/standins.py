@@ -1,12 +1,18 @@
 """Offline stand-ins for the four FM roles: deterministic programs, no network.
 
-``surrogate/coder`` composes reward programs from the task's reward API (a sparse version 1,
-then refinements that add the dense terms a diagnosis calls for) and plays L2R's two stages
-(a motion description from the task's terms, then weights for the terms it names);
-``surrogate/critic`` turns the failed episode's privileged summary (``context``) into a short
-physical diagnosis; ``surrogate/policy`` and ``surrogate/planner`` answer from the state
-summary. Each answers as a live model would (prose around a fenced block), so one extraction
-path serves both.
+Each sees what the model it stands in for would see, and answers as that model would (prose
+around a fenced block), so one extraction path serves both:
+- ``surrogate/critic`` gets the frames and the prompt, nothing else. It perceives with plain
+  image processing (the task's ``palette``: the colours the prompt states;
+  ``benchmark/fm/vision.py``), tracks the objects over the frames and says what it saw
+  (``benchmark/fm/observations.py``). Its mistakes are perception's: 2-D frames, occlusion.
+- ``surrogate/coder`` writes version 1 from the instruction (the terms it asks for, dense or
+  sparse as it reads) and refines from what a diagnosis says: every term whose
+  ``calls_for`` pattern the diagnosis matches is added; a diagnosis that calls for nothing
+  new leaves the program unchanged. It reads only values its prompt states (the current
+  program, the diagnosis). It also plays L2R's two stages.
+- ``surrogate/policy`` and ``surrogate/planner`` are the task's scripted controller and route
+  planner: scripted stand-ins, labelled so wherever their results appear.
 Their per-task knowledge is the ``StandInKnowledge`` next to each task. They are stand-ins,
 not foundation models, and every result made with them says so.
 """
@@ -21,10 +27,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from benchmark.fm.errors import FMError
+from benchmark.fm.observations import diagnose, observe
 from benchmark.fm.prompts import STAGES
+from benchmark.fm.request import images_in
 from benchmark.registry import Registry
 
-STANDIN_VERSION = 1
+STANDIN_VERSION = 2
 TERM_MARK = re.compile(r"#\s*term:\s*(\w+)")
 
 
@@ -36,18 +44,23 @@ name, instruction, reward signature, success threshold and ``standin`` knowledge
 
 @dataclass(frozen=True)
 class DenseTerm:
-    """A reward term the offline stand-in coder can add when a diagnosis calls for it."""
+    """A reward term the offline stand-in coder can write, and what makes it write it."""
 
     name: str
-    """Identifier written into the program as ``# term: <name>`` (how refinements see it)."""
-    keywords: tuple[str, ...]
-    """Words of a critic diagnosis that call for this term (any one suffices)."""
+    """Identifier written into the program as ``# term: <name>`` and ``term_<name> = ...``."""
     expression: str
     """A NumPy expression over the signature's arguments giving shape (N,)."""
     weight: float
     """Weight of the term in the reward sum."""
     why: str
     """One-line comment explaining the term, written above it."""
+    calls_for: tuple[str, ...] = ()
+    """Regular expressions over a critic's diagnosis (lower case): a refinement adds the term
+    when one matches, i.e. when the diagnosis says something this term pays for (which
+    object, which relation, where)."""
+    in_instruction: str | None = None
+    """A regular expression over the instruction (lower case): version 1 has the term when it
+    matches (the instruction asks for progress that a coder would reward densely)."""
 
 
 @dataclass(frozen=True)
@@ -55,19 +68,21 @@ class StandInKnowledge:
     """What the offline stand-in models know about one task (kept next to the task).
 
     The stand-ins are deterministic programs, not foundation models; results made with them
-    are labelled as such wherever they appear.
+    are labelled as such wherever they appear. The critic stand-in knows no more than the
+    task's ``palette`` (what its frames look like, which the critic prompt states).
     """
 
     sparse_expression: str
-    """Expression of the first (version 1) reward: the sparse success signal."""
+    """Expression of the sparse success signal every program starts from."""
     dense_terms: tuple[DenseTerm, ...]
-    """Terms refinements may add, in order of preference."""
-    diagnose: Callable[[dict[str, Any]], str]
-    """Critic: privileged episode summary -> one-or-two-sentence physical diagnosis."""
+    """Terms the stand-in coder may write (the order of this tuple is the order in which the
+    terms of one answer are written, never a curriculum)."""
     policy_action: Callable[[dict[str, Any]], list[float]] | None = None
-    """Code-as-policies stand-in: observation (dict of lists) -> action."""
+    """Code-as-policies stand-in: observation (dict of lists) -> action (the task's scripted
+    controller: a scripted stand-in)."""
     next_waypoint: Callable[[dict[str, Any]], list[float]] | None = None
-    """Planner stand-in: observation (dict of lists) -> next waypoint (a subgoal)."""
+    """Planner stand-in: observation (dict of lists) -> next waypoint (the task's scripted
+    route planner: a scripted stand-in)."""
     version: int = 1
     """Bump when the stand-ins' answers on this task change (it is part of their cache key)."""
 
@@ -103,12 +118,12 @@ def compose_program(task, terms: list[str], version: int, notes: str = "") -> st
     if notes:
         lines += [f"    # {line}" for line in textwrap.wrap(f"Refined after: {notes}", 88)]
     lines += ["    # Sparse success signal: 0 once the goal is reached, -1 before.",
-              f"    reward = {task.standin.sparse_expression}"]
+              f"    term_success = {task.standin.sparse_expression}"]
     for name in terms:
         term = by_name[name]
         lines += [f"    # term: {term.name} -- {term.why}",
-                  f"    reward = reward + {term.weight!r} * ({term.expression})"]
-    lines.append("    return reward")
+                  f"    term_{term.name} = {term.weight!r} * ({term.expression})"]
+    lines.append("    return " + " + ".join(["term_success", *(f"term_{n}" for n in terms)]))
     return "\n".join(lines) + "\n"
 
 
@@ -122,13 +137,19 @@ def standin_version(task_name: str) -> str:
     return f"{STANDIN_VERSION}.{task.standin.version if task.standin else 0}"
 
 
-def _pick_term(task, used: list[str], diagnosis: str) -> str | None:
-    unused = [t for t in task.standin.dense_terms if t.name not in used]
-    text = diagnosis.lower()
-    for term in unused:
-        if any(k.lower() in text for k in term.keywords):
-            return term.name
-    return unused[0].name if unused else None
+def initial_terms(task: Any) -> list[str]:
+    """The dense terms version 1 has: those whose ``in_instruction`` the instruction matches."""
+    text = task.instruction.lower()
+    return [t.name for t in task.standin.dense_terms
+            if t.in_instruction and re.search(t.in_instruction, text)]
+
+
+def called_for(task: Any, diagnosis: str, used: list[str]) -> list[str]:
+    """The terms not in ``used`` that something the diagnosis says calls for, in the
+    knowledge's order."""
+    text = " ".join(diagnosis.lower().split())
+    return [t.name for t in task.standin.dense_terms
+            if t.name not in used and any(re.search(p, text) for p in t.calls_for)]
 
 
 def _code_answer(lead: str, code: str) -> str:
@@ -143,16 +164,37 @@ def mentions(name: str, text: str) -> bool:
 
 def refine_answer(task: Any, context: dict[str, Any], diagnosis: str,
                   show_diagnosis: bool = False) -> str:
-    """The stand-in coder's version m+1: the current program's terms plus the one the
-    diagnosis calls for (``show_diagnosis``: the answer opens with the diagnosis, as a single
-    VLM that diagnoses and rewrites in one answer would)."""
+    """The stand-in coder's version m+1: the current program's terms plus every term the
+    diagnosis calls for; the current program itself, unchanged, when it calls for none
+    (``show_diagnosis``: the answer opens with the diagnosis, as a single VLM that diagnoses
+    and rewrites in one answer would)."""
     version = int(context.get("version", 1))
-    used = TERM_MARK.findall(str(context.get("program", context.get("code", ""))))
-    term = _pick_term(task, used, diagnosis)
-    terms = used + ([term] if term else [])
-    why = f"added term '{term}'" if term else "no further terms to add; program kept"
-    lead = (f"Diagnosis: {diagnosis}\n" if show_diagnosis else "") + f"Stand-in coder: {why}."
-    return _code_answer(lead, compose_program(task, terms, version, notes=diagnosis))
+    current = str(context.get("program", context.get("code", "")))
+    used = TERM_MARK.findall(current)
+    new = called_for(task, diagnosis, used)
+    lead = f"Diagnosis: {diagnosis}\n" if show_diagnosis else ""
+    if not new:
+        return _code_answer(lead + "Stand-in coder: the diagnosis names nothing the program "
+                            "does not already pay for; the program is unchanged.",
+                            current.strip() + "\n")
+    why = f"added {', '.join(repr(n) for n in new)} for what the diagnosis describes"
+    return _code_answer(lead + f"Stand-in coder: {why}.",
+                        compose_program(task, used + new, version, notes=diagnosis))
+
+
+def frame_diagnosis(task: Any, messages: list[dict]) -> str:
+    """The stand-in critic: what the frames attached to ``messages`` show of the task's
+    palette, in plain sentences (the same frames always give the same words)."""
+    frames = images_in(messages)
+    palette = getattr(task, "palette", None)
+    if not frames:
+        return "No frames were attached, so there is nothing to describe."
+    if palette is None:
+        return "Nothing in the frames could be recognised (no colours are known for this scene)."
+    try:
+        return diagnose(observe(frames, palette))
+    except ValueError as exc:  # frames of different sizes, an unreadable PNG
+        return f"The frames could not be read: {exc}."
 
 
 def _declared_standin(stage: str) -> Any:
@@ -164,8 +206,11 @@ def _coder(model: str, context: dict) -> str:
     task, _ = _knowledge(model, context)
     stage, version = context["stage"], int(context.get("version", 1))
     if stage == "initial":
-        return _code_answer("Stand-in coder: a first, sparse reward from the instruction.",
-                            compose_program(task, [], version))
+        terms = initial_terms(task)
+        lead = ("a first reward from the instruction: the success signal" +
+                (f" and {', '.join(terms)}" if terms else " only (the instruction asks for "
+                 "no progress a dense term would pay for)"))
+        return _code_answer(f"Stand-in coder: {lead}.", compose_program(task, terms, version))
     if stage == "repair":
         used = TERM_MARK.findall(str(context.get("program", context.get("code", ""))))
         return _code_answer("Stand-in coder: the program rewritten from its terms.",
@@ -182,11 +227,11 @@ def answer(model: str, role: str, messages: list[dict], context: Any) -> str:
     # (a critic-role model writing programs) answers the code-writing stages as the coder would.
     declared = _declared_standin(str(context.get("stage")))
     if declared is not None:
-        return declared(task, context)
+        return declared(task, context, messages)
     if role == "coder" or context.get("stage") in ("initial", "refine", "repair"):
         return _coder(model, context)
     if role == "critic":
-        return knowledge.diagnose(context["summary"])
+        return frame_diagnosis(task, messages)
     if role in ("policy", "planner"):
         fn = knowledge.policy_action if role == "policy" else knowledge.next_waypoint
         if fn is None:

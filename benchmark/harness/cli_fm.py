@@ -54,14 +54,17 @@ def _stage_context(task, stage: str, args: argparse.Namespace, gateway) -> tuple
     context: dict[str, Any] = {"task": task.name, "stage": stage}
     images: list = []
     needs_episode = stage in ("critic", "vlm_only", "refine", "policy", "planner")
-    if needs_episode:
+    frames: list = []
+    if stage in ("critic", "vlm_only", "refine") and args.images:
+        frames = [_read_png(path) for path in args.images]
+    elif needs_episode:
         # A sample failed episode: random actions from the first eval start state.
         episode = record_episode(task, None, task.eval_seeds(1)[0], n_frames=args.frames)
-        summary = task.episode_summary(episode.records) if task.episode_summary else {}
-        values.update(n_frames=len(episode.frames))
+        frames = episode.frames
+    if needs_episode:
+        values.update(n_frames=len(frames))
         if stage in ("critic", "vlm_only"):
-            images = episode.frames
-            context["summary"] = summary
+            images = frames
     if stage in ("refine", "vlm_only", "repair"):
         program = _read_program(args.program) if args.program else _ask_initial(task, gateway)
         values.update(program=program.strip(), version=args.version,
@@ -70,8 +73,8 @@ def _stage_context(task, stage: str, args: argparse.Namespace, gateway) -> tuple
         context.update(program=program, version=args.version + 1, code=program)
     if stage == "refine":
         diagnosis = args.diagnosis or _whole(gateway.complete(
-            "critic", render(task, "critic", n_frames=len(episode.frames)), episode.frames,
-            {"task": task.name, "stage": "critic", "summary": summary}), gateway,
+            "critic", render(task, "critic", n_frames=len(frames)), frames,
+            {"task": task.name, "stage": "critic"}), gateway,
             "the critic's diagnosis the refine prompt needs").text
         values["diagnosis"] = diagnosis
         context["diagnosis"] = diagnosis
@@ -117,6 +120,17 @@ def _read_program(path: str) -> str:
     except UnicodeDecodeError:
         raise FolderError(f"cannot use program file (--program) {path}: it is not UTF-8 "
                           "text; give the Python file of a reward program") from None
+
+
+def _read_png(path: str) -> bytes:
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise path_problem(exc, "frame (--images)") from None
+    if not data.startswith(b"\x89PNG\r\n\x1a\n"):
+        raise FolderError(f"cannot use frame (--images) {path}: it is not a PNG file; give PNG "
+                          "frames such as rsbench render writes")
+    return data
 
 
 def cut_off_message(response, max_tokens: int, what: str = "the answer") -> str:
@@ -292,6 +306,9 @@ def add_parsers(sub) -> None:
                      help="diagnosis for the refine stage (default: the critic's answer)")
     ask.add_argument("--version", type=int, default=1, help="current program version")
     ask.add_argument("--frames", type=int, default=4, help="frames of the sample failed episode")
+    ask.add_argument("--images", nargs="+", default=None, metavar="PNG",
+                     help="critic, vlm_only, refine: these PNG frames (in time order) instead "
+                          "of a sample failed episode's (rsbench render writes such frames)")
     ask.add_argument("--sample", type=int, default=0, help="sample index (part of the key)")
     ask.add_argument("--api-base", default=None,
                      help="base URL of an OpenAI-compatible server for openai/... models")

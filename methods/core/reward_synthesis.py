@@ -12,7 +12,7 @@ diagnosis is dropped, so that stagnation asks for no refinement (the event says 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Annotated, Any
 
@@ -102,12 +102,14 @@ class RewardSynthesizer:
         self._accept(result.program, "initial")
 
     def refine(self, diagnosis: str, frames: Sequence[np.ndarray] = (),
-               summary: dict[str, Any] | None = None, stage: PromptStage | None = None) -> bool:
+               summary: dict[str, Any] | None = None, stage: PromptStage | None = None,
+               **values: Any) -> bool:
         """Asks for version m+1 answering ``diagnosis``; returns whether it was accepted.
 
         A ``stage`` other than ``refine`` (a single VLM's, see ``FeedbackLoop``) sends the
         frames to the model of ``role``, which diagnoses and writes the program in one answer;
-        ``diagnosis`` is then unused.
+        ``diagnosis`` is then unused. ``values`` fill that stage's own placeholders (eureka's
+        ``statistics``).
         """
         stage = stage or REFINE
         current, nxt = self.sources[-1], self.version + 1
@@ -117,8 +119,13 @@ class RewardSynthesizer:
         answer = ask_stage(self.ctx.fm, stage, self.task, frames if stage is not REFINE else (),
                            role=self.role, context=context, program=current.strip(),
                            version=self.version, next_version=nxt, diagnosis=diagnosis,
-                           n_frames=len(frames))
+                           n_frames=len(frames), **values)
         result = self._synthesize(answer, nxt)
+        if (result.accepted and result.program is not None
+                and result.program.source.strip() == current.strip()):
+            self.ctx.event("reward_kept", version=self.version,
+                           reason=f"the answer repeats version {self.version}")
+            return False
         if result.accepted:
             self._accept(result.program, stage.name)
         elif result.all_cut_off:  # version m stays; say why in one place
@@ -141,25 +148,22 @@ class RewardSynthesizer:
         self.program = compile_reward(self.sources[-1], self.task) if self.sources else None
 
 
-def failure_evidence(task: TaskSpec, episode: EpisodeLog,
-                     n_frames: int) -> tuple[list[np.ndarray], dict[str, Any]]:
+def failure_frames(task: TaskSpec, episode: EpisodeLog, n_frames: int) -> list[np.ndarray]:
     """Replays a training episode (same seed, same actions) with rendering, for the critic.
 
     Rendering only the episodes the critic sees keeps training free of rendering cost.
-    Returns the frames and the privileged summary that only offline stand-ins read.
     """
     actions = iter(episode.actions)
-    replay = record_episode(task, lambda obs: next(actions), episode.seed, n_frames=n_frames)
-    summary = task.episode_summary(replay.records) if task.episode_summary else {}
-    return replay.frames, summary
+    return record_episode(task, lambda obs: next(actions), episode.seed,
+                          n_frames=n_frames).frames
 
 
-def critic_diagnosis(task: TaskSpec, ctx: RunContext, frames: Sequence[np.ndarray],
-                     summary: dict[str, Any]) -> str | None:
-    """Asks the critic (a VLM, or the stand-in) why the episode in the frames failed; None
-    when its answer was cut off at the length limit (half a diagnosis is not used)."""
-    answer = ask_stage(ctx.fm, CRITIC, task, frames, context={"summary": summary},
-                       n_frames=len(frames))
+def critic_diagnosis(task: TaskSpec, ctx: RunContext,
+                     frames: Sequence[np.ndarray]) -> str | None:
+    """Asks the critic (a VLM, or the stand-in) why the episode in the frames failed, from the
+    frames and the prompt alone; None when its answer was cut off at the length limit (half
+    a diagnosis is not used)."""
+    answer = ask_stage(ctx.fm, CRITIC, task, frames, n_frames=len(frames))
     return None if answer.cut_off else answer.text.strip()
 
 
@@ -177,26 +181,37 @@ class FeedbackLoop:
         single_vlm_stage: None: the critic (a VLM) diagnoses the frames and the coder rewrites
             the program from the diagnosis (the paper's method); a stage: one VLM reads the
             frames and writes the program in one answer, asked with that stage.
+        refinement: None: the above; a callable: the method's own refinement from no frames
+            (eureka's reward reflection), called at each trigger instead; it returns whether
+            a new version was accepted.
     """
 
     def __init__(self, task: TaskSpec, ctx: RunContext, cfg: object,
-                 reward: RewardSynthesizer, single_vlm_stage: PromptStage | None = None) -> None:
+                 reward: RewardSynthesizer, single_vlm_stage: PromptStage | None = None,
+                 refinement: Callable[[], bool] | None = None) -> None:
         self.task, self.ctx, self.reward = task, ctx, reward
         self.cfg = cfg = config_part(FeedbackConfig, cfg)
         self.single_vlm_stage = single_vlm_stage
+        self.refinement = refinement
         self.stagnation = StagnationDetector(cfg.window, cfg.slope_eps, cfg.level)
         self.last_failure: EpisodeLog | None = None
 
     def _refine(self) -> None:
         """Diagnosis of the latest failure and a rewritten program."""
         assert self.last_failure is not None
-        frames, summary = failure_evidence(self.task, self.last_failure, self.cfg.critic_frames)
+        if self.refinement is not None:  # no frames: the method's own evidence
+            accepted = self.refinement()
+            self.ctx.event("stagnation", eta=self.stagnation.eta, diagnosis=None,
+                           accepted=accepted, reward_version=self.reward.version,
+                           failed_episode_seed=self.last_failure.seed)
+            return
+        frames = failure_frames(self.task, self.last_failure, self.cfg.critic_frames)
         why: dict[str, str] = {}  # only for a skipped refinement, so other events keep their bytes
         if self.single_vlm_stage is not None:
             diagnosis = None  # in the program's answer, saved under reward_versions/
-            accepted = self.reward.refine("", frames, summary, stage=self.single_vlm_stage)
+            accepted = self.reward.refine("", frames, stage=self.single_vlm_stage)
         else:
-            diagnosis = critic_diagnosis(self.task, self.ctx, frames, summary)
+            diagnosis = critic_diagnosis(self.task, self.ctx, frames)
             if diagnosis is None:
                 accepted = False
                 why["skipped"] = (f"the critic's answer was "

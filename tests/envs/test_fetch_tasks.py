@@ -3,7 +3,6 @@ rules, determinism, frames, summaries and the stand-ins' reward programs."""
 
 from __future__ import annotations
 
-import json
 from collections import deque
 
 import gymnasium as gym
@@ -210,16 +209,20 @@ def test_frames_are_not_blank_and_show_the_scene(name):
 
 
 @pytest.mark.parametrize("name", FETCH_TASKS)
-def test_random_episode_summary_and_diagnosis(name):
+def test_the_frame_critic_on_a_random_episode_calls_for_a_term(name):
+    """The critic stand-in looks at a random episode's frames; what it says calls for a
+    dense term the sparse program lacks."""
+    from benchmark.fm.request import attach_images, to_png
+    from benchmark.fm.standins import called_for, frame_diagnosis
+
     task = TASKS.get(name)
-    episode = record_episode(task, None, task.eval_seeds(1)[0])
-    summary = task.episode_summary(episode.records)
-    json.dumps(summary)  # the stand-in context is hashed as JSON
-    assert not summary["success"]
-    diagnosis = task.standin.diagnose(summary)
-    assert "no failure" not in diagnosis and diagnosis.count(". ") <= 2
-    keywords = [k for term in task.standin.dense_terms for k in term.keywords]
-    assert any(k in diagnosis.lower() for k in keywords)
+    episode = record_episode(task, None, task.eval_seeds(1)[0], n_frames=4)
+    assert not episode.success
+    messages = attach_images([{"role": "user", "content": "Why did it fail?"}],
+                             [to_png(f) for f in episode.frames])
+    diagnosis = frame_diagnosis(task, messages)
+    assert diagnosis == frame_diagnosis(task, messages)
+    assert called_for(task, diagnosis, []), diagnosis
 
 
 @pytest.mark.parametrize("name", FETCH_TASKS)
@@ -236,18 +239,14 @@ def test_standin_programs_compile_in_the_sandbox(name):
     assert rewards.std() > 0  # the dense terms tell states apart
 
 
-def test_maze_route_distance_goes_through_gates():
-    task = TASKS.get("maze")
-    api = task.reward_api()
-    rows = task.sample_reward_inputs(256, np.random.default_rng(2))
-    achieved, goal = rows["achieved"], rows["goal"]
-    route, straight = api.route_distance(achieved, goal), api.goal_distance(achieved, goal)
-    assert np.all(route >= straight - 1e-9)
-    same_room = api.room_of(achieved, achieved) == api.room_of(goal, goal)
-    assert same_room.any() and np.allclose(route[same_room], straight[same_room])
-    assert (route[~same_room] > straight[~same_room] - 1e-9).all()
-    door = api.next_door(achieved, goal)
-    assert np.allclose(door[same_room], goal[same_room, :2])
-    gates = api.door_positions(achieved)[~same_room]
-    assert np.allclose(np.linalg.norm(gates - door[~same_room, None], axis=-1).min(axis=1), 0)
-    assert np.isclose(api.route_distance(achieved[0], goal[0]), route[0])  # one row works too
+@pytest.mark.parametrize("name", [*FETCH_TASKS, "kitchen", "reach", "mw/reach-v3"])
+def test_no_reward_api_names_a_path_solver(name):
+    """Reward APIs expose what the paper names (goal, distances, door positions, ...); no
+    shortest-path helper does the coder's work."""
+    from benchmark.fm.prompts import describe_api
+
+    text = describe_api(TASKS.get(name).reward_api()).lower()
+    for word in ("route", "shortest", "next_door", "path", "solver"):
+        assert word not in text, word
+    if name.startswith("maze"):
+        assert "api.door_positions(" in text

@@ -97,8 +97,6 @@ def test_demo_opens_the_microwave_before_the_knob(task):
     info = episode.records[-1]["info"]
     assert episode.success
     assert 0 < info["microwave_done_step"] < info["knob_done_step"] < task.episode_steps
-    summary = task.episode_summary(episode.records)
-    assert summary["success"] and "no failure" in task.standin.diagnose(summary)
 
 
 def test_reward_api_is_batched_and_consistent(task):
@@ -128,9 +126,13 @@ def test_standin_programs_compile_through_the_sandbox(task):
         assert rewards.shape == (8,) and np.isfinite(rewards).all()
 
 
-def test_critic_diagnoses_a_random_episode_spatially(task):
-    episode = record_episode(task, None, seed=task.eval_seeds(1)[0])
-    summary = task.episode_summary(episode.records)
-    text = task.standin.diagnose(summary)
-    assert not summary["success"] and "handle" in text and " m " in text
-    assert len(summary["trace"]) == 8
+def test_the_frame_critic_sees_the_knob_was_never_turned(task):
+    from benchmark.fm.request import attach_images, to_png
+    from benchmark.fm.standins import called_for, frame_diagnosis
+
+    episode = record_episode(task, None, seed=task.eval_seeds(1)[0], n_frames=4, size=256)
+    messages = attach_images([{"role": "user", "content": "Why did it fail?"}],
+                             [to_png(f) for f in episode.frames])
+    text = frame_diagnosis(task, messages)
+    assert "the red burner glow never appeared" in text.lower() and not episode.success
+    assert {"knob_distance", "knob_progress"} <= set(called_for(task, text, []))

@@ -113,12 +113,14 @@ def test_old_high_level_windows_are_rewarded_by_the_current_program(tmp_path):
 
 
 def test_vgrs_refines_on_stagnation_and_replays_identically(tmp_path):
-    spec = RunSpec("smoke", "reach", "vgrs", 0, TRIGGER)
+    # maze_wall: a task whose frames the critic stand-in can read (reach has no palette).
+    spec = RunSpec("smoke", "maze_wall", "vgrs", 0,
+                   TRIGGER + ("run.total_steps=480", "run.eval_every=240"))
     first = plan(spec, tmp_path / "a")
     manifest = execute(first)
     assert manifest["fm_models"] == {"coder": "surrogate/coder", "critic": "surrogate/critic"}
     versions = [e["version"] for e in _events(first.run_dir, "reward_version")]
-    assert versions[0] == 1 and len(versions) >= 3 and versions == sorted(versions)
+    assert versions[0] == 1 and len(versions) >= 2 and versions == sorted(versions)
     stagnations = _events(first.run_dir, "stagnation")
     assert stagnations and all(s["diagnosis"].startswith("The gripper") for s in stagnations)
     replay = plan(spec, tmp_path / "b")

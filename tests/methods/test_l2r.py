@@ -97,8 +97,9 @@ def _standin_answers_params(monkeypatch, answer) -> None:
 
 def test_a_refused_answer_goes_back_to_the_coder_with_its_reason(tmp_path, monkeypatch):
     valid = l2r.standin_params
-    _standin_answers_params(monkeypatch, lambda task, context: (
-        _answer({"reach_it": 1.0}) if context["attempt"] == 0 else valid(task, context)))
+    _standin_answers_params(monkeypatch, lambda task, context, messages: (
+        _answer({"reach_it": 1.0}) if context["attempt"] == 0 else valid(task, context,
+                                                                          messages)))
     planned = plan(RunSpec("smoke", "reach", "l2r", 0), tmp_path)
     execute(planned)
     (refused,) = _events(planned.run_dir, "l2r_params_refused")
@@ -109,7 +110,7 @@ def test_a_refused_answer_goes_back_to_the_coder_with_its_reason(tmp_path, monke
 
 
 def test_a_coder_that_never_answers_usable_parameters_stops_the_run(tmp_path, monkeypatch):
-    _standin_answers_params(monkeypatch, lambda task, context: "no idea")
+    _standin_answers_params(monkeypatch, lambda task, context, messages: "no idea")
     planned = plan(RunSpec("smoke", "reach", "l2r", 0), tmp_path)
     with pytest.raises(RunError, match="no usable reward parameters after 2 repairs"):
         execute(planned)
@@ -121,11 +122,11 @@ def test_the_standins_weight_only_the_terms_the_description_names():
 
     maze = get_task("maze")
     motion = answer("surrogate/coder", "coder", [], {"task": "maze", "stage": "l2r_motion"})
-    assert "gate_route" in motion and "subgoal_distance" not in motion
+    assert "door_route" in motion and "subgoal_distance" not in motion
     params = answer("surrogate/coder", "coder", [], {
-        "task": "maze", "stage": "l2r_params", "description": "Follow the gate_route."})
+        "task": "maze", "stage": "l2r_params", "description": "Follow the door_route."})
     parsed = parse_params(params, maze)
-    assert parsed == RewardParams({"gate_route": 0.1}, maze.success_threshold)
+    assert parsed == RewardParams({"door_route": 0.1}, maze.success_threshold)
 
 
 @pytest.mark.parametrize("name", sorted(TASKS.names()))

@@ -9,6 +9,7 @@ from conftest import contract_tasks
 
 from benchmark.fm import FMConfig, FMGateway
 from benchmark.fm.prompts import render
+from benchmark.fm.standins import compose_program
 from benchmark.reward_code import compile_reward
 from envs import TASKS
 from methods.core.reward_repair import gateway_repairer, synthesize
@@ -27,12 +28,12 @@ def test_standin_programs_of_every_version_pass_the_sandbox(task_name, gateway):
     task = TASKS.get(task_name)
     ctx = {"task": task_name, "stage": "initial", "version": 1}
     program = compile_reward(gateway.complete("coder", [], context=ctx).text, task)
-    for version in range(2, 2 + len(task.standin.dense_terms) + 1):
-        ctx = {"task": task_name, "stage": "refine", "version": version,
-               "program": program.source, "diagnosis": "no keyword in particular"}
-        program = compile_reward(gateway.complete("coder", [], context=ctx).text, task)
-        assert program.batched
-    assert program.source.count("# term:") == len(task.standin.dense_terms)
+    assert program.batched
+    terms = [t.name for t in task.standin.dense_terms]
+    for k in range(1, len(terms) + 1):  # every term the coder may add, alone and together
+        for chosen in (terms[:k], terms[k - 1:k]):
+            program = compile_reward(compose_program(task, chosen, k + 1), task)
+            assert program.batched and program.source.count("# term:") == len(chosen)
 
 
 def test_a_refused_program_is_repaired_through_the_gateway(tmp_path, gateway):
@@ -71,14 +72,14 @@ def test_reward_show_lists_versions_with_diffs(tmp_path, gateway):
     v1 = synthesize(first, task, gateway_repairer(gateway, task, 1), version=1,
                     save_dir=run / "reward_versions")
     ctx = {"task": "reach", "stage": "refine", "version": 2, "program": v1.program.source,
-           "diagnosis": "The gripper ended 0.2 m from the goal."}
+           "diagnosis": "The gripper barely moved."}
     synthesize(gateway.complete("coder", [], context=ctx).text, task,
                gateway_repairer(gateway, task, 2), version=2, previous=v1.program,
                save_dir=run / "reward_versions")
     out = subprocess.run([*RSBENCH, "reward", "show", str(run)], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "v1 attempt 0: accepted" in out.stdout and "v2 attempt 0: accepted" in out.stdout
-    assert "+    # term: goal_distance" in out.stdout
+    assert "+    # term: subgoal_distance" in out.stdout
 
 
 # One program per refusal category, written against any task's signature ({fn}, {args});
