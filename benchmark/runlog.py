@@ -26,6 +26,10 @@ REWARD_VERSIONS = "reward_versions"
 """Folder of every reward-program attempt, accepted or not (``RunContext.reward_dir``)."""
 
 EVALS_HEADER = ("step", "episodes", "success_rate", "return")
+LATENCY_AWARE_SUCCESS = "latency_aware_success"
+"""The extra evals.csv column of a run with ``run.latency_aware`` whose method has a model in
+the control loop: the success rate of the same episodes with the model's answers held for
+their latency (benchmark/harness/evaluation.py). Other runs' evals.csv have no such column."""
 TRAIN_HEADER = ("step", "name", "value")
 
 
@@ -34,8 +38,10 @@ class RunLog:
 
     FILES = (EVALS, TRAIN, EVENTS)
 
-    def __init__(self, run_dir: Path) -> None:
+    def __init__(self, run_dir: Path, extra_eval_columns: tuple[str, ...] = ()) -> None:
         self.run_dir = Path(run_dir)
+        self.extra_eval_columns = extra_eval_columns
+        """Columns after EVALS_HEADER, one value each in every ``eval_row``."""
         self._handles: dict[str, io.TextIOWrapper] = {}
 
     def open(self, sizes: dict[str, int] | None) -> None:
@@ -48,7 +54,7 @@ class RunLog:
                 f.truncate(keep)
             self._handles[name] = open(path, "a", newline="", encoding="utf-8")  # noqa: SIM115
         if not (sizes or {}).get(EVALS):
-            self._write_csv(EVALS, EVALS_HEADER)
+            self._write_csv(EVALS, EVALS_HEADER + self.extra_eval_columns)
         if not (sizes or {}).get(TRAIN):
             self._write_csv(TRAIN, TRAIN_HEADER)
 
@@ -57,9 +63,14 @@ class RunLog:
         csv.writer(buf, lineterminator="\n").writerow(row)
         self._handles[name].write(buf.getvalue())
 
-    def eval_row(self, step: int, episodes: int, success_rate: float, ret: float) -> None:
-        """Appends one evaluation to evals.csv."""
-        self._write_csv(EVALS, (step, episodes, repr(float(success_rate)), repr(float(ret))))
+    def eval_row(self, step: int, episodes: int, success_rate: float, ret: float,
+                 extra: tuple[float, ...] = ()) -> None:
+        """Appends one evaluation to evals.csv (``extra``: the ``extra_eval_columns``)."""
+        if len(extra) != len(self.extra_eval_columns):
+            raise ValueError(f"evals.csv has columns {self.extra_eval_columns} after "
+                             f"{EVALS_HEADER}, got {len(extra)} values for them")
+        self._write_csv(EVALS, (step, episodes, repr(float(success_rate)), repr(float(ret)),
+                                *(repr(float(x)) for x in extra)))
 
     def train_row(self, step: int, name: str, value: float) -> None:
         """Appends one training scalar to train.csv."""

@@ -14,6 +14,7 @@ from benchmark.registry import Registry
 if TYPE_CHECKING:
     from benchmark.context import RunContext
     from envs.base import TaskSpec
+    from methods.core.model_in_loop import HeldAnswers, LatencyClock
 
 METHODS: Registry[type[Method]] = Registry("method")
 
@@ -34,6 +35,11 @@ class Method(abc.ABC):
     fm_roles: ClassVar[tuple[str, ...]] = ()
     """FM roles the method calls through ``ctx.fm`` (recorded in the manifest, and their
     models are part of the run id)."""
+
+    model_in_loop: ClassVar[bool] = False
+    """True for a method that asks a model while it acts (cap's policy, direct_vlm's
+    planner): with ``run.latency_aware`` the harness evaluates it a second time through
+    ``hold_for_latency``. Every other method's evaluation is the same with it on or off."""
 
     def __init__(self, task: TaskSpec, cfg: Any, ctx: RunContext) -> None:
         self.task = task
@@ -61,6 +67,14 @@ class Method(abc.ABC):
     def watch(self, env: Any) -> None:  # noqa: B027 (an optional hook, not abstract)
         """Receives the env ``act`` is about to be evaluated on, before each evaluation (a
         method that looks at the scene renders it). The default does nothing."""
+
+    def hold_for_latency(self, clock: LatencyClock | None) -> HeldAnswers | None:
+        """Switches latency-aware acting on (``clock``) or off (None) for the evaluations that
+        follow: ``act`` then holds the model's last answer while a call is in flight
+        (methods/core/model_in_loop.py ``HeldAnswers``, which it returns so that the harness
+        can report its calls). Only a ``model_in_loop`` method overrides it; the default
+        returns None and changes nothing."""
+        return None
 
     def deployed(self) -> Any:
         """Returns the deployment policy without PyTorch (an object with ``act(obs)`` and

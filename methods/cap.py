@@ -25,6 +25,10 @@ Deviations and decisions:
 - With the offline stand-in (``surrogate/policy``) the "model" is the task's scripted
   controller reading the rounded state: its successes and its latency are a stand-in's, not a
   foundation model's, and every table and figure names the model.
+- Latency-aware evaluation (``run.latency_aware``): ``act`` goes through ``HeldAnswers``
+  (methods/core/model_in_loop.py), so the previous action is held while a call is in flight
+  (ceil(latency / control period) steps; zero action before the first answer) and each answer
+  is applied late, for the state at which it was asked.
 """
 
 from __future__ import annotations
@@ -39,7 +43,13 @@ from benchmark.fm.prompts import declare_stage
 from benchmark.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
-from methods.core.model_in_loop import ModelAnswerError, ask_vector
+from methods.core.model_in_loop import (
+    ControlAnswer,
+    HeldAnswers,
+    LatencyClock,
+    ModelAnswerError,
+    ask_vector,
+)
 
 POLICY = declare_stage("policy", "policy")
 """The policy model's next action, from the instruction and the state, every step."""
@@ -64,6 +74,7 @@ class CodeAsPolicies(Method):
 
     Config = CaPConfig
     fm_roles = ("policy",)
+    model_in_loop = True
 
     def __init__(self, task: TaskSpec, cfg: CaPConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
@@ -73,6 +84,7 @@ class CodeAsPolicies(Method):
         self.calls = 0
         self.bad_answers = 0
         self.latencies: list[float] = []
+        self.held: HeldAnswers | None = None  # latency-aware acting, while the harness asks
 
     def learn(self, env_steps: int) -> None:
         """Nothing to learn: advances the step counter only (see the module docstring)."""
@@ -83,7 +95,14 @@ class CodeAsPolicies(Method):
             self.ctx.log("train/policy_latency_s", float(np.median(self.latencies)))
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Asks the policy model for this step's action (clipped to the action box)."""
+        """Asks the policy model for this step's action (clipped to the action box); in
+        latency-aware mode, the last answer that has arrived."""
+        if self.held is not None:
+            return self.held.step(obs, self._ask).astype(np.float32)
+        return self._ask(obs).vector.astype(np.float32)
+
+    def _ask(self, obs: dict[str, np.ndarray]) -> ControlAnswer:
+        """One policy call: the clipped action, or a zero action for an unreadable answer."""
         self.calls += 1
         try:
             answer = ask_vector(self.ctx, self.task, POLICY, obs, (self.act_dim,),
@@ -92,9 +111,21 @@ class CodeAsPolicies(Method):
             self.bad_answers += 1
             if self.bad_answers <= self.cfg.max_logged_errors:
                 self.ctx.event("bad_answer", role="policy", error=str(exc))
-            return np.zeros(self.act_dim, dtype=np.float32)
+            return ControlAnswer(self._still(obs), exc.latency_s, False, exc.standin)
         self.latencies.append(answer.latency_s)
-        return np.clip(answer.vector, self.low, self.high).astype(np.float32)
+        vector = np.clip(answer.vector, self.low, self.high)
+        return ControlAnswer(vector, answer.latency_s, answer.cached, answer.standin)
+
+    def _still(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        return np.zeros(self.act_dim, dtype=np.float32)
+
+    def reset_episode(self) -> None:
+        if self.held is not None:
+            self.held.reset()
+
+    def hold_for_latency(self, clock: LatencyClock | None) -> HeldAnswers | None:
+        self.held = HeldAnswers(clock, 1, self._still) if clock is not None else None
+        return self.held
 
     def state_dict(self) -> dict[str, Any]:
         return {"calls": self.calls, "bad_answers": self.bad_answers,

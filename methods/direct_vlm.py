@@ -24,6 +24,11 @@ Deviations and decisions:
 - With the offline stand-in (``surrogate/planner``) the waypoints come from the task's
   scripted planner reading the rounded state; its results are a stand-in's, and every table
   and figure names the model.
+- Latency-aware evaluation (``run.latency_aware``): the planner is asked through
+  ``HeldAnswers`` (methods/core/model_in_loop.py) every k steps, or when its previous call
+  returns if that took longer; while a call is in flight (ceil(latency / control period)
+  steps) the low level keeps reaching the previous waypoint (the current position before the
+  first answer), and each waypoint is applied late, for the state at which it was asked.
 """
 
 from __future__ import annotations
@@ -45,7 +50,13 @@ from methods.core.hierarchy import (
     load_two_level_state,
     two_level_state,
 )
-from methods.core.model_in_loop import ModelAnswerError, ask_vector
+from methods.core.model_in_loop import (
+    ControlAnswer,
+    HeldAnswers,
+    LatencyClock,
+    ModelAnswerError,
+    ask_vector,
+)
 from methods.core.sac import config_part
 
 PLANNER = declare_stage("planner", "planner")
@@ -138,6 +149,7 @@ class DirectVLM(Method):
 
     Config = DirectVLMConfig
     fm_roles = ("planner",)
+    model_in_loop = True
 
     def __init__(self, task: TaskSpec, cfg: DirectVLMConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
@@ -151,9 +163,14 @@ class DirectVLM(Method):
         self.last_waypoint: np.ndarray | None = None
         self.calls, self.bad_answers = 0, 0
         self.latencies: list[float] = []
+        self.held: HeldAnswers | None = None  # latency-aware acting, while the harness asks
 
     def _waypoint(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Asks the planner for the next waypoint (a point of the subgoal space)."""
+        return self._ask(obs).vector
+
+    def _ask(self, obs: dict[str, np.ndarray]) -> ControlAnswer:
+        """One planner call: its waypoint, or the previous one for an unreadable answer."""
         frames = [self.scene.render()] if self.cfg.frame_size and self.scene is not None else []
         self.calls += 1
         fallback = self.last_waypoint if self.last_waypoint is not None else \
@@ -165,13 +182,13 @@ class DirectVLM(Method):
             self.bad_answers += 1
             if self.bad_answers <= self.cfg.max_logged_errors:
                 self.ctx.event("bad_answer", role="planner", error=str(exc))
-            return fallback
+            return ControlAnswer(fallback, exc.latency_s, False, exc.standin)
         self.latencies.append(answer.latency_s)
         vector = answer.vector
         if len(vector) != self.sub.dim:  # a full achieved-goal vector: its subgoal entries
             vector = self.sub.project(vector)
         self.last_waypoint = vector
-        return vector
+        return ControlAnswer(vector, answer.latency_s, answer.cached, answer.standin)
 
     def learn(self, env_steps: int) -> None:
         self.scene = self.learner.env
@@ -182,12 +199,23 @@ class DirectVLM(Method):
             self.ctx.log("train/planner_latency_s", float(np.median(self.latencies)))
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Deployment: the planner's waypoint every k calls, the low level's MLP between."""
-        return self.learner.act(obs)
+        """Deployment: the planner's waypoint every k calls, the low level's MLP between; in
+        latency-aware mode, the last waypoint that has arrived."""
+        if self.held is None:
+            return self.learner.act(obs)
+        subgoal = np.clip(self.held.step(obs, self._ask), self.sub.low, self.sub.high)
+        return self.learner.low.act(self.learner.low_input(obs["observation"], subgoal), True)
 
     def reset_episode(self) -> None:
         self.learner.reset_episode()
         self.last_waypoint = None
+        if self.held is not None:
+            self.held.reset()
+
+    def hold_for_latency(self, clock: LatencyClock | None) -> HeldAnswers | None:
+        self.held = None if clock is None else HeldAnswers(
+            clock, self.cfg.k, lambda obs: self.sub.project(obs["achieved_goal"]))
+        return self.held
 
     def eval_render_size(self) -> int:
         return self.cfg.frame_size

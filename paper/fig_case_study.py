@@ -25,6 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _curves import save_figure  # noqa: E402
+from _methods import coincidences, label  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from benchmark.fm.backends import is_standin  # noqa: E402
@@ -33,6 +34,7 @@ from envs._maze_scene import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M  # noqa:
 from envs.maze_wall import LAYOUT, OPENING_CELL  # noqa: E402
 
 TASK = "maze_wall"
+METHODS = ("llm_static", "vgrs")
 
 
 def _run_dirs(results: Path, method: str) -> list[Path]:
@@ -51,8 +53,9 @@ def _success(run_dir: Path) -> dict[int, float]:
         return {int(r["step"]): float(r["success_rate"]) for r in csv.DictReader(f)}
 
 
-def panels(run_dir: Path, method: str) -> list[dict]:
-    """What to draw for one run: (title, path) of the last evaluation under each program."""
+def panels(run_dir: Path, method: str, mark: bool = False) -> list[dict]:
+    """What to draw for one run: (title, path) of the last evaluation under each program;
+    ``mark``: the method coincides with the other one drawn (``_methods.coincidences``)."""
     paths = [e for e in _events(run_dir, "eval_path") if e.get("path")]
     if not paths:
         return []
@@ -69,7 +72,8 @@ def panels(run_dir: Path, method: str) -> list[dict]:
     out = []
     for version, e in sorted(chosen.items()):
         program = f"program v{version}" if method == "vgrs" else "first program, never refined"
-        out.append({"title": f"{method} seed {seed}, {program}\nstep {e['step']:,}: success "
+        name = label(method, coincides=mark)
+        out.append({"title": f"{name} seed {seed}, {program}\nstep {e['step']:,}: success "
                              f"{100 * success.get(e['step'], float('nan')):.0f}% (10 episodes)",
                     "path": np.array(e["path"])})
     return out
@@ -106,10 +110,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("paper/figures"))
     args = parser.parse_args(argv)
     todo, models = [], set()
-    for method in ("llm_static", "vgrs"):
+    found = [c for c in coincidences(args.results)
+             if c.task == TASK and set(c.methods) == set(METHODS)]
+    for method in METHODS:
         runs = _run_dirs(args.results, method)
         if runs:
-            todo += panels(runs[0], method)
+            todo += panels(runs[0], method, mark=bool(found))
             manifest = read_manifest(runs[0])
             models |= {f"{role}: {m}" + (" (offline stand-in)" if is_standin(m)
                                          else "")
@@ -125,7 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     axes[0][0].set_ylabel("row")
     fig.suptitle("maze_wall case study: wall in row 5, opening at the far left (dashed); "
                  + "; ".join(sorted(models)), fontsize=8)
-    save_figure(fig, args.out, "fig_case_study.png")
+    if found:
+        fig.text(0.01, 0.01, "\n".join(c.note() for c in found), fontsize=6, va="bottom")
+    save_figure(fig, args.out, "fig_case_study.png", bottom=0.05 * len(found))
     return 0
 
 

@@ -9,7 +9,11 @@ forward pass of a VLA-sized transformer (SmolVLA's dimensions, random weights: i
 measured, its success is not) from ``results/latency/vla.json``
 (``python -m benchmark.studies.vla_latency``).
 Each bar is labelled with its median rate and the mean evaluation success of the runs behind
-it. Reads stored results only.
+it; where those runs were also evaluated latency-aware (``run.latency_aware``: the model's last
+answer held while a call is in flight), the label gives that success too, with the latency
+assumed for an offline stand-in. A method whose control-loop model is an offline stand-in is
+named "(scripted stand-in)": its answers come from the task's controller or route planner.
+Reads stored results only.
 
 Usage: python paper/fig_latency.py [--results results/runs] [--out paper/figures]
 """
@@ -27,12 +31,36 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _curves import save_figure  # noqa: E402
+from _methods import label  # noqa: E402
 
 from benchmark.fm.backends import is_standin  # noqa: E402
-from benchmark.harness.run_folder import LATENCY, find_runs  # noqa: E402
+from benchmark.harness.run_folder import LATENCY, find_runs, read_manifest  # noqa: E402
+from benchmark.runlog import LATENCY_AWARE_SUCCESS  # noqa: E402
 
 METHODS = ("vgrs", "cap", "direct_vlm")
 FORMS = {"numpy": "NumPy", "torch": "PyTorch"}
+
+
+def _latency_aware(run_dir: Path, record: dict) -> None:
+    """Adds the run's final latency-aware success (and the stand-in latency it assumed) to
+    ``record`` where the run has one."""
+    manifest = read_manifest(run_dir)
+    held = (manifest.get("final") or {}).get(LATENCY_AWARE_SUCCESS)
+    if held is not None:
+        record["latency_aware_success"] = float(held)
+        record["standin_latency_s"] = (manifest.get("config", {}).get("fm") or {}).get(
+            "standin_latency_s")
+
+
+def _success_text(b: dict) -> str:
+    """The success label of a bar: ordinary, then latency-aware where measured."""
+    if b["success"] is None:
+        return "success not measured"
+    text = f"success {100 * b['success']:.0f}% (n={b['n']})"
+    if b.get("held") is not None:
+        assumed = f", {b['assumed_s']:g} s a call" if b.get("assumed_s") is not None else ""
+        text += f"\nlatency-aware {100 * b['held']:.0f}% (n={b['held_n']}{assumed})"
+    return text
 
 
 def _bars(results: Path) -> list[dict]:
@@ -44,6 +72,7 @@ def _bars(results: Path) -> list[dict]:
         record = json.loads((run_dir / LATENCY).read_text())
         if record.get("method") not in METHODS:
             continue
+        _latency_aware(run_dir, record)
         for form in (*FORMS, "model_calls"):
             if form in record:
                 groups.setdefault((record["task"], record["method"], form), []).append(record)
@@ -55,23 +84,28 @@ def _bars(results: Path) -> list[dict]:
             calls = records[0][form]
             how = (f"{calls['role']} call every step" if calls["steps_per_call"] == 1
                    else f"{calls['role']} call every {calls['steps_per_call']} steps")
-            label = f"{method} on {task}\n{how}\n" + (
-                "(stand-in: no model inference)" if calls["standin"]
-                else ", ".join(calls["models"].values()))
-            hz = float(np.mean([r[form]["control_hz"] for r in records]))
             standin = calls["standin"]
+            name = f"{label(method, scripted=standin)} on {task}\n{how}\n" + (
+                "(no model inference)" if standin else ", ".join(calls["models"].values()))
+            hz = float(np.mean([r[form]["control_hz"] for r in records]))
         else:
-            label = (f"{method} on {task}\n{FORMS[form]}, batch 1"
-                     + ("\n(offline stand-in models)" if standin else ""))
+            name = (f"{method} on {task}\n{FORMS[form]}, batch 1"
+                    + ("\n(offline stand-in models)" if standin else ""))
             hz = float(np.mean([r[form]["median_hz"] for r in records]))
+        held = [r for r in records if "latency_aware_success" in r]
+        assumed = {r.get("standin_latency_s") for r in held}
         bars.append({
-            "label": label,
+            "label": name,
             "hz": hz,
             # A stand-in's recorded latency is a function call, not a model's inference:
             # drawn hatched, so it is never read as a foundation model's rate.
             "standin_rate": form == "model_calls" and standin,
             "success": float(np.mean([r["eval_success"] for r in records])),
             "n": len(records),
+            "held": float(np.mean([r["latency_aware_success"] for r in held])) if held else None,
+            "held_n": len(held),
+            # The stand-in latency assumed, when it is one value and the model a stand-in.
+            "assumed_s": assumed.pop() if standin and len(assumed) == 1 else None,
         })
     vla = results.parent / "latency" / "vla.json"
     if vla.exists():
@@ -99,8 +133,7 @@ def main(argv: list[str] | None = None) -> int:
            hatch=["//" if b.get("standin_rate") else "" for b in bars], edgecolor="white")
     ax.set_yscale("log")
     for i, b in enumerate(bars):
-        success = ("success not measured" if b["success"] is None
-                   else f"success {100 * b['success']:.0f}% (n={b['n']})")
+        success = _success_text(b)
         ax.text(i, b["hz"] * 1.15, f"{b['hz']:,.0f} Hz" if b["hz"] >= 1 else f"{b['hz']:.2f} Hz",
                 ha="center", va="bottom", fontsize=8)
         ax.text(i, b["hz"] / 1.15, success, ha="center", va="top", fontsize=7,

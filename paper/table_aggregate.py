@@ -7,6 +7,11 @@ per-method aggregate over tasks resamples seeds within each task (stratified). T
 uses its own seeded generator, so the same results give the same intervals (rliable's
 ``random_state`` argument is ignored by its bootstrap, which is why it is not used here).
 
+``n`` counts seeds, and every cell under ``MIN_SEEDS`` seeds is flagged; the 'all tasks'
+rows pool only the tasks every method of the profile has, so no method's aggregate leans on
+a task the others lack. Methods whose model was a task script, and methods the offline
+stand-ins cannot tell apart, are marked as ``_methods`` finds them, with a footnote each.
+
 Usage: python paper/table_aggregate.py [--results results/runs] [--out paper/figures]
 """
 
@@ -15,16 +20,28 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from _methods import (
+    FEW_SEEDS_MARK,
+    MIN_SEEDS,
+    Cell,
+    Coincidence,
+    coincidences,
+    label,
+    same_as,
+    scripted_cells,
+    scripted_note,
+)
 from scipy.stats import trim_mean
 
 from benchmark.harness.results import CELL, SUCCESS, load_manifests, load_results
 
-MIN_SEEDS = 5
 BOOTSTRAP = 2000
+ALL_TASKS = "all tasks"
 
 
 def iqm(values: np.ndarray) -> float:
@@ -48,39 +65,101 @@ def final_per_run(results: Path) -> pd.DataFrame:
     return evals.groupby([*CELL, "seed"]).tail(1)[[*CELL, "seed", "value"]]
 
 
+def shared_tasks(runs: pd.DataFrame) -> dict[str, list[str]]:
+    """The tasks every method of a profile has runs on, per profile: what 'all tasks' pools
+    (a task only some methods ran would tilt their aggregate toward its difficulty)."""
+    out = {}
+    for profile, group in runs.groupby("profile"):
+        per_method = [set(g["task"]) for _, g in group.groupby("method")]
+        out[str(profile)] = sorted(set.intersection(*per_method))
+    return out
+
+
+def _row(profile: str, task: str, method: str, per_task: list[np.ndarray],
+         rng: np.random.Generator) -> dict:
+    pooled = np.concatenate(per_task)
+    lo, hi = bootstrap_ci(per_task, rng)
+    return {"profile": profile, "task": task, "method": method,
+            "n": min(len(v) for v in per_task), "runs": len(pooled), "mean": pooled.mean(),
+            "std": pooled.std(ddof=1) if len(pooled) > 1 else np.nan, "iqm": iqm(pooled),
+            "iqm_lo": lo, "iqm_hi": hi}
+
+
 def aggregate(runs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
-    """Returns the per-cell table plus one 'all tasks' row per profile and method."""
+    """Returns the per-cell table plus one 'all tasks' row per profile and method.
+
+    ``n`` counts seeds: a cell's runs, and for 'all tasks' the fewest seeds of any pooled
+    task (``runs`` is the number of runs pooled). 'all tasks' pools only ``shared_tasks``;
+    a profile whose methods share no task gets no such rows.
+    """
     rng = np.random.default_rng(seed)
-    rows = []
-    for (profile, task, method), cell in runs.groupby(CELL):
-        v = cell["value"].to_numpy()
-        lo, hi = bootstrap_ci([v], rng)
-        rows.append({"profile": profile, "task": task, "method": method, "n": len(v),
-                     "mean": v.mean(),
-                     "std": v.std(ddof=1) if len(v) > 1 else np.nan, "iqm": iqm(v),
-                     "iqm_lo": lo, "iqm_hi": hi})
-    for (profile, method), group in runs.groupby(["profile", "method"]):
-        per_task = [g["value"].to_numpy() for _, g in group.groupby("task")]
-        pooled = np.concatenate(per_task)
-        lo, hi = bootstrap_ci(per_task, rng)
-        rows.append({"profile": profile, "task": "all tasks", "method": method,
-                     "n": len(pooled),
-                     "mean": pooled.mean(), "std": pooled.std(ddof=1) if len(pooled) > 1
-                     else np.nan, "iqm": iqm(pooled), "iqm_lo": lo, "iqm_hi": hi})
+    rows = [_row(profile, task, method, [cell["value"].to_numpy()], rng)
+            for (profile, task, method), cell in runs.groupby(CELL)]
+    for profile, tasks in shared_tasks(runs).items():
+        if not tasks:
+            continue
+        shared = runs[(runs["profile"] == profile) & runs["task"].isin(tasks)]
+        for method, group in shared.groupby("method"):
+            per_task = [g["value"].to_numpy() for _, g in group.groupby("task")]
+            rows.append(_row(profile, ALL_TASKS, str(method), per_task, rng))
     return pd.DataFrame(rows)
 
 
-def markdown(table: pd.DataFrame, models: dict[tuple[str, str, str], str]) -> str:
-    """Formats the table in percent, naming the models behind each method."""
+def mark(table: pd.DataFrame, runs: pd.DataFrame, scripted: dict[Cell, str],
+         found: list[Coincidence]) -> pd.DataFrame:
+    """Adds what the Markdown flags: ``scripted`` (a cell of ``scripted_cells``), ``same_as``
+    (the methods of ``found`` this one coincides with on every task the row covers) and
+    ``few_seeds`` (n under MIN_SEEDS)."""
+    tasks = shared_tasks(runs)
+    out = table.copy()
+    cover = [tasks[r.profile] if r.task == ALL_TASKS else [r.task]
+             for r in out.itertuples(index=False)]
+    out["scripted"] = [any((r.profile, t, r.method) in scripted for t in ts)
+                       for r, ts in zip(out.itertuples(index=False), cover)]
+    out["same_as"] = [" ".join(sorted(set.intersection(*(
+        set(same_as(found, r.profile, t, r.method)) for t in ts))))
+        for r, ts in zip(out.itertuples(index=False), cover)]
+    out["few_seeds"] = out["n"] < MIN_SEEDS
+    return out
+
+
+def notes(table: pd.DataFrame, runs: pd.DataFrame, scripted: dict[Cell, str],
+          found: list[Coincidence]) -> list[str]:
+    """The footnotes under the Markdown table, one per flag the table uses."""
+    out = []
+    if table["few_seeds"].any():
+        out.append(f"{FEW_SEEDS_MARK} fewer than {MIN_SEEDS} seeds back this cell (n counts "
+                   "seeds; for 'all tasks', the fewest seeds of any task it pools): read its "
+                   "mean and interval as an indication, not a comparison.")
+    for profile, tasks in shared_tasks(runs).items():
+        left = sorted(set(runs[runs["profile"] == profile]["task"]) - set(tasks))
+        out.append(f"'all tasks' [{profile}] pools only the tasks every method has: "
+                   + (", ".join(tasks) or "none, so no such rows")
+                   + (f" (left out: {', '.join(left)})" if left else "") + ".")
+    shown = set(zip(table["profile"], table["task"], table["method"]))
+    out += [c.note() + "." for c in found
+            if {(c.profile, c.task, m) for m in c.methods} <= shown]
+    used = [w for cell, w in scripted.items() if cell in shown]
+    if used:
+        out.append(scripted_note(used) + ".")
+    return out
+
+
+def markdown(table: pd.DataFrame, models: dict[tuple[str, str, str], str],
+             footnotes: Sequence[str] = ()) -> str:
+    """Formats the table (from ``mark``) in percent, naming the models behind each method."""
     lines = ["| profile | task | method | n | success mean +- std (%) | IQM [95% CI] (%) | "
              "models |", "|---|---|---|---:|---:|---:|---|"]
     for r in table.itertuples(index=False):
         std = "-" if np.isnan(r.std) else f"{100 * r.std:.1f}"
-        few = " (fewer than 5 seeds)" if r.n < MIN_SEEDS and r.task != "all tasks" else ""
+        few = f" {FEW_SEEDS_MARK}" if r.few_seeds else ""
         who = models.get((r.profile, r.task, r.method), models.get((r.profile, "*", r.method), "?"))
-        lines.append(f"| {r.profile} | {r.task} | {r.method} | {r.n}{few} | "
+        name = label(r.method, r.scripted, bool(r.same_as))
+        lines.append(f"| {r.profile} | {r.task} | {name} | {r.n}{few} | "
                      f"{100 * r.mean:.1f} +- {std} | "
                      f"{100 * r.iqm:.1f} [{100 * r.iqm_lo:.1f}, {100 * r.iqm_hi:.1f}] | {who} |")
+    if footnotes:
+        lines += ["", *(f"- {note}" for note in footnotes)]
     return "\n".join(lines)
 
 
@@ -94,8 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     if runs.empty:
         print(f"table_aggregate: no finished runs under {args.results}; nothing written")
         return 0
-    table = aggregate(runs, args.seed)
-    for r in table[(table["n"] < MIN_SEEDS) & (table["task"] != "all tasks")].itertuples():
+    scripted, found = scripted_cells(args.results), coincidences(args.results)
+    table = mark(aggregate(runs, args.seed), runs, scripted, found)
+    for r in table[table["few_seeds"] & (table["task"] != ALL_TASKS)].itertuples():
         warnings.warn(f"{r.profile}/{r.task}/{r.method}: only {r.n} seeds back this cell",
                       stacklevel=1)
     manifests = load_manifests(args.results)
@@ -104,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
                    for (p, m), g in manifests.groupby(["profile", "method"])})
     args.out.mkdir(parents=True, exist_ok=True)
     table.to_csv(args.out / "table_aggregate.csv", index=False, float_format="%.4f")
-    text = markdown(table, models)
+    text = markdown(table, models, notes(table, runs, scripted, found))
     (args.out / "table_aggregate.md").write_text(text + "\n")
     print(text)
     return 0

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 from benchmark.errors import ConfigError
 from benchmark.fm.request import ROLES
-from benchmark.ranges import Range, check_ranges
+from benchmark.ranges import AddedLater, Range, check_ranges
 
 MODES = ("auto", "replay", "record", "off")
 
@@ -49,6 +49,11 @@ class FMConfig:
     """Live (uncached, non-stand-in) calls a run may make before it stops."""
     max_tokens_total: Annotated[int, Range(ge=0)] = 2_000_000
     """Tokens (prompt + completion) of live calls a run may spend before it stops."""
+    standin_latency_s: Annotated[float, Range(ge=0), AddedLater("issue 16")] = 1.0
+    """Seconds an offline stand-in's call in the control loop is taken to last in
+    latency-aware evaluation (``run.latency_aware``); its recorded latency is a Python
+    function's. Default: the VGRS paper (IROS 2026) reports code-as-policies with a 70B model
+    at about 1 Hz, i.e. about 1 s a call. A live model's own recorded latency is used instead."""
 
     def __post_init__(self) -> None:
         for role in ROLES:
@@ -66,8 +71,13 @@ class FMConfig:
         """Returns what changes the answers of ``roles`` (hashed into a run id)."""
         if not roles:
             return {}
-        return {"models": {r: self.model_for(r) for r in roles},
-                "temperature": self.temperature, "max_tokens": self.max_tokens}
+        out: dict[str, Any] = {"models": {r: self.model_for(r) for r in roles},
+                               "temperature": self.temperature, "max_tokens": self.max_tokens}
+        # AddedLater: counts once changed, and only for a model in the control loop.
+        default = FMConfig.__dataclass_fields__["standin_latency_s"].default
+        if self.standin_latency_s != default and {"policy", "planner"} & set(roles):
+            out["standin_latency_s"] = self.standin_latency_s
+        return out
 
 
 def with_model_overrides(cfg: FMConfig, cli: Mapping[str, str | None]) -> FMConfig:

@@ -38,7 +38,14 @@ from typing import Annotated, Any
 
 from benchmark.errors import ConfigError, UnknownNameError, closest, unknown_name_message
 from benchmark.fm.config import FMConfig, with_model_overrides
-from benchmark.ranges import Range, added_later, check_ranges, declared_ranges, out_of_range
+from benchmark.ranges import (
+    AddedLater,
+    Range,
+    added_later,
+    check_ranges,
+    declared_ranges,
+    out_of_range,
+)
 from envs import TASKS, get_task
 from methods import METHODS, get_method
 from methods.core.hierarchy import TwoLevelConfig
@@ -106,6 +113,11 @@ class RunConfig:
     """torch intra-op threads (fixed, so results do not depend on the machine's load)."""
     device: str = "cpu"
     """torch device to train on ("cpu" or "cuda")."""
+    latency_aware: Annotated[bool, AddedLater("issue 16")] = False
+    """Also evaluate a method with a model in the control loop (cap, direct_vlm) as a robot
+    runs it: its last action or waypoint held while a call is in flight, for ceil(latency /
+    control period) steps (benchmark/harness/evaluation.py); evals.csv then has a
+    ``latency_aware_success`` column. Other methods' evaluation is unchanged."""
 
     def __post_init__(self) -> None:
         check_ranges(self)

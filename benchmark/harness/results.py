@@ -1,8 +1,9 @@
 """Loading run folders into one tidy table, and the final-success summary.
 
 Tidy: one observation a row, columns ``profile, task, method, seed, run_id, step, metric,
-value``. Evaluation metrics are named ``eval/success_rate`` and ``eval/return``; training
-scalars keep the name the method logged (``train/...``).
+value``. Evaluation metrics are named ``eval/success_rate`` and ``eval/return`` (and
+``eval/latency_aware_success`` for a run with ``run.latency_aware`` whose method has a model in
+the control loop); training scalars keep the name the method logged (``train/...``).
 """
 
 from __future__ import annotations
@@ -15,9 +16,16 @@ import pandas as pd
 
 from benchmark.fm.backends import is_standin
 from benchmark.harness.run_folder import EVALS, TRAIN, find_runs, read_manifest
+from benchmark.runlog import LATENCY_AWARE_SUCCESS
 
 COLUMNS = ["profile", "task", "method", "seed", "run_id", "step", "metric", "value"]
 SUCCESS = "eval/success_rate"
+LATENCY_AWARE = f"eval/{LATENCY_AWARE_SUCCESS}"
+"""Success with the model's answers held for their latency (benchmark/harness/evaluation.py)."""
+CONTROL_ROLES = ("policy", "planner")
+"""FM roles in the control loop; their offline stand-ins are scripts of the task (the
+controller, the route planner), so a result with them is a "scripted stand-in"'s."""
+SCRIPTED = "scripted stand-in"
 
 
 def _read_csv(path: Path) -> pd.DataFrame:
@@ -37,7 +45,9 @@ def load_run(run_dir: Path | str, include_unfinished: bool = False) -> pd.DataFr
     frames = []
     evals = _read_csv(run_dir / EVALS)
     if not evals.empty:
-        long = evals.melt(id_vars=["step"], value_vars=["success_rate", "return"],
+        values = ["success_rate", "return"] + (
+            [LATENCY_AWARE_SUCCESS] if LATENCY_AWARE_SUCCESS in evals.columns else [])
+        long = evals.melt(id_vars=["step"], value_vars=values,
                           var_name="metric", value_name="value")
         long["metric"] = "eval/" + long["metric"]
         frames.append(long)
@@ -87,6 +97,8 @@ def load_manifests(paths: Iterable[Path | str] | Path | str) -> pd.DataFrame:
             "run_id": m["run_id"], "status": m.get("status"), "run_dir": str(run_dir),
             "models": describe_models(m.get("fm_models", {})),
             "final_success": m.get("final", {}).get("success_rate"),
+            "scripted": any(is_standin(model) for role, model in m.get("fm_models", {}).items()
+                            if role in CONTROL_ROLES),
         })
     return pd.DataFrame(rows)
 
@@ -101,7 +113,10 @@ def final_success(df: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
 
     A run's final success is its ``eval/success_rate`` at its last evaluated step. The std is
     the sample std (ddof=1) and is NaN for a single seed. ``runs`` (from ``load_manifests``)
-    adds a ``models`` column naming the models behind each cell, stand-ins marked as such.
+    adds a ``models`` column naming the models behind each cell, stand-ins marked as such,
+    and a ``scripted`` one (a control-loop role answered by a stand-in, ``CONTROL_ROLES``).
+    Cells with latency-aware evaluations get their final ``eval/latency_aware_success`` in
+    ``latency_aware`` (its mean over those seeds; NaN elsewhere).
     """
     evals = df[df["metric"] == SUCCESS]
     if evals.empty:
@@ -109,24 +124,45 @@ def final_success(df: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
     last = evals.sort_values("step").groupby([*CELL, "seed"]).tail(1)
     table = last.groupby(CELL)["value"].agg(["mean", "std", "count"])
     table = table.rename(columns={"count": "n"}).reset_index()
+    held = df[df["metric"] == LATENCY_AWARE]
+    if not held.empty:
+        held_last = held.sort_values("step").groupby([*CELL, "seed"]).tail(1)
+        table = table.merge(held_last.groupby(CELL)["value"].mean().rename("latency_aware")
+                            .reset_index(), on=CELL, how="left")
     if runs is not None and not runs.empty:
         models = (runs[runs["run_id"].isin(set(last["run_id"]))]
-                  .groupby(CELL)["models"]
-                  .agg(lambda m: "; ".join(sorted(set(m)))).reset_index())
+                  .groupby(CELL).agg(models=("models", lambda m: "; ".join(sorted(set(m)))),
+                                     scripted=("scripted", "any")).reset_index())
         table = table.merge(models, on=CELL, how="left")
     return table
 
 
 def markdown_table(table: pd.DataFrame) -> str:
-    """Formats the final-success table as Markdown (success in percent)."""
+    """Formats the final-success table as Markdown (success in percent).
+
+    Where a cell has latency-aware evaluations a column shows their success next to the
+    ordinary one, and a method whose control-loop model was an offline stand-in is named
+    "(scripted stand-in)" in that row.
+    """
     with_models = "models" in table.columns
+    held = "latency_aware" in table.columns
     head = ("| profile | task | method | success (%) mean | std | n |"
+            + (" latency-aware success (%) |" if held else "")
             + (" models |" if with_models else ""))
-    rule = "|---|---|---|---:|---:|---:|" + ("---|" if with_models else "")
+    rule = ("|---|---|---|---:|---:|---:|" + ("---:|" if held else "")
+            + ("---|" if with_models else ""))
     lines = [head, rule]
-    for row in table.itertuples(index=False):
-        std = "-" if np.isnan(row.std) else f"{100 * row.std:.1f}"
-        line = (f"| {row.profile} | {row.task} | {row.method} | {100 * row.mean:.1f} | {std} "
-                f"| {row.n} |")
-        lines.append(line + (f" {row.models} |" if with_models else ""))
+    for row in table.to_dict("records"):
+        std = "-" if np.isnan(row["std"]) else f"{100 * row['std']:.1f}"
+        method, cells = row["method"], [f"{100 * row['mean']:.1f}", std, str(row["n"])]
+        if held:
+            value = row["latency_aware"]
+            cells.append("-" if pd.isna(value) else f"{100 * value:.1f}")
+            scripted = row.get("scripted", False)
+            if not pd.isna(value) and pd.notna(scripted) and bool(scripted):
+                method += f" ({SCRIPTED})"
+        if with_models:
+            cells.append(str(row["models"]))
+        lines.append(f"| {row['profile']} | {row['task']} | {method} | " + " | ".join(cells)
+                     + " |")
     return "\n".join(lines)

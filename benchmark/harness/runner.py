@@ -29,7 +29,7 @@ from benchmark.fm.config import fm_mode as resolve_mode
 from benchmark.fm.gateway import FMGateway
 from benchmark.harness import provenance
 from benchmark.harness.config import Profile, ResolvedConfig, load_profile, resolve
-from benchmark.harness.evaluation import evaluate
+from benchmark.harness.evaluation import evaluate, evaluate_latency_aware
 from benchmark.harness.run_folder import (
     CHECKPOINT,
     DEFAULT_RESULTS,
@@ -43,7 +43,7 @@ from benchmark.harness.run_folder import (
     temporary_path,
     write_manifest,
 )
-from benchmark.runlog import RunLog
+from benchmark.runlog import LATENCY_AWARE_SUCCESS, RunLog
 from envs import get_task
 from methods import get_method
 
@@ -243,7 +243,8 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
     ckpt = torch.load(ckpt_path, weights_only=False) if ckpt_path.exists() else None
     if ckpt is not None and ckpt.get("run_id") != planned.run_id:
         raise RunError(f"checkpoint {ckpt_path} belongs to run {ckpt.get('run_id')}")
-    log = RunLog(planned.run_dir)
+    latency_aware = run_cfg.latency_aware and get_method(planned.spec.method).model_in_loop
+    log = RunLog(planned.run_dir, (LATENCY_AWARE_SUCCESS,) if latency_aware else ())
     log.open(ckpt["log_sizes"] if ckpt else None)
     ctx = RunContext(planned.spec.seed, planned.run_dir, log, run_cfg.device,
                      fm_factory=lambda on_call: _gateway(planned, manifest["fm_mode"], on_call))
@@ -265,10 +266,20 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
             method.watch(eval_env)
             result = evaluate(task, method.act, run_cfg.eval_episodes, env=eval_env,
                               reset=method.reset_episode)
-            log.eval_row(ctx.env_steps, result.episodes, result.success_rate, result.mean_return)
+            held = evaluate_latency_aware(task, method, run_cfg.eval_episodes, eval_env,
+                                          planned.config.fm.standin_latency_s) \
+                if latency_aware else None
+            log.eval_row(ctx.env_steps, result.episodes, result.success_rate, result.mean_return,
+                         (held[0].success_rate,) if held else ())
             ctx.event("eval_path", seed=task.eval_seeds(1)[0], path=result.first_path)
             last = {"step": ctx.env_steps, "success_rate": result.success_rate,
                     "return": result.mean_return}
+            if held:
+                ctx.event("latency_aware_eval", success_rate=held[0].success_rate,
+                          calls=len(held[1].held),
+                          held_steps_median=float(np.median(held[1].held)),
+                          control_period_s=held[1].clock.control_period_s)
+                last[LATENCY_AWARE_SUCCESS] = held[0].success_rate
             next_eval = _next_eval(ctx.env_steps, run_cfg.eval_every, run_cfg.total_steps)
             _checkpoint(ckpt_path, planned.run_id, method, ctx, log, next_eval, last)
             if progress and next_eval <= run_cfg.total_steps:

@@ -112,7 +112,9 @@ def test_direct_vlm_takes_the_subgoal_entries_of_a_full_state_waypoint(tmp_path)
 
 
 def test_vlm_only_refines_with_one_vlm_that_sees_the_frames(tmp_path):
-    planned = plan(RunSpec("smoke", "reach", "vlm_only", 0, TRIGGER), tmp_path)
+    # maze_wall: a task whose frames the critic stand-in can read (reach has no palette).
+    planned = plan(RunSpec("smoke", "maze_wall", "vlm_only", 0,
+                           TRIGGER + ("run.total_steps=480", "run.eval_every=240")), tmp_path)
     assert execute(planned)["fm_models"] == {"critic": "surrogate/critic"}
     assert {e["role"] for e in _events(planned.run_dir, "fm_call")} == {"critic"}
     versions = _events(planned.run_dir, "reward_version")

@@ -21,11 +21,12 @@ def test_success_figure_is_drawn_from_stored_runs(tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_aggregate_table_iqm_and_seeded_intervals(tmp_path):
+def test_aggregate_table_iqm_and_seeded_intervals(tmp_path, monkeypatch):
     import importlib.util
 
     import numpy as np
 
+    monkeypatch.syspath_prepend(str(REPO / "paper"))  # as the script finds _methods
     spec = importlib.util.spec_from_file_location("table_aggregate",
                                                   REPO / "paper" / "table_aggregate.py")
     mod = importlib.util.module_from_spec(spec)
@@ -43,7 +44,8 @@ def test_aggregate_table_iqm_and_seeded_intervals(tmp_path):
     assert (out[0] / "table_aggregate.csv").read_bytes() == \
         (out[1] / "table_aggregate.csv").read_bytes()
     table = (out[0] / "table_aggregate.md").read_text()
-    assert "| smoke | reach | random | 2 (fewer than 5 seeds) |" in table
+    assert "| smoke | reach | random | 2 † |" in table
+    assert "| smoke | all tasks | random | 2 † |" in table
 
 
 def test_densification_figure_reads_the_high_level_reward(tmp_path, monkeypatch):
