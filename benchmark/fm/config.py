@@ -55,6 +55,13 @@ class FMConfig:
     function's. Default: the VGRS paper (IROS 2026) reports code-as-policies with a 70B model
     at about 1 Hz, i.e. about 1 s a call. A live model's own recorded latency is used instead."""
 
+    standin_error_rate: Annotated[float, Range(ge=0, le=1), AddedLater("issue 16")] = 0.0
+    """Fraction of the coder stand-in's program answers (version 1, refinements, repairs)
+    into which it writes one failure of the kinds the VGRS paper reports for generated reward
+    code: a syntax error, an API name that does not exist, a wrong output shape, or an
+    unstable coefficient. Which answers, and which kind, follow from the request's cache key,
+    so replay is exact. 0: none. Results made with it are labelled."""
+
     def __post_init__(self) -> None:
         for role in ROLES:
             if not getattr(self, f"{role}_model"):
@@ -77,6 +84,8 @@ class FMConfig:
         default = FMConfig.__dataclass_fields__["standin_latency_s"].default
         if self.standin_latency_s != default and {"policy", "planner"} & set(roles):
             out["standin_latency_s"] = self.standin_latency_s
+        if self.standin_error_rate and {"coder", "critic"} & set(roles):  # critic: vlm_only
+            out["standin_error_rate"] = self.standin_error_rate
         return out
 
 

@@ -19,6 +19,7 @@ not foundation models, and every result made with them says so.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import textwrap
@@ -195,6 +196,49 @@ def frame_diagnosis(task: Any, messages: list[dict]) -> str:
         return diagnose(observe(frames, palette))
     except ValueError as exc:  # frames of different sizes, an unreadable PNG
         return f"The frames could not be read: {exc}."
+
+
+CODE_STAGES = ("initial", "refine", "repair", "vlm_only", "eureka")
+"""The stages whose stand-in answers are reward programs (``fm.standin_error_rate``)."""
+
+FAILURE_KINDS = ("syntax", "unknown_api", "shape", "unstable")
+"""The failure kinds of generated reward code the VGRS paper reports, as the stand-in coder
+writes them into an answer (``inject_failure``)."""
+
+
+def _unit(key: str, salt: str) -> float:
+    """A number in [0, 1) that follows from the request's key (so replay is exact)."""
+    return int(hashlib.sha256(f"{key}:{salt}".encode()).hexdigest()[:12], 16) / 16**12
+
+
+def inject_failure(text: str, key: str, rate: float) -> str:
+    """With probability ``rate`` (decided by ``key``), writes one failure into the program of
+    a code answer: an unclosed bracket (``syntax``), a call of an API member that does not
+    exist (``unknown_api``), two columns instead of one reward per row (``shape``), or a
+    coefficient of 1e9 (``unstable``). The answer says nothing of it, as a model would not."""
+    if _unit(key, "error") >= rate or "```python\n" not in text:
+        return text
+    kind = FAILURE_KINDS[int(_unit(key, "kind") * len(FAILURE_KINDS))]
+    head, rest = text.split("```python\n", 1)
+    code, tail = rest.split("```", 1) if "```" in rest else (rest, "")
+    lines = code.splitlines()
+    last = max(i for i, line in enumerate(lines) if line.strip().startswith("return "))
+    value = lines[last].split("return ", 1)[1]
+    indent = lines[last][:len(lines[last]) - len(lines[last].lstrip())]
+    if kind == "syntax":
+        lines[last] = f"{indent}return ({value}"
+    elif kind == "shape":
+        lines[last] = f"{indent}return np.stack([{value}, {value}], axis=-1)"
+    elif kind == "unstable":
+        lines[last] = f"{indent}return 1e9 * ({value})"
+    else:
+        called = re.search(r"api\.(\w+)\(", code)
+        if called is None:
+            lines[last] = f"{indent}return {value} + api.progress_bonus(achieved)"
+        else:
+            code = code.replace(called.group(0), f"api.{called.group(1)}_between(", 1)
+            lines = code.splitlines()
+    return f"{head}```python\n" + "\n".join(lines) + "\n```" + tail
 
 
 def _declared_standin(stage: str) -> Any:

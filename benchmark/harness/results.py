@@ -72,17 +72,21 @@ def load_results(paths: Iterable[Path | str] | Path | str,
     return pd.concat(frames, ignore_index=True)
 
 
-def describe_models(fm_models: dict[str, str]) -> str:
+def describe_models(fm_models: dict[str, str], error_rate: float = 0.0) -> str:
     """Returns "coder=..., critic=..." for a run's FM models, marking offline stand-ins.
 
     Stand-in model strings start with ``surrogate/``; they are named as stand-ins wherever
-    results appear (DESIGN.md section 4).
+    results appear (DESIGN.md section 4). A run whose stand-in coder wrote failures into its
+    programs on purpose (``fm.standin_error_rate``) says so.
     """
     if not fm_models:
         return "no foundation model"
     parts = []
+    writer = "coder" if "coder" in fm_models else "critic"  # vlm_only's VLM writes programs
     for role, model in sorted(fm_models.items()):
         tag = " (offline stand-in)" if is_standin(model) else ""
+        if tag and error_rate and role == writer:
+            tag = f" (offline stand-in, failures injected into {100 * error_rate:g}% of programs)"
         parts.append(f"{role}={model}{tag}")
     return ", ".join(parts)
 
@@ -95,7 +99,8 @@ def load_manifests(paths: Iterable[Path | str] | Path | str) -> pd.DataFrame:
         rows.append({
             "profile": m["profile"], "task": m["task"], "method": m["method"], "seed": m["seed"],
             "run_id": m["run_id"], "status": m.get("status"), "run_dir": str(run_dir),
-            "models": describe_models(m.get("fm_models", {})),
+            "models": describe_models(m.get("fm_models", {}), float(
+                m.get("config", {}).get("fm", {}).get("standin_error_rate", 0.0))),
             "final_success": m.get("final", {}).get("success_rate"),
             "scripted": any(is_standin(model) for role, model in m.get("fm_models", {}).items()
                             if role in CONTROL_ROLES),
