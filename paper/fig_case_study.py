@@ -2,11 +2,11 @@
 reward program.
 
 Top-down view of the fixed layout (row 0 at the top, the wall in row 5 open only at the far
-left). For a ``vgrs`` run, one panel per reward version: the path of the first evaluation
-episode at the last evaluation while that version was in force (the runner records it as an
-``eval_path`` event), with that evaluation's success rate. A ``llm_static`` run (the first
-program, never refined) gets one panel, its last evaluation. The lowest seed of each method is
-drawn. Reads stored results only; never trains.
+left). For each of ``llm_static``, ``eureka`` and ``vgrs``, one panel per reward version: the
+path of the first evaluation episode at the last evaluation while that version was in force
+(the runner records it as an ``eval_path`` event), with that evaluation's success rate. A
+``llm_static`` run (the first program, never refined) gets one panel, its last evaluation.
+The lowest seed of each method is drawn. Reads stored results only; never trains.
 
 Usage: python paper/fig_case_study.py [--results results/runs] [--out paper/figures]
 """
@@ -34,7 +34,7 @@ from envs._maze_scene import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M  # noqa:
 from envs.maze_wall import LAYOUT, OPENING_CELL  # noqa: E402
 
 TASK = "maze_wall"
-METHODS = ("llm_static", "vgrs")
+METHODS = ("llm_static", "eureka", "vgrs")
 
 
 def _run_dirs(results: Path, method: str) -> list[Path]:
@@ -48,9 +48,11 @@ def _events(run_dir: Path, kind: str) -> list[dict]:
     return [e for e in map(json.loads, lines) if e["kind"] == kind]
 
 
-def _success(run_dir: Path) -> dict[int, float]:
+def _success(run_dir: Path) -> dict[int, tuple[float, int]]:
+    """Each evaluation's step -> (success rate, episodes)."""
     with open(run_dir / EVALS) as f:
-        return {int(r["step"]): float(r["success_rate"]) for r in csv.DictReader(f)}
+        return {int(r["step"]): (float(r["success_rate"]), int(r["episodes"]))
+                for r in csv.DictReader(f)}
 
 
 def panels(run_dir: Path, method: str, mark: bool = False) -> list[dict]:
@@ -68,13 +70,15 @@ def panels(run_dir: Path, method: str, mark: bool = False) -> list[dict]:
 
     chosen: dict[int, dict] = {}
     for e in paths:
-        chosen[version_at(e["step"]) if method == "vgrs" else 0] = e  # the last one wins
+        chosen[version_at(e["step"])] = e  # the last one wins
     out = []
     for version, e in sorted(chosen.items()):
-        program = f"program v{version}" if method == "vgrs" else "first program, never refined"
+        program = (f"program v{version}" if len({v for _, v in versions}) > 1
+                   else "first program, never refined")
         name = label(method, coincides=mark)
+        rate, episodes = success.get(e["step"], (float("nan"), 0))
         out.append({"title": f"{name} seed {seed}, {program}\nstep {e['step']:,}: success "
-                             f"{100 * success.get(e['step'], float('nan')):.0f}% (10 episodes)",
+                             f"{100 * rate:.0f}% ({episodes} episodes)",
                     "path": np.array(e["path"])})
     return out
 
@@ -111,11 +115,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     todo, models = [], set()
     found = [c for c in coincidences(args.results)
-             if c.task == TASK and set(c.methods) == set(METHODS)]
+             if c.task == TASK and set(c.methods) <= set(METHODS)]
     for method in METHODS:
         runs = _run_dirs(args.results, method)
         if runs:
-            todo += panels(runs[0], method, mark=bool(found))
+            todo += panels(runs[0], method, mark=any(method in c.methods for c in found))
             manifest = read_manifest(runs[0])
             models |= {f"{role}: {m}" + (" (offline stand-in)" if is_standin(m)
                                          else "")
@@ -129,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         draw(ax, panel)
     axes[0][0].set_xlabel("column")
     axes[0][0].set_ylabel("row")
-    fig.suptitle("maze_wall case study: wall in row 5, opening at the far left (dashed); "
+    fig.suptitle("maze_wall case study: wall in row 5, opening at the far left (dashed)\n"
                  + "; ".join(sorted(models)), fontsize=8)
     if found:
         fig.text(0.01, 0.01, "\n".join(c.note() for c in found), fontsize=6, va="bottom")

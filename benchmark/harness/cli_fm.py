@@ -65,7 +65,7 @@ def _stage_context(task, stage: str, args: argparse.Namespace, gateway) -> tuple
         values.update(n_frames=len(frames))
         if stage in ("critic", "vlm_only"):
             images = frames
-    if stage in ("refine", "vlm_only", "repair"):
+    if stage in ("refine", "vlm_only", "repair", "eureka"):
         program = _read_program(args.program) if args.program else _ask_initial(task, gateway)
         values.update(program=program.strip(), version=args.version,
                       next_version=args.version + 1, code=program.strip(),
@@ -78,6 +78,8 @@ def _stage_context(task, stage: str, args: argparse.Namespace, gateway) -> tuple
             "the critic's diagnosis the refine prompt needs").text
         values["diagnosis"] = diagnosis
         context["diagnosis"] = diagnosis
+    if stage == "eureka":
+        values["statistics"] = _example_statistics(task, values["program"], args.version)
     if stage in ("policy", "planner"):
         last = episode.records[-1]
         state = {k: v for k, v in last.items() if k != "info"}
@@ -120,6 +122,21 @@ def _read_program(path: str) -> str:
     except UnicodeDecodeError:
         raise FolderError(f"cannot use program file (--program) {path}: it is not UTF-8 "
                           "text; give the Python file of a reward program") from None
+
+
+def _example_statistics(task, program: str, version: int) -> str:
+    """Eureka's reflection table for ``program`` on states the task samples (a run shows the
+    statistics of its recent training windows; here there is no training: success 0)."""
+    import numpy as np
+
+    from benchmark.reward_code import compile_reward
+    from methods.core.reward_stats import Reflection, render_table, term_statistics
+
+    compiled = compile_reward(program, task)
+    rows = task.sample_reward_inputs(256, np.random.default_rng(0))
+    inputs = tuple(rows[k] for k in task.reward_signature.array_args)
+    terms = term_statistics(compiled, task, inputs)
+    return render_table(Reflection(version, 0.0, 20, 0, 256, terms))
 
 
 def _read_png(path: str) -> bytes:

@@ -28,7 +28,7 @@ from benchmark.fm.prompts import (
     declare_stage,
 )
 from benchmark.ranges import Range, check_ranges
-from benchmark.reward_code import compile_reward
+from benchmark.reward_code import RewardCodeError, compile_reward, extract_code
 from envs.base import TaskSpec, record_episode
 from methods.core.hierarchy import EpisodeLog
 from methods.core.reward_repair import CoderAnswer, SynthesisResult, gateway_repairer, synthesize
@@ -61,6 +61,14 @@ class FeedbackConfig:
 
     def __post_init__(self) -> None:
         check_ranges(self)
+
+
+def _code_of(text: str, task: TaskSpec) -> str | None:
+    """The program in an answer, stripped; None where it has none."""
+    try:
+        return extract_code(text, task.reward_signature.function).strip()
+    except RewardCodeError:
+        return None
 
 
 class RewardSynthesizer:
@@ -120,12 +128,11 @@ class RewardSynthesizer:
                            role=self.role, context=context, program=current.strip(),
                            version=self.version, next_version=nxt, diagnosis=diagnosis,
                            n_frames=len(frames), **values)
-        result = self._synthesize(answer, nxt)
-        if (result.accepted and result.program is not None
-                and result.program.source.strip() == current.strip()):
+        if not answer.cut_off and _code_of(answer.text, self.task) == current.strip():
             self.ctx.event("reward_kept", version=self.version,
                            reason=f"the answer repeats version {self.version}")
             return False
+        result = self._synthesize(answer, nxt)
         if result.accepted:
             self._accept(result.program, stage.name)
         elif result.all_cut_off:  # version m stays; say why in one place
@@ -201,7 +208,7 @@ class FeedbackLoop:
         assert self.last_failure is not None
         if self.refinement is not None:  # no frames: the method's own evidence
             accepted = self.refinement()
-            self.ctx.event("stagnation", eta=self.stagnation.eta, diagnosis=None,
+            self.ctx.event("stagnation", eta=self.stagnation.fired_eta, diagnosis=None,
                            accepted=accepted, reward_version=self.reward.version,
                            failed_episode_seed=self.last_failure.seed)
             return
@@ -218,7 +225,7 @@ class FeedbackLoop:
                                   f"{cut_off_phrase(self.ctx.fm.cfg.max_tokens)}; no refinement")
             else:
                 accepted = self.reward.refine(diagnosis)
-        self.ctx.event("stagnation", eta=self.stagnation.eta, diagnosis=diagnosis,
+        self.ctx.event("stagnation", eta=self.stagnation.fired_eta, diagnosis=diagnosis,
                        accepted=accepted, reward_version=self.reward.version,
                        failed_episode_seed=self.last_failure.seed, **why)
 

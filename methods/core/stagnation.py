@@ -21,6 +21,8 @@ class StagnationDetector:
         self.window, self.slope_eps, self.level = window, slope_eps, level
         self.successes: deque[float] = deque(maxlen=window)
         self.averages: deque[float] = deque(maxlen=window)
+        self.fired_eta = 0.0
+        """eta_w when the detector last fired, read before its reset (what events report)."""
 
     @property
     def eta(self) -> float:
@@ -41,6 +43,7 @@ class StagnationDetector:
         if len(self.averages) < self.window:
             return False
         if abs(self.slope()) <= self.slope_eps and self.eta < self.level:
+            self.fired_eta = self.eta
             self.reset()
             return True
         return False

@@ -115,3 +115,31 @@ def test_the_stand_in_coder_reads_only_what_its_prompt_states(maze_wall):
     text = render(maze_wall, "refine", program=program.strip(), version=1, next_version=2,
                   diagnosis=diagnosis)[-1]["content"]
     assert program.strip() in text and diagnosis in text
+
+
+def test_an_answer_that_repeats_the_program_makes_no_new_version(tmp_path, maze_wall):
+    """The method side of "the program does not change": no version 2, no file for it, and a
+    reward_kept event that says why."""
+    import json
+
+    from benchmark.context import RunContext
+    from benchmark.runlog import RunLog
+    from methods.core.reward_synthesis import RewardSynthesizer
+
+    log = RunLog(tmp_path)
+    log.open(None)
+    ctx = RunContext(0, tmp_path, log, fm_factory=lambda on_call: FMGateway(
+        FMConfig(), "auto", store=tmp_path / "c", cassettes=tmp_path / "none",
+        on_call=on_call))
+    reward = RewardSynthesizer(maze_wall, ctx, max_repairs=2)
+    reward.initial()
+    assert not reward.refine("The gripper ended right of the goal marker (near it, 9% of the "
+                             "frame away).")
+    assert reward.refine("The gripper stayed above the horizontal wall.")
+    log.close()
+    assert reward.version == 2 and "door_route" in reward.sources[-1]
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    kept = [e for e in events if e["kind"] == "reward_kept"]
+    assert [e["reason"] for e in kept] == ["the answer repeats version 1"]
+    assert sorted(p.name for p in (tmp_path / "reward_versions").glob("v*.py")) == [
+        "v1_attempt0.py", "v2_attempt0.py"]

@@ -43,6 +43,10 @@ def test_stagnation_fires_on_a_flat_low_average_and_then_resets():
     assert not any(rising.update(float(i % 2 or i > 3)) for i in range(10))
     high = StagnationDetector(window=5, slope_eps=0.01, level=0.5)
     assert not any(high.update(1.0) for _ in range(10))  # flat, but above the level
+    # What the events report is eta_w at the moment it fired, not after the reset.
+    some = StagnationDetector(window=2, slope_eps=1.0, level=0.9)
+    assert [some.update(x) for x in (1.0, 0.0)] == [False, True]
+    assert some.fired_eta == 0.5 and some.eta == 0.0
 
 
 def test_subgoal_map_round_trips_and_embeds():
@@ -233,7 +237,7 @@ def test_a_propose_hook_replaces_the_high_level(tmp_path):
     assert np.allclose(learner._deploy[1], clipped) and learner.deployed() is None
 
 
-TWO_LEVEL_ONLY = ["hier", "saga", "vgrs", "llm_static", "vlm_only", "direct_vlm"]
+TWO_LEVEL_ONLY = ["hier", "saga", "vgrs", "llm_static", "vlm_only", "eureka", "direct_vlm"]
 
 
 @pytest.mark.parametrize("method", TWO_LEVEL_ONLY)
@@ -253,6 +257,8 @@ LEARNER_KEYS = ["low", "high", "low_buffer", "high_buffer", "norms", "episodes",
 HIGH_BUFFER_KEYS = ["obs", "goal", "action", "achieved", "length", "missed_test", "size",
                     "next_slot"]
 METHOD_KEYS = {"hier": ["learner", "rng"], "hac": ["learner", "rng"],
+               "eureka": ["learner", "rng", "reward", "stagnation", "last_failure",
+                          "reflection"],
                "saga": ["learner", "rng", "disc", "disc_rng"],
                "llm_static": ["learner", "rng", "reward"],
                "vgrs": ["learner", "rng", "reward", "stagnation", "last_failure"],

@@ -1,0 +1,352 @@
+"""``eureka``: the VGRS loop refined from training statistics instead of a critic's diagnosis.
+
+Reference: Ma et al. 2023, "Eureka: Human-Level Reward Design via Coding Large Language
+Models" (ICLR 2024). An LLM writes reward code from the environment's description; a policy is
+trained with it; then "reward reflection" (section 3.3): the LLM is shown the task's success
+rate and the values each reward component took in training, and rewrites the program. No
+frames. Here everything else is VGRS (methods/vgrs.py): the same two-level learner, the same
+version 1 (the ``initial`` stage), the same trigger (the moving average of training success
+stagnates below ``level``); at the trigger the coder gets the statistics of the current
+program (methods/core/reward_stats.py) in the ``eureka`` prompt. With ``llm_static`` (no
+refinement) and ``vgrs`` (visual refinement) it separates "refinement" from "visual
+refinement".
+Deviations: one sample per iteration, not Eureka's K = 16 programs per iteration with the
+best kept (a run's model spending stays that of VGRS); refinement at stagnation, the suite's
+trigger, not after each full training run; the two-level learner instead of PPO; the
+components are the program's ``term_<name>`` variables (Eureka's programs return a dict of
+components), summarised as mean, std, min and max over a sample of recent high-level
+windows, where Eureka lists each component's value at training checkpoints.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections import deque
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+import numpy as np
+
+from benchmark.context import RunContext
+from benchmark.fm.prompts import declare_stage
+from benchmark.fm.standins import TERM_MARK, DenseTerm, compose_program
+from benchmark.ranges import Range, check_ranges
+from envs.base import TaskSpec
+from methods.base import Method, register_method
+from methods.core.deploy import TwoLevelPolicy
+from methods.core.hierarchy import (
+    EpisodeLog,
+    TwoLevelConfig,
+    TwoLevelLearner,
+    load_two_level_state,
+    two_level_state,
+)
+from methods.core.reward_stats import (
+    TOTAL,
+    Reflection,
+    TermStats,
+    parse_table,
+    recent_inputs,
+    render_table,
+    term_statistics,
+)
+from methods.core.reward_synthesis import FeedbackConfig, FeedbackLoop, RewardSynthesizer
+from methods.core.sac import config_part
+
+_FLAT = 1e-4
+"""A component whose std is under this times max(1, |mean|) barely varies (the stand-in)."""
+_DOMINANT = 10.0
+"""A component whose |mean| exceeds this many times every other varying one's dominates."""
+_STOP = frozenset(["the", "and", "then", "only", "its", "with", "from", "for", "into", "onto"])
+
+
+def _prompt_text(messages: list[dict[str, Any]]) -> str:
+    """Returns the text of the user messages (the parts a text model reads)."""
+    parts = []
+    for m in messages:
+        if m.get("role") != "user":
+            continue
+        content = m.get("content", "")
+        if isinstance(content, list):
+            parts += [str(p.get("text", "")) for p in content if p.get("type") == "text"]
+        else:
+            parts.append(str(content))
+    return "\n".join(parts)
+
+
+def _words(text: str) -> set[str]:
+    return {w for w in re.findall(r"[a-z]+", text.lower()) if len(w) > 2 and w not in _STOP}
+
+
+def _related_term(terms: tuple[DenseTerm, ...], used: list[str], text: str) -> str | None:
+    """Returns the unused stand-in term most related to the instruction: the most words
+    shared between the instruction and the term's name and the prompt's descriptions of the
+    API members its expression calls, plus one where the expression reads ``goal`` (the
+    episode's final goal, the instruction's target); ties go to the task's preference order.
+    None when no unused term shares anything with the instruction."""
+    instruction = re.search(r"^Instruction: (.*)$", text, re.M)
+    wanted = _words(instruction.group(1) if instruction else "")
+    docs = dict(re.findall(r"^- api\.(\w+)(.*)$", text, re.M))
+    best, best_score = None, 0
+    for term in terms:
+        if term.name in used:
+            continue
+        calls = re.findall(r"api\.(\w+)", term.expression)
+        words = _words(" ".join([term.name, *calls, *(docs.get(c, "") for c in calls)]))
+        score = len(words & wanted) + bool(re.search(r"\bgoal\b", term.expression))
+        if score > best_score:
+            best, best_score = term.name, score
+    return best
+
+
+def _varying(stats: Reflection) -> dict[str, TermStats]:
+    """The components (not the total) whose values vary over the sample."""
+    return {t.name: t for t in stats.terms if t.name != TOTAL and t.std is not None
+            and t.mean is not None and t.std > _FLAT * max(1.0, abs(t.mean))}
+
+
+def _dominant(stats: Reflection) -> tuple[str, float] | None:
+    """Returns a varying component more than ``_DOMINANT`` times larger than every other
+    varying one, and the power of ten that brings it back within that factor."""
+    varying = {n: abs(t.mean or 0.0) for n, t in _varying(stats).items()}
+    if len(varying) < 2:
+        return None
+    big = max(varying, key=lambda n: varying[n])
+    rest = max(v for n, v in varying.items() if n != big)
+    if rest <= 0 or varying[big] <= _DOMINANT * rest:
+        return None
+    return big, 10.0 ** -math.floor(math.log10(varying[big] / rest))
+
+
+def _carry_lines(program: str, new: str, scale: tuple[str, float] | None) -> str:
+    """Keeps the current program's assignment of every term ``new`` shares with it (so an
+    earlier scaling stays), and scales the dominant one."""
+    lines = {m.group(1): m.group(0) for m in re.finditer(r"^ *term_(\w+) = .*$", program, re.M)}
+    if scale is not None and scale[0].removeprefix("term_") in lines:
+        name, factor = scale[0].removeprefix("term_"), scale[1]
+        head, rhs = lines[name].split(" = ", 1)
+        lines[name] = f"{head} = {factor:g} * ({rhs})"
+    return re.sub(r"^ *term_(\w+) = .*$", lambda m: lines.get(m.group(1), m.group(0)), new,
+                  flags=re.M)
+
+
+def standin_reflection(task: TaskSpec, context: dict[str, Any],
+                       messages: list[dict[str, Any]]) -> str:
+    """The offline stand-in coder's answer to reward reflection, from the prompt alone.
+
+    It reads the statistics table, the program and the instruction out of the prompt. A
+    component more than 10 times larger than every other varying one is scaled down; else,
+    when success is zero or no component varies (the sparse term is constant while nothing
+    succeeds), the unused stand-in term most related to the instruction is added; else the
+    program is returned unchanged, and the answer says so.
+    """
+    text = _prompt_text(messages)
+    code = re.search(r"```python\n(.*?)```", text, re.S)
+    program = code.group(1) if code else ""
+    nxt = re.search(r"write version (\d+)", text, re.I)
+    version = int(nxt.group(1)) if nxt else 2
+    stats = parse_table(text)
+    used = TERM_MARK.findall(program)
+    if stats is None:
+        return _answer("the prompt holds no statistics table; program kept", program)
+    scale = _dominant(stats)
+    if scale is not None:
+        why = (f"{scale[0]} is more than {_DOMINANT:g} times every other varying component; "
+               f"scaled by {scale[1]:g}")
+        if scale[0].removeprefix("term_") in used or scale[0] == "term_success":
+            return _answer(why, _carry_lines(program, compose_program(
+                task, used, version, f"reward reflection: {why}"), scale))
+    varying = _varying(stats)
+    if stats.success_rate > 0 and varying:
+        return _answer(f"success is {stats.success_rate:.2f} and no component dominates: "
+                       "nothing in the statistics calls for a change; program kept", program)
+    term = _related_term(task.standin.dense_terms if task.standin else (), used, text)
+    if term is None:
+        return _answer(f"success is {stats.success_rate:.2f} and no unused term relates to the "
+                       "instruction; program kept", program)
+    flat = [t.name for t in stats.terms if t.name != TOTAL and t.name not in varying]
+    why = (f"success is {stats.success_rate:.2f}"
+           + (f" and {', '.join(flat)} barely {'varies' if len(flat) == 1 else 'vary'}"
+              if flat else "")
+           + f"; added term '{term}', the unused term most related to the instruction")
+    return _answer(why, _carry_lines(program, compose_program(
+        task, [*used, term], version, f"reward reflection: {why}"), None))
+
+
+def _answer(why: str, program: str) -> str:
+    return f"Stand-in coder (reward reflection): {why}.\n\n```python\n{program}```\n"
+
+
+REFLECTION = declare_stage("eureka", "coder", standin_reflection)
+"""Version m+1 from the current program and its training statistics (reward reflection)."""
+
+
+@dataclass(frozen=True)
+class EurekaConfig:
+    """Config of eureka: VGRS's, with refinement from training statistics, not frames."""
+
+    # SAC, at both levels: the fields of methods/core/sac.py's AgentConfig (a test checks
+    # that every copy agrees with them).
+    hidden: int = 256
+    """Units per hidden layer (paper: 512)."""
+    layers: int = 3
+    """Hidden layers of actors and critics (paper: 3)."""
+    activation: str = "relu"
+    """Hidden activation: relu, tanh or elu (paper: tanh)."""
+    lr: float = 1e-3
+    """Adam learning rate (paper: 1e-3)."""
+    batch_size: int = 256
+    """Transitions per gradient step (paper: 1024)."""
+    gamma: float = 0.98
+    """Discount factor."""
+    tau: float = 0.05
+    """Polyak rate of the target critics."""
+    alpha: float = 0.05
+    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
+    future_p: float = 0.8
+    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
+    random_eps: float = 0.2
+    """Probability of a uniformly random action while training (paper: 0.2)."""
+    noise_eps: float = 0.05
+    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
+    update_ratio: float = 1.0
+    """Gradient steps per environment step."""
+    buffer_episodes: int = 5_000
+    """Replay capacity in episodes."""
+    warmup_episodes: int = 2
+    """Episodes of random actions before learning starts."""
+
+    # The two-level learner: the fields of methods/core/hierarchy.py's TwoLevelConfig.
+    k: int = 10
+    """Low-level steps per subgoal."""
+    subgoal_eps: float = 0.05
+    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
+    subgoal_reach: float = 0.3
+    """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
+    where the window starts of at most f times each subgoal entry's range (relative subgoals
+    as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
+    demo_episodes: int = 0
+    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
+    and kitchen)."""
+    bc_weight: float = 1.0
+    """Weight of the behaviour-cloning term when demonstrations are used."""
+    high_future_p: float = 0.8
+    """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
+    the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
+    the window's return and the program's reward are computed for that goal."""
+    high_update_ratio: float = 0.0
+    """Gradient steps of the high level per environment step; 0: as ``update_ratio`` (one
+    high-level step per low-level step, the schedule before issue 17). One per high-level
+    transition is update_ratio / k."""
+    n_batches: int = 0
+    """0: the per-step ratios above; n > 0: n gradient steps at each level after every
+    training episode, whatever its length (the paper's n_batches, with n_cycles 1)."""
+    hindsight_actions: bool = False
+    """Must stay false: hindsight action transitions are HAC's (methods/hac.py); the field
+    is kept so that this method's run ids stay as they were."""
+
+    # The synthesized program.
+    max_repairs: Annotated[int, Range(ge=0)] = 2
+    """Repairs asked for after a refused program before the previous version stays."""
+
+    # The trigger and refinement: the fields of methods/core/reward_synthesis.py's
+    # FeedbackConfig (critic_frames is kept with them and unused: no frames are shown).
+    window: int = 20
+    """Episodes in the moving average eta_w of training success."""
+    slope_eps: float = 0.002
+    """|slope| of eta_w (per episode) under which training counts as stagnating."""
+    level: float = 0.6
+    """eta_w under which a stagnation triggers a refinement."""
+    max_versions: int = 5
+    """Most reward versions a run may reach (version 1 included)."""
+    critic_frames: int = 4
+    """Frames of the failed episode shown to the critic."""
+
+    # Reward reflection.
+    reflection_samples: Annotated[int, Range(ge=1)] = 256
+    """High-level windows of the latest ``window`` episodes the component statistics are
+    computed on (a fixed number, drawn with the method's own seeded stream)."""
+
+    def __post_init__(self) -> None:
+        config_part(TwoLevelConfig, self)  # the shared fields' checks
+        config_part(FeedbackConfig, self)
+        check_ranges(self)
+        if self.hindsight_actions:
+            raise ValueError("hindsight_actions must be false: hindsight action transitions "
+                             "are HAC's (method 'hac')")
+
+
+@register_method("eureka")
+class Eureka(Method):
+    """VGRS whose refinement reads the program's training statistics (Eureka's reflection)."""
+
+    Config = EurekaConfig
+    fm_roles = ("coder",)
+
+    def __init__(self, task: TaskSpec, cfg: EurekaConfig, ctx: RunContext) -> None:
+        super().__init__(task, cfg, ctx)
+        self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs)
+        self.learner = TwoLevelLearner(task, cfg, ctx, self.reward)
+        self.feedback = FeedbackLoop(task, ctx, cfg, self.reward, refinement=self._reflect)
+        # Success of the latest episodes trained with the version in force, for the table.
+        self.successes: deque[float] = deque(maxlen=cfg.window)
+        self.version_episodes = 0
+        self.stats_rng = ctx.child_rng(3)  # its own stream: the learner's draws stay as they are
+
+    def _after_episode(self, episode: EpisodeLog) -> None:
+        self.successes.append(float(episode.success))
+        self.version_episodes += 1
+        self.feedback.after_episode(episode)
+
+    def reflection(self) -> Reflection:
+        """Returns the statistics of the current program on the latest episodes."""
+        n = self.cfg.reflection_samples
+        inputs = recent_inputs(self.learner, len(self.successes), n, self.stats_rng)
+        return Reflection(self.reward.version, float(np.mean(self.successes)),
+                          len(self.successes), self.version_episodes, n,
+                          term_statistics(self.reward.program, self.task, inputs))
+
+    def _reflect(self) -> bool:
+        """Reward reflection: the coder rewrites the program from its statistics."""
+        stats = self.reflection()
+        self.ctx.event("reward_reflection", version=stats.version,
+                       success_rate=stats.success_rate, episodes=stats.episodes,
+                       terms=[[t.name, t.mean, t.std, t.min, t.max] for t in stats.terms])
+        accepted = self.reward.refine("", stage=REFLECTION, statistics=render_table(stats))
+        if accepted:  # the next table covers the new version's episodes only
+            self.successes.clear()
+            self.version_episodes = 0
+        return accepted
+
+    def learn(self, env_steps: int) -> None:
+        if self.reward.program is None:
+            self.reward.initial()
+        self.learner.learn_chunk(env_steps, self._after_episode)
+        self.ctx.log("train/reward_version", self.reward.version)
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Deployment: the two MLPs only, a new subgoal every k calls."""
+        return self.learner.act(obs)
+
+    def reset_episode(self) -> None:
+        self.learner.reset_episode()
+
+    def deployed(self) -> TwoLevelPolicy | None:
+        return self.learner.deployed()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**two_level_state(self.learner), "reward": self.reward.state_dict(),
+                **self.feedback.state_dict(),
+                "reflection": {"successes": list(self.successes),
+                               "episodes": self.version_episodes,
+                               "rng": self.stats_rng.bit_generator.state}}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        load_two_level_state(self.learner, state)
+        self.reward.load_state_dict(state["reward"])
+        self.feedback.load_state_dict(state)
+        reflection = state["reflection"]
+        self.successes = deque(reflection["successes"], maxlen=self.cfg.window)
+        self.version_episodes = int(reflection["episodes"])
+        self.stats_rng.bit_generator.state = reflection["rng"]
