@@ -278,7 +278,3 @@ def held_steps(track: dict[str, np.ndarray]) -> np.ndarray:
     near = np.linalg.norm(track["block"] - track["grip"], axis=1) < 0.02
     return near & (track["width"] > 0.03) & (track["width"] < GRASP_WIDTH_M)
 
-
-# What the critic stand-in says when a block ended away from a target (the target's name
-# follows): the stand-in coder's Fetch terms are called for by it.
-BLOCK_AWAY = r"the block (ended|was last seen)[^.]*(above|below|left of|right of)[^.]*the "

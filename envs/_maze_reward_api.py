@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmark.fm.observations import ended_away, stayed_behind_a_wall, went_nowhere
 from envs._maze_scene import (
     CELL_M,
     GRID_HIGH,
@@ -83,8 +84,7 @@ SPARSE = ("np.where(api.goal_distance(achieved, goal) < api.success_distance, 0.
 GOAL_DISTANCE = DenseTerm(
     "goal_distance", "-api.goal_distance(achieved, goal) / api.cell_size", 0.1,
     "dense progress toward the goal corner, in cells",
-    calls_for=(r"ended [^.]*the goal marker \((near|far from) it",
-               r"closest to the goal marker in frame \d+ and then moved away"),
+    calls_for=ended_away("goal marker"),
     in_instruction=r"\b(navigate|move|go) to\b")
 """Paid for when the critic saw the gripper end away from the goal marker; the instruction
 ("navigate to ...") asks for it from version 1."""
@@ -92,13 +92,8 @@ GOAL_DISTANCE = DenseTerm(
 SUBGOAL_DISTANCE = DenseTerm(
     "subgoal_distance", "-api.goal_distance(achieved, subgoal) / api.cell_size", 0.05,
     "reward reaching the proposed subgoal, so the gripper follows the plan",
-    calls_for=(r"the gripper barely moved", r"moved around but ended where it started"))
+    calls_for=went_nowhere("gripper"))
 """Paid for when the critic saw the gripper go nowhere."""
-
-WALL_SEEN = (r"stayed (above|below|left of|right of) the (horizontal|vertical) wall",)
-"""What the critic says when the gripper never crossed a wall: a door-aware distance is
-called for (each task writes it with its own door_positions)."""
-
 
 def door_distance(door: str, other_side: str, name: str = "door_route") -> DenseTerm:
     """The term a coder writes once told the gripper stayed on the wrong side of a wall:
@@ -109,7 +104,7 @@ def door_distance(door: str, other_side: str, name: str = "door_route") -> Dense
         name, f"-np.where({other_side}, {via}, api.goal_distance(achieved, goal)) / "
         "api.cell_size", 0.1,
         "distance to the goal by way of the wall's opening while the wall is in between, so "
-        "pressing into the wall no longer looks like progress", calls_for=WALL_SEEN)
+        "pressing into the wall no longer looks like progress", calls_for=stayed_behind_a_wall())
 
 
 # --- the scripted stand-ins (demo, planner) ---------------------------------------------------

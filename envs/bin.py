@@ -27,9 +27,9 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from benchmark.fm.observations import did_not_move, ended_off, never_rose
 from envs._fetch import (
     ASSET_DIR,
-    BLOCK_AWAY,
     BLOCK_HALF_M,
     OBJECT_ROBOT,
     TABLE_TOP_M,
@@ -207,7 +207,7 @@ STANDIN = StandInKnowledge(
                   "-api.gripper_object_distance(achieved)",
                   1.0,
                   "bring the gripper to the block first",
-                  calls_for=(r"the block did not move",),
+                  calls_for=(did_not_move("block"),),
                   in_instruction=r"\bpick\b"),
         DenseTerm("above_rim",
                   "np.where(api.bin_distance_xy(achieved, goal) > api.bin_inner_half_size, "
@@ -215,13 +215,12 @@ STANDIN = StandInKnowledge(
                   2.0,
                   "outside the bin, penalise being lower than the rim, so the block is lifted "
                   "over the walls",
-                  calls_for=(r"the block did not move",
-                             r"the block moved \d+ pixels but never rose")),
+                  calls_for=(did_not_move("block"), never_rose("block"))),
         DenseTerm("block_to_bin",
                   "-api.bin_distance_xy(achieved, goal)",
                   1.0,
                   "dense progress of the block toward the bin centre",
-                  calls_for=(BLOCK_AWAY + "bin",),
+                  calls_for=(ended_off("block", "bin"),),
                   in_instruction=r"\b(inside|into|in) the bin\b"),
     ),
     policy_action=lambda obs: bin_demo(obs).tolist(),

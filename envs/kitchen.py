@@ -36,6 +36,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from benchmark.fm.observations import did_not_move, never_appeared, went_nowhere
 from envs import _kitchen_demo as demo
 from envs import _kitchen_scene as scene
 from envs.base import DenseTerm, StandInKnowledge, SubgoalSpace, TaskSpec, register_task
@@ -274,29 +275,29 @@ STANDIN = StandInKnowledge(
                   "np.where(api.microwave_done(achieved), 0.0, -api.handle_distance(achieved))",
                   1.0,
                   "bring the hand to the microwave handle while the door is still shut",
-                  calls_for=(r"the microwave did not move",)),
+                  calls_for=(did_not_move("microwave"),)),
         DenseTerm("door_progress",
                   "api.microwave_progress(achieved)",
                   1.0,
                   "reward opening the door toward its target angle",
-                  calls_for=(r"the microwave did not move",),
+                  calls_for=(did_not_move("microwave"),),
                   in_instruction=r"\bopen the microwave\b"),
         DenseTerm("knob_distance",
                   "np.where(api.microwave_done(achieved), -api.knob_distance(achieved), 0.0)",
                   0.5,
                   "once the door is open, bring the hand to the knob",
-                  calls_for=(r"the red burner glow never appeared",)),
+                  calls_for=(never_appeared("red burner glow"),)),
         DenseTerm("knob_progress",
                   "np.where(api.microwave_done(achieved), api.knob_progress(achieved), 0.0)",
                   1.0,
                   "reward turning the knob, but only after the door is open",
-                  calls_for=(r"the red burner glow never appeared",),
+                  calls_for=(never_appeared("red burner glow"),),
                   in_instruction=r"\bturn the [\w-]+ knob\b"),
         DenseTerm("subgoal_distance",
                   "-api.subgoal_distance(achieved, subgoal)",
                   0.5,
                   "reward reaching the proposed joint state, so the arm stays on course",
-                  calls_for=(r"the arm barely moved",)),
+                  calls_for=went_nowhere("arm")),
     ),
     policy_action=lambda obs: kitchen_demo({k: np.asarray(v) for k, v in obs.items()}).tolist(),
     next_waypoint=next_waypoint,

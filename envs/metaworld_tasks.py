@@ -36,6 +36,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from benchmark.fm.observations import ended_away, never_rose, went_nowhere
 from envs.base import (
     DenseTerm,
     HandState,
@@ -239,20 +240,18 @@ def _standin(demo) -> StandInKnowledge:
                       "-api.goal_distance(achieved, goal)",
                       1.0,
                       "dense progress toward the goal position",
-                      calls_for=(r"ended [^.]*the goal marker \((near|far from) it",
-                                 r"closest to the goal marker in frame \d+ and then moved away"),
+                      calls_for=ended_away("goal marker"),
                       in_instruction=r"\b(move|bring) [\w' ]+ to the goal\b"),
             DenseTerm("height_error",
                       "-np.abs(achieved[:, 2] - goal[:, 2])",
                       0.5,
                       "bring the tracked point to the goal's height",
-                      calls_for=(r"never rose",)),
+                      calls_for=(never_rose(r"\w+"),)),
             DenseTerm("subgoal_distance",
                       "-api.goal_distance(achieved, subgoal)",
                       0.5,
                       "reward reaching the proposed subgoal, so the object stays on course",
-                      calls_for=(r"the gripper barely moved",
-                                 r"moved around but ended where it started")),
+                      calls_for=went_nowhere("gripper")),
         ),
         policy_action=lambda obs: demo({k: np.asarray(v) for k, v in obs.items()}).tolist(),
         next_waypoint=lambda obs: list(obs["desired_goal"]),

@@ -25,8 +25,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from benchmark.fm.observations import did_not_move, ended_off, never_rose
 from envs._fetch import (
-    BLOCK_AWAY,
     BLOCK_HALF_M,
     FETCH_ASSETS,
     OBJECT_ROBOT,
@@ -147,20 +147,19 @@ STANDIN = StandInKnowledge(
                   "-api.gripper_object_distance(achieved)",
                   1.0,
                   "bring the gripper to the block first",
-                  calls_for=(r"the block did not move",),
+                  calls_for=(did_not_move("block"),),
                   in_instruction=r"\bpick\b"),
         DenseTerm("block_height",
                   "np.clip(api.lift_height(achieved), 0.0, api.goal_height - api.table_height)",
                   2.0,
                   "reward raising the block off the table, up to the goal height",
-                  calls_for=(r"the block did not move",
-                             r"the block moved \d+ pixels but never rose"),
+                  calls_for=(did_not_move("block"), never_rose("block")),
                   in_instruction=r"\b(raise|lift)\b"),
         DenseTerm("block_to_goal",
                   "-api.distance(api.object_position(achieved), api.goal_position(goal))",
                   1.0,
                   "dense progress of the block toward the goal",
-                  calls_for=(BLOCK_AWAY + "goal marker",)),
+                  calls_for=(ended_off("block", "goal marker"),)),
     ),
     policy_action=lambda obs: pick_place_demo(obs).tolist(),
     next_waypoint=next_waypoint,

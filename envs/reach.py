@@ -12,6 +12,8 @@ import io
 import gymnasium as gym
 import numpy as np
 
+from benchmark.fm.observations import ended_away, went_nowhere
+
 # gymnasium_robotics prints a notice about Adroit hand envs (unrelated to Fetch) to stderr on
 # import; swallow it so every rsbench command does not start with it.
 with contextlib.redirect_stderr(io.StringIO()):
@@ -78,8 +80,7 @@ STANDIN = StandInKnowledge(
                   "-api.goal_distance(achieved, goal)",
                   1.0,
                   "dense progress toward the goal position",
-                  calls_for=(r"ended [^.]*the goal marker \((near|far from) it",
-                             r"closest to the goal marker in frame \d+ and then moved away"),
+                  calls_for=ended_away("goal marker"),
                   in_instruction=r"\b(move|bring) [\w' ]+ to the goal\b"),
         DenseTerm("height_error",
                   "-np.abs(achieved[:, 2] - goal[:, 2])",
@@ -90,8 +91,7 @@ STANDIN = StandInKnowledge(
                   "-api.goal_distance(achieved, subgoal)",
                   0.5,
                   "reward reaching the proposed subgoal, so the gripper stays on course",
-                  calls_for=(r"the gripper barely moved",
-                             r"moved around but ended where it started")),
+                  calls_for=went_nowhere("gripper")),
     ),
     policy_action=lambda obs: reach_demo({k: np.asarray(v) for k, v in obs.items()}).tolist(),
     next_waypoint=lambda obs: list(obs["desired_goal"]),

@@ -234,3 +234,45 @@ def diagnose(obs: Observation) -> str:
     if not obs.facts:
         return "Nothing in the frames could be recognised."
     return " ".join(f[0].upper() + f[1:] + "." for f in obs.facts)
+
+
+# --- what the sentences say, as patterns ------------------------------------------------------
+# The stand-in coder's terms are called for by what a diagnosis says (``DenseTerm.calls_for``);
+# these patterns match the sentences above (lower case), so wording and patterns change
+# together.
+
+
+def ended_away(target: str) -> tuple[str, ...]:
+    """The mover ended away from ``target``, or came close and moved away again."""
+    return (rf"ended [^.]*the {target} \((near|far from) it",
+            rf"closest to the {target} in frame \d+ and then moved away")
+
+
+def went_nowhere(mover: str) -> tuple[str, ...]:
+    """The mover barely moved, or moved about and came back."""
+    return (rf"the {mover} barely moved", rf"the {mover} moved around but ended where it started")
+
+
+def stayed_behind_a_wall() -> tuple[str, ...]:
+    """The mover never crossed a wall line."""
+    return (r"stayed (above|below|left of|right of) the (horizontal|vertical) wall",)
+
+
+def did_not_move(name: str) -> str:
+    """An object stayed where it was."""
+    return rf"the {name} did not move"
+
+
+def never_rose(name: str) -> str:
+    """An object moved but never rose."""
+    return rf"the {name} moved \d+ pixels but never rose"
+
+
+def ended_off(name: str, target: str) -> str:
+    """An object ended (or was last seen) away from ``target``."""
+    return rf"the {name} (ended|was last seen)[^.]*(above|below|left of|right of)[^.]*the {target}"
+
+
+def never_appeared(signal: str) -> str:
+    """A signal (a glow) never appeared."""
+    return rf"the {signal} never appeared"
