@@ -75,8 +75,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     manifest = execute(planned, _progress_printer(args.progress), args.fm_mode)
     final = manifest.get("final", {})
     if args.progress != "jsonl":
+        held = final.get("latency_aware_success")
+        aware = "" if held is None else f", latency-aware {held:.3f}"
         print(f"{planned.run_dir}: {manifest.get('status')}, final success "
-              f"{final.get('success_rate', float('nan')):.3f} at step {final.get('step')}")
+              f"{final.get('success_rate', float('nan')):.3f}{aware} at step {final.get('step')}")
     return 0
 
 
