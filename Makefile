@@ -10,6 +10,9 @@ METHODS ?= all
 SEEDS   ?= 0-4
 PROFILE ?= quick
 WORKERS ?= 2
+# pytest processes for `make test`; each test file runs whole in one of them (fixtures that
+# start a Ray head or a server stay per file). 2 on the 2-core machine: 8 min, against 15 in one.
+TEST_WORKERS ?= 2
 
 .PHONY: setup setup-ray test lint bench figures reproduce latency compare-sb3 speed clean-venv
 
@@ -44,7 +47,7 @@ test: $(STAMP)
 	$(BIN)/ruff check benchmark methods envs tests paper
 	$(BIN)/lint-imports
 	$(BIN)/mypy
-	MUJOCO_GL=egl $(BIN)/python -m pytest
+	MUJOCO_GL=egl $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 bench: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/rsbench sweep --tasks $(TASK) --methods $(METHODS) \

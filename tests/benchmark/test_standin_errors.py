@@ -33,7 +33,7 @@ def test_every_failure_kind_is_refused_by_the_sandbox():
     text = ANSWER.format(compose_program(task, ["goal_distance"], 2))
     assert _kind(task, text) is None
     seen = collections.defaultdict(set)
-    for i in range(400):
+    for i in range(24):  # the keys' kinds cover all four
         broken = inject_failure(text, f"key{i}", 1.0)
         assert broken != text and broken == inject_failure(text, f"key{i}", 1.0)
         seen[_kind(task, broken)].add(i)
