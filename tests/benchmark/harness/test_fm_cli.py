@@ -185,3 +185,26 @@ def test_paths_that_cannot_be_used_are_named(ask, tmp_path):
     for args, message in probes:
         code, _, err = ask(*args)
         assert code == 2 and message in err, (args, err)
+
+
+def test_ask_the_critic_about_frames_of_your_own(env, tmp_path):
+    """rsbench render writes an episode's frames; fm ask --images hands them to the critic
+    by the path the methods use, and a file that is not a PNG is refused (exit 2)."""
+    frames = tmp_path / "frames"
+    made = _rsbench({**env, "MUJOCO_GL": "egl"}, "render", "--task", "maze_wall", "--seed", "0",
+                    "--policy", "random", "--frames", "3", "--out", str(frames))
+    assert made.returncode == 0, made.stderr
+    pngs = sorted(str(p) for p in frames.glob("frame_*.png"))
+    assert len(pngs) == 3
+    out = _rsbench(env, "fm", "ask", "--task", "maze_wall", "--stage", "critic", "--images",
+                   *pngs)
+    assert out.returncode == 0, out.stderr
+    assert "3 frames attached" in out.stdout
+    answer = out.stdout.split("----- answer (critic) -----")[1]
+    assert "the horizontal wall" in answer and "surrogate/critic (offline stand-in)" in answer
+    bad = tmp_path / "notes.txt"
+    bad.write_text("not an image")
+    refused = _rsbench(env, "fm", "ask", "--task", "maze_wall", "--stage", "critic",
+                       "--images", str(bad))
+    assert refused.returncode == 2 and "not a PNG file" in refused.stderr
+    assert "Traceback" not in refused.stderr
