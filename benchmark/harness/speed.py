@@ -269,10 +269,10 @@ def run_in_child(job: Job, core: int) -> dict[str, Any]:
 
 
 def plan_jobs(tasks: list[str], methods: list[str], profile_name: str, steps: int,
-              warmup: int, sb3: bool) -> list[Job | Row]:
+              warmup: int, sb3: bool, overrides: tuple[str, ...] = ()) -> list[Job | Row]:
     """Returns, per task, the env-only job, one per method, then SB3's; a (task, method)
     pair the method does not run on, or SB3 where it is missing or cannot be set alike,
-    becomes a Row saying why."""
+    becomes a Row saying why. ``overrides`` are ``--set`` strings, resolved as a run's."""
     import importlib.util
 
     from benchmark.fm.config import FMConfig
@@ -292,7 +292,7 @@ def plan_jobs(tasks: list[str], methods: list[str], profile_name: str, steps: in
             if why_not is not None:
                 out.append(Row(task, name, note=f"not run: {why_not}"))
                 continue
-            config = resolve(profile, task, method, (), standins)
+            config = resolve(profile, task, method, overrides, standins)
             why_not = sb3_refusal(config.method) if name == SB3 else None
             if why_not is not None:
                 out.append(Row(task, name, note=f"not run: {why_not}"))
@@ -363,7 +363,8 @@ def _write_json(path: Path, args: argparse.Namespace, rows: list[Row], core: int
 
     data = {
         "started": started, "load_average_1min": load,
-        "profile": args.profile, "tasks": list(dict.fromkeys(r.task for r in rows)),
+        "profile": args.profile, "overrides": list(args.set or ()),
+        "tasks": list(dict.fromkeys(r.task for r in rows)),
         "steps": args.steps, "warmup_episodes": args.warmup,
         "core": core, "torch_threads": 1,
         "rows": [{"task": r.task, "measured": r.subject, "steps": r.steps,
@@ -418,12 +419,14 @@ def cmd_speed(args: argparse.Namespace) -> int:
     methods = parse_names(args.methods, METHODS.names(), "method")
     out = args.out or DEFAULT_OUT / f"{socket.gethostname()}-{time.strftime('%Y%m%d-%H%M%S')}.json"
     _check_out(out)
-    plan = plan_jobs(tasks, methods, args.profile, args.steps, args.warmup, not args.no_sb3)
+    overrides = tuple(args.set or ())
+    plan = plan_jobs(tasks, methods, args.profile, args.steps, args.warmup, not args.no_sb3,
+                     overrides)
     started, load_start = time.strftime("%Y-%m-%dT%H:%M:%S%z"), os.getloadavg()[0]
     jobs = sum(isinstance(j, Job) for j in plan)
     print(f"{jobs} measurements of {args.steps} steps each "
           f"after warm-up, one after the other on CPU {core}, 1 torch thread "
-          f"(profile {args.profile})", flush=True)
+          f"(profile {args.profile}{''.join(f', --set {o}' for o in overrides)})", flush=True)
     rows: list[Row] = []
     try:
         for job in plan:
@@ -470,6 +473,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="CPU to pin every measurement to (default: the lowest allowed)")
     p.add_argument("--profile", default="quick",
                    help="profile whose resolved configs are timed (default: quick)")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                   help="a config override, as for rsbench run (repeatable); a method's name "
+                        "as the section sets it for that method only, e.g. "
+                        "hier.high_update_ratio=0.1")
     p.add_argument("--no-sb3", action="store_true",
                    help="leave out the stable-baselines3 rows")
     p.add_argument("--out", type=Path, default=None,

@@ -139,3 +139,16 @@ def test_help_gives_every_option_and_the_expected_duration():
     sub = next(a for a in parser._actions if a.dest == "command").choices["speed"]
     assert all(action.help for action in sub._actions)
     assert "about 15 minutes on one idle core" in sub.format_help()
+
+
+def test_a_set_override_is_timed_for_its_method_only_and_a_bad_one_exits_2(tmp_path, capsys):
+    plan = plan_jobs(["maze"], ["sac", "hier"], "quick", 10, 0, False,
+                     ("hier.high_update_ratio=0.1",))
+    configs = {job.subject: job.config for job in plan if not isinstance(job, Row)
+               and job.config is not None}
+    assert configs["hier"].method.high_update_ratio == 0.1
+    assert not hasattr(configs["sac"].method, "high_update_ratio")
+    out = tmp_path / "speed.json"
+    assert main(["speed", "--tasks", "maze", "--methods", "sac", "--set",
+                 "method.high_update_ratio=0.1", "--out", str(out)]) == 2
+    assert "high_update_ratio" in capsys.readouterr().err and not out.exists()
