@@ -32,6 +32,7 @@ from benchmark.context import RunContext
 from benchmark.fm.prompts import declare_stage
 from benchmark.fm.standins import TERM_MARK, DenseTerm, compose_program
 from benchmark.ranges import Range, check_ranges
+from benchmark.reward_code import RewardCodeError, extract_code
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy
@@ -142,8 +143,10 @@ def standin_reflection(task: TaskSpec, context: dict[str, Any],
     program is returned unchanged, and the answer says so.
     """
     text = _prompt_text(messages)
-    code = re.search(r"```python\n(.*?)```", text, re.S)
-    program = code.group(1) if code else ""
+    try:
+        program = extract_code(text, task.reward_signature.function).strip() + "\n"
+    except RewardCodeError:  # a prompt without the program: nothing to carry over
+        program = ""
     nxt = re.search(r"write version (\d+)", text, re.I)
     version = int(nxt.group(1)) if nxt else 2
     stats = parse_table(text)

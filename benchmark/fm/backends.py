@@ -10,7 +10,7 @@ from typing import Any
 
 from benchmark.fm.config import FMConfig
 from benchmark.fm.errors import FMProviderError
-from benchmark.fm.standins import answer
+from benchmark.fm.standins import answer, inject_failure
 
 STANDIN_PREFIX = "surrogate/"
 """How a model string names an offline stand-in ("surrogate/coder", ...). The prefix is part
@@ -123,10 +123,14 @@ def _not_json(exc: BaseException) -> bool:
     return "invalid response from LLM endpoint" in str(exc)
 
 
-def call_standin(model: str, role: str, messages: list[dict], context: Any) -> Answer:
-    """Answers with an offline stand-in (deterministic, no network)."""
+def call_standin(model: str, role: str, messages: list[dict], context: Any, key: str = "",
+                 error_rate: float = 0.0) -> Answer:
+    """Answers with an offline stand-in (deterministic, no network); with ``error_rate``
+    (``fm.standin_error_rate``), ``key`` decides whether a program answer gets a failure."""
     start = time.perf_counter()
     text = answer(model, role, messages, context)
+    if error_rate:
+        text = inject_failure(text, key, error_rate)
     words = sum(len(str(m.get("content", "")).split()) for m in messages)
     usage = {"prompt_tokens": words, "completion_tokens": len(text.split()),
              "total_tokens": words + len(text.split())}

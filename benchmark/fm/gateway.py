@@ -9,7 +9,6 @@ offline stand-in) and stores the answer. Modes: ``auto`` (hit, else call and sto
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import warnings
 from collections.abc import Callable, Sequence
@@ -24,7 +23,7 @@ from benchmark.fm.config import FMConfig
 from benchmark.fm.diff import describe_nearest
 from benchmark.fm.errors import FMBudgetExceeded, FMDamagedEntry, FMReplayMiss
 from benchmark.fm.request import attach_images, cache_key, key_request, sha256_hex, to_png
-from benchmark.fm.standins import CODE_STAGES, inject_failure, standin_version
+from benchmark.fm.standins import CODE_STAGES, standin_version
 from benchmark.fm.store import (
     CassetteLayer,
     Store,
@@ -137,7 +136,8 @@ class FMGateway:
         key = cache_key(request)
         if self.mode == "off":
             full = attach_images(messages, pngs)
-            return self._respond(role, key, self._call(model, role, full, context, key), False)
+            return self._respond(role, key, self._call(model, role, full, context, key, params),
+                                 False)
         if self.mode in ("auto", "replay"):
             hit = self._lookup(key)
             if hit is not None:
@@ -154,7 +154,7 @@ class FMGateway:
             hit = self._lookup(key) if self.mode == "auto" else None
             if hit is not None:
                 return self._respond(role, key, hit, True)
-            answer = self._call(model, role, attach_images(messages, pngs), context, key)
+            answer = self._call(model, role, attach_images(messages, pngs), context, key, params)
             response = _response_dict(answer)
             self.store.put(make_entry(key, request, response, {"role": role, **(meta or {})}))
         return self._respond(role, key, response, False)
@@ -194,15 +194,11 @@ class FMGateway:
                 continue
         return requests
 
-    def _call(self, model: str, role: str, messages: list[dict], context: Any,
-              key: str) -> Answer:
-        if is_standin(model):
-            answer = call_standin(model, role, messages, context)
-            stage = context.get("stage") if isinstance(context, dict) else None
-            if self.cfg.standin_error_rate and stage in CODE_STAGES:
-                answer = dataclasses.replace(answer, text=inject_failure(
-                    answer.text, key, self.cfg.standin_error_rate))
-            return answer
+    def _call(self, model: str, role: str, messages: list[dict], context: Any, key: str,
+              params: dict[str, Any]) -> Answer:
+        if is_standin(model):  # the keyed params say whether to write failures in
+            return call_standin(model, role, messages, context, key,
+                                params.get("standin_error_rate", 0.0))
         cfg = self.cfg
         if self.live_calls >= cfg.max_calls or self.live_tokens >= cfg.max_tokens_total:
             raise FMBudgetExceeded(

@@ -12,6 +12,7 @@ diagnosis is dropped, so that stagnation asks for no refinement (the event says 
 
 from __future__ import annotations
 
+import ast
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Annotated, Any
@@ -63,12 +64,32 @@ class FeedbackConfig:
         check_ranges(self)
 
 
-def _code_of(text: str, task: TaskSpec) -> str | None:
-    """The program in an answer, stripped; None where it has none."""
+def _program_shape(code: str) -> str | None:
+    """The program as Python parses it, docstrings and comments left out (two programs that
+    differ only there compute the same reward); None where it does not parse."""
     try:
-        return extract_code(text, task.reward_signature.function).strip()
-    except RewardCodeError:
+        tree = ast.parse(code)
+    except (SyntaxError, ValueError, RecursionError, MemoryError):
         return None
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if not isinstance(body, list) or not body:
+            continue
+        first = body[0]
+        if (isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant)
+                and isinstance(first.value.value, str)):
+            node.body = body[1:] or [ast.Pass()]  # type: ignore[attr-defined]
+    return ast.dump(tree)
+
+
+def _repeats(text: str, current: str, task: TaskSpec) -> bool:
+    """Whether an answer's program is the current one again (up to docstrings and comments)."""
+    try:
+        code = extract_code(text, task.reward_signature.function)
+    except RewardCodeError:
+        return False
+    shape = _program_shape(code)
+    return shape is not None and shape == _program_shape(current)
 
 
 class RewardSynthesizer:
@@ -110,29 +131,34 @@ class RewardSynthesizer:
         self._accept(result.program, "initial")
 
     def refine(self, diagnosis: str, frames: Sequence[np.ndarray] = (),
-               summary: dict[str, Any] | None = None, stage: PromptStage | None = None,
-               **values: Any) -> bool:
+               stage: PromptStage | None = None, **values: Any) -> bool:
         """Asks for version m+1 answering ``diagnosis``; returns whether it was accepted.
 
         A ``stage`` other than ``refine`` (a single VLM's, see ``FeedbackLoop``) sends the
         frames to the model of ``role``, which diagnoses and writes the program in one answer;
         ``diagnosis`` is then unused. ``values`` fill that stage's own placeholders (eureka's
-        ``statistics``).
+        ``statistics``). An answer that repeats the current program is no new version:
+        version m stays, and a ``reward_kept`` event says so.
         """
         stage = stage or REFINE
         current, nxt = self.sources[-1], self.version + 1
+        # Only values the prompt states, for the offline stand-ins to read.
         context: dict[str, Any] = {"version": nxt, "program": current, "diagnosis": diagnosis}
-        if summary is not None:
-            context["summary"] = summary
         answer = ask_stage(self.ctx.fm, stage, self.task, frames if stage is not REFINE else (),
                            role=self.role, context=context, program=current.strip(),
                            version=self.version, next_version=nxt, diagnosis=diagnosis,
                            n_frames=len(frames), **values)
-        if not answer.cut_off and _code_of(answer.text, self.task) == current.strip():
+        if not answer.cut_off and _repeats(answer.text, current, self.task):
             self.ctx.event("reward_kept", version=self.version,
                            reason=f"the answer repeats version {self.version}")
             return False
         result = self._synthesize(answer, nxt)
+        if (result.accepted and result.program is not None
+                and _program_shape(result.program.source) == _program_shape(current)):
+            # A repair that wrote the current program again: still no new version.
+            self.ctx.event("reward_kept", version=self.version,
+                           reason=f"the repaired answer repeats version {self.version}")
+            return False
         if result.accepted:
             self._accept(result.program, stage.name)
         elif result.all_cut_off:  # version m stays; say why in one place

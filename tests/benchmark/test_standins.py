@@ -143,3 +143,54 @@ def test_an_answer_that_repeats_the_program_makes_no_new_version(tmp_path, maze_
     assert [e["reason"] for e in kept] == ["the answer repeats version 1"]
     assert sorted(p.name for p in (tmp_path / "reward_versions").glob("v*.py")) == [
         "v1_attempt0.py", "v2_attempt0.py"]
+
+
+def test_a_program_that_differs_only_in_docstring_and_comments_is_a_repeat(maze_wall):
+    from methods.core.reward_synthesis import _repeats
+
+    current = compose_program(maze_wall, ["goal_distance"], 1)
+    renamed = compose_program(maze_wall, ["goal_distance"], 2, notes="a new comment")
+    assert renamed != current
+    answer = lambda code: f"Here it is.\n\n```python\n{code}```\n"  # noqa: E731
+    assert _repeats(answer(renamed), current, maze_wall)
+    changed = compose_program(maze_wall, ["goal_distance", "door_route"], 2)
+    assert not _repeats(answer(changed), current, maze_wall)
+    assert not _repeats("no code at all", current, maze_wall)
+
+
+def test_a_repair_that_writes_the_current_program_again_makes_no_new_version(tmp_path,
+                                                                            maze_wall):
+    """A refinement whose answer fails the sandbox and whose repair is the current program
+    again (a new docstring only) keeps version 1: no phantom version."""
+    import json
+
+    from benchmark.context import RunContext
+    from benchmark.fm.gateway import FMResponse
+    from benchmark.runlog import RunLog
+    from methods.core.reward_synthesis import RewardSynthesizer
+
+    v1 = compose_program(maze_wall, ["goal_distance"], 1)
+    answers = [v1, v1.replace("return term_success", "return (term_success"),
+               compose_program(maze_wall, ["goal_distance"], 2, notes="repaired")]
+
+    class Scripted:
+        cfg = FMConfig()
+
+        def complete(self, role, messages, images=(), context=None, meta=None, sample=0):
+            return FMResponse(f"```python\n{answers.pop(0)}```\n", "scripted", {}, 0.0, False,
+                              "k")
+
+        def load_state_dict(self, state):
+            pass
+
+    log = RunLog(tmp_path)
+    log.open(None)
+    reward = RewardSynthesizer(maze_wall, RunContext(0, tmp_path, log,
+                                                     fm_factory=lambda on_call: Scripted()), 2)
+    reward.initial()
+    assert not reward.refine("The gripper stayed above the horizontal wall.")
+    log.close()
+    assert reward.version == 1 and not answers
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    assert [e["reason"] for e in events if e["kind"] == "reward_kept"] == [
+        "the repaired answer repeats version 1"]
