@@ -50,7 +50,7 @@ from envs import TASKS, get_task
 from methods import METHODS, get_method
 from methods.core.hierarchy import TwoLevelConfig
 from methods.core.reward_synthesis import FeedbackConfig
-from methods.core.sac import AgentConfig
+from methods.core.sac import LEARNER_VERSION, AgentConfig
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -324,6 +324,11 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     return section.strip(), key.strip(), value
 
 
+def is_learner(method_config: object) -> bool:
+    """Whether a method's config holds every SAC field (the method trains SAC agents)."""
+    return all(hasattr(method_config, f.name) for f in dataclasses.fields(AgentConfig))
+
+
 @dataclass(frozen=True)
 class ResolvedConfig:
     """The configuration one run actually uses."""
@@ -346,8 +351,12 @@ class ResolvedConfig:
         FM settings count only for the roles the method uses, and only those that change
         answers (models, sampling), not retries, budgets or the server address. A field
         marked ``AddedLater`` counts only once it leaves its default (``config_identity``).
+        A method that trains SAC agents counts ``LEARNER_VERSION`` from version 2 on.
         """
-        out = {"run": config_identity(self.run), "method": config_identity(self.method)}
+        out: dict[str, Any] = {"run": config_identity(self.run),
+                               "method": config_identity(self.method)}
+        if is_learner(self.method) and LEARNER_VERSION > 1:
+            out["learner"] = LEARNER_VERSION
         if self.fm is not None and self.fm_roles:
             out["fm"] = self.fm.identity(self.fm_roles)
         return out

@@ -18,7 +18,7 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from benchmark.errors import RsbenchError
 from benchmark.harness.run_folder import EVALS, find_runs, read_manifest, run_path
@@ -48,9 +48,26 @@ def replan(run_dir: Path, work: Path) -> tuple[PlannedRun, str | None]:
     out = run_path(work, m["profile"], m["task"], m["method"], m["seed"])
     planned = plan(spec, out=out)
     if planned.run_id != m["run_id"]:
-        return planned, (f"its configuration resolves differently now (run id {planned.run_id}, "
-                         f"stored {m['run_id']}): the profile or a method's defaults changed")
+        return planned, _why_not_replayable(planned, m)
     return planned, None
+
+
+def _why_not_replayable(planned: PlannedRun, manifest: dict[str, Any]) -> str:
+    """Says why a stored run's id differs from the id its spec gets in this tree."""
+    from benchmark.harness.runner import run_id
+    from methods.core.sac import LEARNER_VERSION
+
+    identity = planned.config.identity()
+    spec = planned.spec
+    if identity.pop("learner", None) is not None and manifest["run_id"] == run_id(
+            planned.profile.name, spec.task, spec.method, spec.seed, planned.config, identity):
+        commit = manifest.get("git", {}).get("commit", "?")
+        return (f"it was trained by learner version 1, and this tree's is {LEARNER_VERSION} "
+                "(methods/core/sac.py LEARNER_VERSION), whose numbers differ by float "
+                f"rounding; replay it at the commit that made it: git worktree add "
+                f"../rsbench-{commit[:7]} {commit}, then run make reproduce there")
+    return (f"its configuration resolves differently now (run id {planned.run_id}, stored "
+            f"{manifest['run_id']}): the profile or a method's defaults changed")
 
 
 def verdict(stored: Path, replayed: Path) -> str | None:

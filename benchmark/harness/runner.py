@@ -75,10 +75,12 @@ class PlannedRun:
     run_dir: Path = field(compare=False)
 
 
-def run_id(profile: str, task: str, method: str, seed: int, config: ResolvedConfig) -> str:
-    """Returns the hash of (profile, task, method, seed, resolved config) that names a run."""
+def run_id(profile: str, task: str, method: str, seed: int, config: ResolvedConfig,
+           identity: dict[str, Any] | None = None) -> str:
+    """Returns the hash of (profile, task, method, seed, resolved config) that names a run;
+    ``identity`` replaces the config's ``identity()`` (to ask what an older tree made)."""
     identity = {"profile": profile, "task": task, "method": method, "seed": seed,
-                "config": config.identity()}
+                "config": config.identity() if identity is None else identity}
     blob = json.dumps(identity, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
