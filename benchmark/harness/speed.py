@@ -151,11 +151,20 @@ def _measure_method(task: Any, job: Job) -> dict[str, Any]:
             log.close()
 
 
-def sb3_refusal(agent: Any) -> str | None:
-    """Returns why SB3 SAC + HER cannot be set as ``agent`` (AgentConfig fields), or None."""
-    if agent.update_ratio != 1.0:
-        return (f"update_ratio {agent.update_ratio} has no SB3 equal (SB3 takes one gradient "
-                "step per collected step after each episode)")
+def sb3_gradient_steps(agent: Any, episode_steps: int) -> float:
+    """SB3's gradient steps after each episode for the suite's ``update_ratio`` per env step
+    (both learners update after each episode; the tasks' episodes run to their time limit)."""
+    return float(agent.update_ratio * episode_steps)
+
+
+def sb3_refusal(agent: Any, episode_steps: int) -> str | None:
+    """Returns why SB3 SAC + HER cannot be set as ``agent`` (AgentConfig fields) on a task of
+    ``episode_steps``-step episodes, or None."""
+    steps = sb3_gradient_steps(agent, episode_steps)
+    if steps < 1 or steps != round(steps):
+        return (f"update_ratio {agent.update_ratio} has no SB3 equal ({steps:g} gradient steps "
+                f"per {episode_steps}-step episode; SB3 takes a whole number after each "
+                "episode)")
     if not 0.0 <= agent.future_p < 1.0:
         return f"future_p {agent.future_p} has no SB3 equal (it relabels n/(n+1) of a batch)"
     return None
@@ -165,7 +174,7 @@ def sb3_sac_her(task: Any, agent: Any, seed: int, buffer_size: int, device: str 
     """Returns stable-baselines3 SAC + HerReplayBuffer on ``task``'s env, set as the suite's
     flat learner is by ``agent`` (its AgentConfig fields): networks, activation, lr, batch,
     gamma, Polyak rate, fixed temperature, HER "future" relabelling, random-action warm-up
-    episodes, and gradient steps after each episode, one per step taken (update ratio 1).
+    episodes, and gradient steps after each episode: ``update_ratio`` per step taken.
     The suite's observation normalisation and target clipping have no counterpart.
 
     Raises:
@@ -175,9 +184,12 @@ def sb3_sac_her(task: Any, agent: Any, seed: int, buffer_size: int, device: str 
     import torch
     from stable_baselines3 import SAC, HerReplayBuffer
 
-    why_not = sb3_refusal(agent)
+    why_not = sb3_refusal(agent, task.episode_steps)
     if why_not is not None:
         raise ConfigError(why_not)
+    # -1: one per step collected, which update ratio 1 has always used.
+    gradient_steps = (-1 if agent.update_ratio == 1.0
+                      else round(sb3_gradient_steps(agent, task.episode_steps)))
     # SB3's HER relabels n_sampled_goal/(n_sampled_goal+1) of a batch: 0.8 <-> 4 goals.
     goals = round(agent.future_p / (1.0 - agent.future_p))
     activation = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh, "elu": torch.nn.ELU}
@@ -187,8 +199,8 @@ def sb3_sac_her(task: Any, agent: Any, seed: int, buffer_size: int, device: str 
                learning_rate=agent.lr, buffer_size=buffer_size,
                learning_starts=agent.warmup_episodes * task.episode_steps,
                batch_size=agent.batch_size, tau=agent.tau, gamma=agent.gamma,
-               train_freq=(1, "episode"), gradient_steps=-1, ent_coef=agent.alpha, seed=seed,
-               device=device,
+               train_freq=(1, "episode"), gradient_steps=gradient_steps, ent_coef=agent.alpha,
+               seed=seed, device=device,
                policy_kwargs={"net_arch": [agent.hidden] * agent.layers,
                               "activation_fn": activation[agent.activation]})
 
@@ -293,7 +305,8 @@ def plan_jobs(tasks: list[str], methods: list[str], profile_name: str, steps: in
                 out.append(Row(task, name, note=f"not run: {why_not}"))
                 continue
             config = resolve(profile, task, method, overrides, standins)
-            why_not = sb3_refusal(config.method) if name == SB3 else None
+            why_not = (sb3_refusal(config.method, get_task(task).episode_steps) if name == SB3
+                       else None)
             if why_not is not None:
                 out.append(Row(task, name, note=f"not run: {why_not}"))
             elif name == SB3 and importlib.util.find_spec("stable_baselines3") is None:

@@ -62,8 +62,8 @@ def test_sb3_is_not_run_where_its_update_schedule_has_no_equal():
         ("env-only", "Job"), ("random", "Job"), ("sb3", "Row")]
     sb3 = plan[-1]
     assert isinstance(sb3, Row) and sb3.rate is None and not sb3.failed
-    assert sb3.note == ("not run: update_ratio 0.25 has no SB3 equal (SB3 takes one gradient "
-                        "step per collected step after each episode)")
+    assert sb3.note == ("not run: update_ratio 0.25 has no SB3 equal (12.5 gradient steps per "
+                        "50-step episode; SB3 takes a whole number after each episode)")
     assert sb3.note in table(plan[-1:])
 
 
@@ -152,3 +152,17 @@ def test_a_set_override_is_timed_for_its_method_only_and_a_bad_one_exits_2(tmp_p
     assert main(["speed", "--tasks", "maze", "--methods", "sac", "--set",
                  "method.high_update_ratio=0.1", "--out", str(out)]) == 2
     assert "high_update_ratio" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
+                    reason="needs the compare extra")
+def test_sb3_takes_the_suites_update_ratio_as_whole_steps_per_episode():
+    from benchmark.harness.config import load_profile, resolve
+    from benchmark.harness.speed import sb3_sac_her
+    from envs import get_task
+
+    task = get_task("reach")  # 50-step episodes
+    half = resolve(load_profile("quick"), "reach", "sac", ("method.update_ratio=0.5",)).method
+    assert sb3_sac_her(task, half, 0, 1000).gradient_steps == 25
+    one = resolve(load_profile("quick"), "reach", "sac", ("method.update_ratio=1.0",)).method
+    assert sb3_sac_her(task, one, 0, 1000).gradient_steps == -1  # one per collected step
