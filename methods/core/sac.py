@@ -248,8 +248,13 @@ class SACAgent:
             pi = traced(self._actor_layers, net.activation, xt)
             sample = squash(*pi.out.split(self.act_dim, dim=-1))
             pi_q = self._q(self._critic_layers, xt, sample.action)
-            min_q, which = pi_q.out.squeeze(-1).min(0)
-            d_q = torch.zeros_like(pi_q.out).scatter_(0, which.view(1, -1, 1), -1.0 / n)
+            both = pi_q.out.squeeze(-1)
+            min_q = both.min(0).values
+            # The minimum's gradient goes to the critic that gave it (the first on a tie, as
+            # torch.min picks); written as a product, not a scatter (a scatter from a tensor
+            # is among the ops deterministic mode refuses on CUDA).
+            first = both[0] <= both[1]
+            d_q = torch.stack([first, ~first]).unsqueeze(-1) * (-1.0 / n)
             _, d_in = backward(self._critic_layers, net.activation, pi_q, d_q, weights=False,
                                input_grad=True)
             assert d_in is not None
