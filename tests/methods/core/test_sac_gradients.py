@@ -1,9 +1,9 @@
 """The SAC update's hand-written gradients (methods/core/nets.py) against autograd's.
 
-``reference_update`` is the update as autograd computes it (the suite's update before issue
-17). Both agents start alike, step with plain SGD (so a parameter's change is its gradient,
-which Adam's first step would reduce to a sign) and draw the same noise; every parameter
-must then agree.
+``autograd_update`` (benchmark/studies/sac_update.py, which also times the two) is the
+update as autograd computes it, the suite's update before issue 17. Both agents start alike,
+step with plain SGD (so a parameter's change is its gradient, which Adam's first step would
+reduce to a sign) and draw the same noise; every parameter must then agree.
 """
 
 import copy
@@ -12,51 +12,8 @@ import numpy as np
 import pytest
 import torch
 
+from benchmark.studies.sac_update import autograd_update, time_both
 from methods.core.sac import AgentConfig, SACAgent
-
-
-def reference_update(agent, x, action, reward, next_x, done=None, bc=None, bc_weight=0.0,
-                     actor_term=None):
-    params, gamma = agent.params, agent.params.agent.gamma
-    xt, a, next_xt, r = (torch.as_tensor(v, dtype=torch.float32) for v in
-                         (x, action, next_x, reward))
-    alpha = agent.alpha
-    with torch.no_grad():
-        next_a, next_logp = agent.actor(next_xt)
-        next_q = agent.critic_target(torch.cat([next_xt, next_a], -1)).min(0).values
-        soft_q = next_q - alpha * next_logp
-        not_done = 1.0 if done is None else 1.0 - torch.as_tensor(done, dtype=torch.float32)
-        target = r + gamma * not_done * soft_q
-        if params.target_clip is not None:
-            target = target.clamp(*params.target_clip)
-    q = agent.critic(torch.cat([xt, a], -1))
-    critic_loss = (q - target.unsqueeze(0)).pow(2).mean(1).sum()
-    agent.critic_opt.zero_grad()
-    critic_loss.backward()
-    agent.critic_opt.step()
-    pi_a, logp = agent.actor(xt)
-    agent.critic.requires_grad_(False)
-    pi_q = agent.critic(torch.cat([xt, pi_a], -1)).min(0).values
-    agent.critic.requires_grad_(True)
-    actor_loss = (alpha * logp - pi_q).mean()
-    if bc is not None:
-        demo_x, demo_a = (torch.as_tensor(v, dtype=torch.float32) for v in bc)
-        mean_a, _ = agent.actor(demo_x, deterministic=True)
-        actor_loss = actor_loss + bc_weight * (mean_a - demo_a).pow(2).sum(-1).mean()
-    if actor_term is not None:
-        actor_loss = actor_loss + actor_term(xt, pi_a)
-    agent.actor_opt.zero_grad()
-    actor_loss.backward()
-    agent.actor_opt.step()
-    if params.learn_alpha:
-        alpha_loss = -(agent.log_alpha * (logp.detach() + agent.target_entropy)).mean()
-        agent.alpha_opt.zero_grad()
-        alpha_loss.backward()
-        agent.alpha_opt.step()
-    with torch.no_grad():
-        for t, s in zip(agent.critic_target.parameters(), agent.critic.parameters()):
-            t.lerp_(s, params.agent.tau)
-    return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
 
 
 def _with_sgd(agent):
@@ -104,7 +61,7 @@ def test_written_out_gradients_equal_autograds(case):
         torch.manual_seed(10 + step)
         got = ours.update(**batch)
         torch.manual_seed(10 + step)
-        want = reference_update(theirs, **batch)
+        want = autograd_update(theirs, **batch)
         assert got["critic_loss"] == pytest.approx(want["critic_loss"], rel=1e-5)
         assert got["actor_loss"] == pytest.approx(want["actor_loss"], rel=1e-5, abs=1e-6)
     for (name, p), q in zip(ours.state_dict().items(), theirs.state_dict().values()):
@@ -127,3 +84,9 @@ def test_the_clamped_log_std_gets_no_gradient():
     agent.update(rng.normal(size=(32, 3)), rng.uniform(-1, 1, (32, 2)), -np.ones(32),
                  rng.normal(size=(32, 3)))
     assert torch.equal(agent.actor.body[-1].weight[2:], before)
+
+
+def test_the_timing_study_times_both_forms():
+    r = time_both(hidden=8, layers=1, batch=16, updates=3)
+    assert r["written_ms"] > 0 and r["autograd_ms"] > 0
+    assert r["ratio"] == pytest.approx(r["autograd_ms"] / r["written_ms"])
