@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from run_files import program_bytes
 
 from benchmark.errors import RunError
 from benchmark.fm.prompts import STAGES
@@ -149,8 +150,10 @@ def test_a_replay_of_a_run_gives_identical_results(tmp_path):
     replayed = _events(second.run_dir, "fm_call")
     assert len(replayed) == 2 and all(c["cached"] for c in replayed)
     assert [c["key"] for c in replayed] == [c["key"] for c in _events(first.run_dir, "fm_call")]
-    for name in ("evals.csv", "train.csv", "reward_versions/v1_attempt0.py"):
+    for name in ("evals.csv", "train.csv"):
         assert (first.run_dir / name).read_bytes() == (second.run_dir / name).read_bytes()
+    program = "reward_versions/v1_attempt0.py"  # its header's timing depends on the load
+    assert program_bytes(first.run_dir / program) == program_bytes(second.run_dir / program)
 
 
 def test_a_resumed_run_keeps_its_reward_and_asks_nothing_again(tmp_path):

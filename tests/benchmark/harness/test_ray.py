@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from run_files import program_bytes
 from services import ray_env, ray_head, redis_server, require
 
 from benchmark.fm.redis_store import RedisStore
@@ -60,7 +61,8 @@ def _contents(root: Path) -> dict[str, object]:
     """What must not depend on where a run ran: logs, reward programs, events in order.
 
     Events keep their kind, step and cache key; an FM call's latency and whether it was a hit
-    depend on which run asked first, and a resume adds its "resumed" event.
+    depend on which run asked first, and a resume adds its "resumed" event. A program's
+    measured milliseconds per batch depend on the machine's load.
     """
     out: dict[str, object] = {}
     for run in find_runs(root):
@@ -68,7 +70,7 @@ def _contents(root: Path) -> dict[str, object]:
         for f in ("evals.csv", "train.csv"):
             out[f"{name}/{f}"] = (run / f).read_bytes()
         for f in sorted(run.glob("reward_versions/*.py")):
-            out[f"{name}/{f.name}"] = f.read_bytes()
+            out[f"{name}/{f.name}"] = program_bytes(f)
         events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
         out[f"{name}/events"] = [(e["step"], e["kind"], e.get("key")) for e in events
                                  if e["kind"] != "resumed"]
