@@ -2,10 +2,11 @@
 
 Besides the modules, this file holds their passes written out by hand (``traced`` and
 ``backward``): the SAC update (methods/core/sac.py) runs its forward and backward passes
-through these instead of autograd. At the suite's sizes (2x128 to 3x512 units, batch 256
-to 1024) on a CPU, autograd's bookkeeping and the per-module dispatch cost as much as the
-matrix products; the hand-written passes keep the products and drop the rest (issue 17).
-The modules keep the parameters, so checkpoints and the deployed forms read them as before.
+through these instead of autograd, which drops autograd's bookkeeping and the per-module
+calls (1.2x faster at quick's 2x128 units and batch 256 on one CPU core, no faster at the
+paper's sizes, where the matrix products are the cost: ``python -m
+benchmark.studies.sac_update``). The modules keep the parameters, so checkpoints and the
+deployed forms read them as before.
 """
 
 from __future__ import annotations
@@ -86,7 +87,10 @@ class SquashedGaussianActor(nn.Module):
         mean, log_std = self.body(x).split(self.act_dim, dim=-1)
         if deterministic:
             return torch.tanh(mean), None
-        sample = squash(mean, log_std, with_log_prob)
+        if not with_log_prob:  # acting: the action alone (the log-density doubles its cost)
+            _, _, _, pre = _reparameterised(mean, log_std)
+            return torch.tanh(pre), None
+        sample = squash(mean, log_std)
         return sample.action, sample.log_prob
 
 
@@ -95,26 +99,29 @@ class SquashedSample(NamedTuple):
 
     action: torch.Tensor
     """tanh(mean + std * noise), (B, A)."""
-    log_prob: torch.Tensor | None
-    """Its log-density, (B,); None when not asked for."""
+    log_prob: torch.Tensor
+    """Its log-density, (B,)."""
     std: torch.Tensor
     noise: torch.Tensor
-    in_clamp: torch.Tensor | None
+    in_clamp: torch.Tensor
     """Where the raw log-std lay inside [LOG_STD_MIN, LOG_STD_MAX] (else its gradient is 0)."""
 
 
-def squash(mean: torch.Tensor, raw_log_std: torch.Tensor,
-           with_log_prob: bool = True) -> SquashedSample:
-    """Samples tanh(N(mean, exp(log_std))) by reparameterisation, with its log-probability:
-    log N(pre) - log|d tanh/d pre|, the latter in the numerically stable softplus form
-    (Haarnoja et al. 2018, appendix C)."""
+def _reparameterised(mean: torch.Tensor, raw_log_std: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Returns (clamped log-std, std, noise, pre = mean + std * noise), noise ~ N(0, 1)."""
     log_std = raw_log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
     std = log_std.exp()
     noise = torch.randn_like(mean)
-    pre = mean + std * noise
+    return log_std, std, noise, mean + std * noise
+
+
+def squash(mean: torch.Tensor, raw_log_std: torch.Tensor) -> SquashedSample:
+    """Samples tanh(N(mean, exp(log_std))) by reparameterisation, with its log-probability:
+    log N(pre) - log|d tanh/d pre|, the latter in the numerically stable softplus form
+    (Haarnoja et al. 2018, appendix C)."""
+    log_std, std, noise, pre = _reparameterised(mean, raw_log_std)
     action = torch.tanh(pre)
-    if not with_log_prob:  # acting: the action alone
-        return SquashedSample(action, None, std, noise, None)
     log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
     log_prob = log_prob - (2 * (math.log(2) - pre - nn.functional.softplus(-2 * pre))).sum(-1)
     in_clamp = (raw_log_std >= LOG_STD_MIN) & (raw_log_std <= LOG_STD_MAX)
@@ -130,7 +137,6 @@ def squash_backward(s: SquashedSample, d_action: torch.Tensor,
     tanh correction -log(1 - a^2) has d/dpre = 2a, so dlogp/dpre = 2a; dlogp/dlog_std = -1
     directly, and dpre/dlog_std = std * noise.
     """
-    assert s.in_clamp is not None, "a sample drawn without its log-probability"
     a, c = s.action, d_log_prob.unsqueeze(-1)
     d_pre = d_action * (1 - a * a) + c * (2 * a)
     d_log_std = (d_pre * s.std * s.noise - c) * s.in_clamp
@@ -155,8 +161,8 @@ class Trace(NamedTuple):
 
 
 def dense_layers(net: nn.Module) -> list[Dense]:
-    """Returns the affine layers of an ``mlp`` or a ``TwinQ``'s body, in order (views of the
-    parameters: an optimiser's in-place step shows in them)."""
+    """Returns the affine layers of an ``mlp`` or a ``TwinQ``, in order, holding the parameter
+    tensors themselves (an optimiser's in-place step shows in them)."""
     return [Dense(m.weight, m.bias, isinstance(m, EnsembleLinear)) for m in net.modules()
             if isinstance(m, (nn.Linear, EnsembleLinear))]
 

@@ -17,6 +17,7 @@ from benchmark.ranges import Range, check_ranges
 from methods.core.nets import (
     Dense,
     SquashedGaussianActor,
+    SquashedSample,
     Trace,
     TwinQ,
     backward,
@@ -210,8 +211,8 @@ class SACAgent:
         """One gradient step on a batch; returns the losses.
 
         The gradients are written out (``nets.traced`` and ``nets.backward``), not taken by
-        autograd: the same losses, at about half the cost on a CPU (issue 17; a test checks
-        them against autograd's).
+        autograd: the same losses and gradients to float rounding (a test checks them against
+        autograd's), 1.2x faster at quick's sizes on a CPU (issue 17).
 
         Args:
             x, action, reward, next_x, done: the batch (inputs already normalised).
@@ -228,9 +229,9 @@ class SACAgent:
         alpha = self.alpha  # the temperature of this step's targets and actor loss
         with torch.no_grad():
             # Critic: soft Bellman target from the target critics' minimum.
-            next_a, next_logp = self._sample(next_xt)
-            next_q = self._q(self._target_layers, next_xt, next_a).out
-            soft_q = next_q.squeeze(-1).min(0).values - alpha * next_logp
+            _, next_pi = self._policy(next_xt)
+            next_q = self._q(self._target_layers, next_xt, next_pi.action).out
+            soft_q = next_q.squeeze(-1).min(0).values - alpha * next_pi.log_prob
             if done is not None:
                 not_done = 1.0 - torch.as_tensor(done, dtype=torch.float32, device=self.device)
                 target = r + net.gamma * not_done * soft_q
@@ -245,8 +246,7 @@ class SACAgent:
             _step(self.critic_opt, self._critic_params, grads)
             # Actor: maximise the critics' minimum plus entropy, through the stepped critics
             # (their own gradients are not taken here).
-            pi = traced(self._actor_layers, net.activation, xt)
-            sample = squash(*pi.out.split(self.act_dim, dim=-1))
+            pi, sample = self._policy(xt)
             pi_q = self._q(self._critic_layers, xt, sample.action)
             both = pi_q.out.squeeze(-1)
             min_q = both.min(0).values
@@ -259,7 +259,6 @@ class SACAgent:
                                input_grad=True)
             assert d_in is not None
             d_action = d_in[..., -self.act_dim:].sum(0)
-            assert sample.log_prob is not None
             actor_loss = (alpha * sample.log_prob - min_q).mean()
             out: dict[str, float] = {}
             if actor_term is not None:
@@ -283,13 +282,10 @@ class SACAgent:
             polyak_update(self._target_params, self._critic_params, net.tau)
         return out
 
-    def _sample(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Samples the actor's actions and their log-probabilities for inputs x."""
-        mean, raw_log_std = traced(self._actor_layers, self.params.agent.activation,
-                                   x).out.split(self.act_dim, dim=-1)
-        sample = squash(mean, raw_log_std)
-        assert sample.log_prob is not None
-        return sample.action, sample.log_prob
+    def _policy(self, x: torch.Tensor) -> tuple[Trace, SquashedSample]:
+        """The actor's pass on inputs x, kept, and the actions it samples."""
+        trace = traced(self._actor_layers, self.params.agent.activation, x)
+        return trace, squash(*trace.out.split(self.act_dim, dim=-1))
 
     def _q(self, layers: list[Dense], x: torch.Tensor, action: torch.Tensor) -> Trace:
         """Both critics' pass on [x, action] (``TwinQ.forward``, kept), output (2, B, 1)."""

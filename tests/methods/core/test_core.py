@@ -89,6 +89,19 @@ def test_squashed_actor_log_prob_matches_a_numerical_density():
     assert np.allclose(implied[mask], density[mask], rtol=0.1)
 
 
+def test_acting_draws_the_same_action_as_the_sample_with_its_log_prob():
+    # The acting path skips the log-density; its action must be the same draw.
+    actor = SquashedGaussianActor(3, 2, 16, 1, "relu")
+    x = torch.randn(5, 3)
+    with torch.no_grad():
+        torch.manual_seed(1)
+        acted, none = actor(x, with_log_prob=False)
+        torch.manual_seed(1)
+        sampled, logp = actor(x)
+    assert none is None and logp is not None
+    assert torch.equal(acted, sampled)
+
+
 def test_sac_update_reduces_the_critic_error_and_polyak_moves_targets():
     torch.manual_seed(0)
     agent = SACAgent(4, 2, AgentConfig(hidden=32, layers=2, tau=0.5).sac_params())
