@@ -263,8 +263,10 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
     last: dict[str, Any] = ckpt["last_eval"] if ckpt else {}
     try:
         while next_eval <= run_cfg.total_steps:
+            clock = _Clock()
             if ctx.env_steps < next_eval:
                 method.learn(next_eval - ctx.env_steps)
+            train_clock = clock.lap()
             method.watch(eval_env)
             result = evaluate(task, method.act, run_cfg.eval_episodes, env=eval_env,
                               reset=method.reset_episode)
@@ -282,6 +284,7 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
                           held_steps_median=float(np.median(held[1].held)),
                           control_period_s=held[1].clock.control_period_s)
                 last[LATENCY_AWARE_SUCCESS] = held[0].success_rate
+            ctx.event("timing", attempt=manifest["attempts"], **train_clock, **clock.lap("eval"))
             next_eval = _next_eval(ctx.env_steps, run_cfg.eval_every, run_cfg.total_steps)
             _checkpoint(ckpt_path, planned.run_id, method, ctx, log, next_eval, last)
             if progress and next_eval <= run_cfg.total_steps:
@@ -292,6 +295,22 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
     if progress:
         progress("finished", ctx.env_steps, run_cfg.total_steps)
     return last
+
+
+class _Clock:
+    """Wall and process CPU seconds between laps: a run's ``timing`` events say what each
+    stretch of training and each evaluation cost (budget studies read them; the CPU figure
+    holds when another process shares the core, the wall figure when nothing does)."""
+
+    def __init__(self) -> None:
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def lap(self, what: str = "train") -> dict[str, float]:
+        wall, cpu = time.perf_counter(), time.process_time()
+        out = {f"{what}_wall_s": round(wall - self.wall, 3),
+               f"{what}_cpu_s": round(cpu - self.cpu, 3)}
+        self.wall, self.cpu = wall, cpu
+        return out
 
 
 def _gateway(planned: PlannedRun, mode: str, on_call):

@@ -14,7 +14,7 @@ hooks of ``TwoLevelHooks``; nothing here knows which method it serves.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any, NamedTuple, cast
 
 import numpy as np
@@ -136,8 +136,9 @@ class EpisodeLog:
     steps: int
     success: bool
     actions: np.ndarray
-
-
+    subgoal_gaps: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    """Distance from each window's subgoal to where the window ended (the low level's own
+    success is a gap at most ``subgoal_eps``); empty for episodes logged before it existed."""
 
 
 @dataclass(frozen=True)
@@ -296,7 +297,7 @@ class TwoLevelLearner:
         seed = self.ctx.episode_seed(self.episodes)
         obs, _ = self.env.reset(seed=seed)
         o, ag, subs, acts, info = [obs["observation"]], [obs["achieved_goal"]], [], [], {}
-        high_o, high_g, high_a, missed = [], [], [], []
+        high_o, high_g, high_a, missed, gaps = [], [], [], [], []
         t, done, testing = 0, False, False
         while not done:
             if t % cfg.k == 0:
@@ -321,6 +322,7 @@ class TwoLevelLearner:
             if t % cfg.k == 0 or done:
                 gap = np.linalg.norm(self.sub.project(obs["achieved_goal"]) - subgoal)
                 missed.append(testing and gap > cfg.subgoal_eps)
+                gaps.append(gap)
         high_o.append(obs["observation"])
         self.high_buffer.add_episode(np.array(high_o), np.array(high_g), np.array(high_a),
                                      np.array(ag), np.array(missed))
@@ -330,7 +332,8 @@ class TwoLevelLearner:
         self.goal_norm.update(np.array(ag))
         self.sub_norm.update(np.concatenate([achieved_low, np.array(subs)]))
         self.episodes += 1
-        return EpisodeLog(seed, t, bool(info.get("is_success", False)), np.array(acts))
+        return EpisodeLog(seed, t, bool(info.get("is_success", False)), np.array(acts),
+                          np.array(gaps, np.float32))
 
     def _propose(self, obs: dict[str, np.ndarray], warm: bool) -> tuple[np.ndarray, np.ndarray]:
         """Returns a training window's subgoal and high-level action (the proposer's
@@ -434,16 +437,23 @@ class TwoLevelLearner:
                     on_episode: Callable[[EpisodeLog], None] | None = None) -> None:
         """Plays whole episodes, training after each, until ``env_steps`` steps are taken;
         logs training success and the mean high-level reward (the densification figure's
-        input) for the chunk. ``on_episode`` sees every episode before its gradient steps."""
-        taken, successes, losses = 0, [], []
+        input) for the chunk, and the low level's own success: the fraction of windows that
+        ended within ``subgoal_eps`` of their subgoal and the mean distance they ended at (a
+        flat curve is then diagnosed by level). ``on_episode`` sees every episode before its
+        gradient steps."""
+        taken, successes, losses, gaps = 0, [], [], []
         while taken < env_steps:
             episode = self.rollout()
             taken += episode.steps
             successes.append(float(episode.success))
+            gaps.append(episode.subgoal_gaps)
             if on_episode is not None:
                 on_episode(episode)
             losses += self.train(episode.steps)
         self.ctx.log("train/success_rate", float(np.mean(successes)))
+        gap = np.concatenate(gaps)
+        self.ctx.log("train/subgoal_reached", float(np.mean(gap <= self.cfg.subgoal_eps)))
+        self.ctx.log("train/subgoal_gap", float(np.mean(gap)))
         for name in ("high_reward", "low_critic", "high_critic"):
             values = [x[name] for x in losses if name in x]  # a level may have had no step
             if values:

@@ -168,6 +168,27 @@ def test_hier_logs_the_mean_high_level_reward(tmp_path):
     assert "train/high_reward" in rows
 
 
+def _train_values(run_dir, name):
+    rows = [r.split(",") for r in (run_dir / "train.csv").read_text().splitlines()[1:]]
+    return [float(value) for _, n, value in rows if n == name]
+
+
+def test_the_low_levels_own_success_is_logged_with_the_distance_it_ends_at(tmp_path):
+    """subgoal_reached is the share of windows ending within subgoal_eps of their subgoal:
+    with eps larger than the whole subgoal space every window reaches it, and with a tiny
+    eps none does, while the logged gap is the same in both runs."""
+    runs = {}
+    for eps in ("10.0", "1e-9"):
+        planned = plan(RunSpec("smoke", "reach", "hier", 0, (f"method.subgoal_eps={eps}",)),
+                       tmp_path / eps)
+        execute(planned)
+        runs[eps] = planned.run_dir
+    assert set(_train_values(runs["10.0"], "train/subgoal_reached")) == {1.0}
+    assert set(_train_values(runs["1e-9"], "train/subgoal_reached")) == {0.0}
+    gaps = _train_values(runs["1e-9"], "train/subgoal_gap")
+    assert len(gaps) == 2 and all(0 < g < 1 for g in gaps)
+
+
 def test_a_method_without_an_accepted_first_program_fails_clearly(tmp_path, monkeypatch):
     from benchmark.fm import standins as surrogate
 

@@ -57,8 +57,9 @@ def test_latency_aware_changes_caps_success_on_pick_place_and_leaves_sacs_unchan
     sac = ("run.total_steps=100", "run.eval_every=100", "run.eval_episodes=1")
     off = _run(tmp_path, "sac", "pick_place", "sac", *sac)
     on = _run(tmp_path, "sac_held", "pick_place", "sac", *sac, "run.latency_aware=true")
-    for name in ("evals.csv", "train.csv", "events.jsonl"):
+    for name in ("evals.csv", "train.csv"):
         assert (on / name).read_bytes() == (off / name).read_bytes(), name
+    assert _untimed_events(on) == _untimed_events(off)
 
 
 def test_the_results_table_shows_both_successes_and_names_the_scripted_stand_in(tmp_path):
@@ -192,3 +193,9 @@ def test_every_method_asking_a_control_role_is_evaluated_latency_aware():
         in_loop = bool({"policy", "planner"} & set(cls.fm_roles))
         assert cls.model_in_loop == in_loop, name
         assert (cls.hold_for_latency is not Method.hold_for_latency) == in_loop, name
+
+
+def _untimed_events(run):
+    """A run's events without the measured seconds of its ``timing`` events."""
+    events = [json.loads(x) for x in (run / "events.jsonl").read_text().splitlines()]
+    return [e if e["kind"] != "timing" else (e["step"], e["attempt"]) for e in events]

@@ -39,6 +39,19 @@ def test_manifest_records_config_versions_and_machine(tmp_path):
     assert not [p.name for p in planned.run_dir.iterdir() if ".tmp" in p.name]
 
 
+def test_each_evaluation_records_what_training_and_evaluating_cost(tmp_path):
+    planned = plan(RunSpec("smoke", "reach", "sac", 0), tmp_path)
+    manifest = execute(planned)
+    events = [json.loads(e) for e in (planned.run_dir / "events.jsonl").read_text().splitlines()]
+    timing = [e for e in events if e["kind"] == "timing"]
+    assert [e["step"] for e in timing] == [0, 100, 200]
+    assert {e["attempt"] for e in timing} == {manifest["attempts"]}
+    first, *rest = timing
+    assert first["train_wall_s"] < 0.05  # nothing to learn before the first evaluation
+    for e in rest:
+        assert min(e["train_cpu_s"], e["train_wall_s"], e["eval_cpu_s"], e["eval_wall_s"]) > 0
+
+
 class _Interrupt(Exception):
     pass
 
