@@ -20,6 +20,10 @@ from benchmark.harness.cli_reward import read_attempts
 from benchmark.harness.results import CONTROL_ROLES, SCRIPTED
 from benchmark.harness.run_folder import EVALS, find_runs, read_manifest
 
+STUDY_PROFILE = "budget"
+"""The budget study's profile (issue 18): ``fig_budget`` draws its runs; the comparison
+figures and tables leave them out (two methods, at another schedule and budget)."""
+
 # --- families and styles ---------------------------------------------------------------------
 
 FAMILY_LINESTYLE: dict[str, str | tuple] = {

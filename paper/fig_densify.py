@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from _curves import draw_curves
+from _methods import STUDY_PROFILE
 
 from benchmark.harness.results import load_results
 
@@ -28,7 +29,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("paper/figures"))
     args = parser.parse_args(argv)
     df = load_results(args.results)
-    df = df[(df["metric"] == METRIC) & (df["method"].isin(METHODS))]
+    df = df[(df["metric"] == METRIC) & (df["method"].isin(METHODS))
+            & (df["profile"] != STUDY_PROFILE)]  # fig_budget draws the study's
     if df.empty:
         print(f"fig_densify: no runs of {', '.join(METHODS)} under {args.results}; nothing drawn")
         return 0

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from _curves import draw_curves
+from _methods import STUDY_PROFILE
 
 from benchmark.harness.results import SUCCESS, load_results
 
@@ -20,8 +21,7 @@ from benchmark.harness.results import SUCCESS, load_results
 def plot(results: Path, out: Path, profile: str | None = None) -> Path | None:
     """Draws the figure from the runs under ``results``; returns the PNG path (None: no runs)."""
     df = load_results(results)
-    if profile:
-        df = df[df["profile"] == profile]
+    df = df[df["profile"] == profile] if profile else df[df["profile"] != STUDY_PROFILE]
     df = df[df["metric"] == SUCCESS]
     if df.empty:
         print(f"fig_success: no finished runs under {results}; nothing drawn")
@@ -38,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--results", type=Path, default=Path("results/runs"))
     parser.add_argument("--out", type=Path, default=Path("paper/figures"))
-    parser.add_argument("--profile", default=None, help="only runs of this profile")
+    parser.add_argument("--profile", default=None,
+                        help=f"only runs of this profile (default: all but {STUDY_PROFILE}'s)")
     args = parser.parse_args(argv)
     plot(args.results, args.out, args.profile)
     return 0

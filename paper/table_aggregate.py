@@ -28,6 +28,7 @@ import pandas as pd
 from _methods import (
     FEW_SEEDS_MARK,
     MIN_SEEDS,
+    STUDY_PROFILE,
     Cell,
     Coincidence,
     coincidences,
@@ -59,8 +60,10 @@ def bootstrap_ci(groups: list[np.ndarray], rng: np.random.Generator,
 
 
 def final_per_run(results: Path) -> pd.DataFrame:
-    """Returns one row per run: profile, task, method, seed, final success (last evaluation)."""
+    """Returns one row per run: profile, task, method, seed, final success (last evaluation);
+    the budget study's runs are left out (fig_budget draws them)."""
     df = load_results(results)
+    df = df[df["profile"] != STUDY_PROFILE]
     evals = df[df["metric"] == SUCCESS].sort_values("step")
     return evals.groupby([*CELL, "seed"]).tail(1)[[*CELL, "seed", "value"]]
 

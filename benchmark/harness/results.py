@@ -8,6 +8,7 @@ the control loop); training scalars keep the name the method logged (``train/...
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -15,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from benchmark.fm.backends import is_standin
-from benchmark.harness.run_folder import EVALS, TRAIN, find_runs, read_manifest
+from benchmark.harness.run_folder import EVALS, EVENTS, TRAIN, find_runs, read_manifest
 from benchmark.runlog import LATENCY_AWARE_SUCCESS
 
 COLUMNS = ["profile", "task", "method", "seed", "run_id", "step", "metric", "value"]
@@ -70,6 +71,37 @@ def load_results(paths: Iterable[Path | str] | Path | str,
     if not frames:
         return pd.DataFrame(columns=COLUMNS)
     return pd.concat(frames, ignore_index=True)
+
+
+TIMING_COLUMNS = ["profile", "task", "method", "seed", "run_id", "step", "cpu_s", "wall_s"]
+
+
+def load_timing(paths: Iterable[Path | str] | Path | str,
+                include_unfinished: bool = False) -> pd.DataFrame:
+    """Returns what each evaluated step of each run had cost: one row per evaluation, with
+    the process-CPU and wall seconds spent training and evaluating up to it, summed over
+    the run's attempts (the runner's ``timing`` events; work lost to a stop after the last
+    checkpoint is not counted, since it is redone). Runs without such events (written before
+    they existed) give no rows."""
+    rows = []
+    for run_dir in find_runs(paths):
+        manifest = read_manifest(run_dir)
+        if manifest.get("status") != "finished" and not include_unfinished:
+            continue
+        events = run_dir / EVENTS
+        cpu = wall = 0.0
+        for line in events.read_text().splitlines() if events.exists() else ():
+            try:
+                event = json.loads(line)
+            except json.JSONDecodeError:  # a partial last line of a killed run
+                continue
+            if event.get("kind") != "timing":
+                continue
+            cpu += event["train_cpu_s"] + event["eval_cpu_s"]
+            wall += event["train_wall_s"] + event["eval_wall_s"]
+            rows.append({**{k: manifest[k] for k in TIMING_COLUMNS[:5]}, "step": event["step"],
+                         "cpu_s": cpu, "wall_s": wall})
+    return pd.DataFrame(rows, columns=TIMING_COLUMNS)
 
 
 def describe_models(fm_models: dict[str, str], error_rate: float = 0.0) -> str:

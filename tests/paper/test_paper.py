@@ -22,15 +22,9 @@ def test_success_figure_is_drawn_from_stored_runs(tmp_path):
 
 
 def test_aggregate_table_iqm_and_seeded_intervals(tmp_path, monkeypatch):
-    import importlib.util
-
     import numpy as np
 
-    monkeypatch.syspath_prepend(str(REPO / "paper"))  # as the script finds _methods
-    spec = importlib.util.spec_from_file_location("table_aggregate",
-                                                  REPO / "paper" / "table_aggregate.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _load_script(monkeypatch, "table_aggregate")
     assert mod.iqm(np.array([0.0, 0.2, 0.4, 0.6, 10.0, 1.0, 0.8, -5.0])) == 0.5
     for seed in (0, 1):
         execute(plan(RunSpec("smoke", "reach", "random", seed), tmp_path / "runs"))
@@ -70,3 +64,36 @@ def test_figures_draw_from_the_committed_runs_and_skip_empty_roots(tmp_path, scr
     assert drawn.returncode == 0, drawn.stderr
     png = tmp_path / "f" / script.replace(".py", ".png")
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def _load_script(monkeypatch, name):
+    import importlib.util
+
+    monkeypatch.syspath_prepend(str(REPO / "paper"))  # as the script finds _methods
+    spec = importlib.util.spec_from_file_location(name, REPO / "paper" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_budget_figure_puts_each_evaluation_at_its_cpu_time_and_only_it_draws_the_study(
+        tmp_path, monkeypatch):
+    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
+    tiny = ("run.total_steps=200", "run.eval_every=100", "run.eval_episodes=2")
+    for method in ("hier", "sac"):
+        execute(plan(RunSpec("budget", "reach", method, 0, tiny), tmp_path / "runs"))
+    fig = _load_script(monkeypatch, "fig_budget")
+    table = fig.budget_table(tmp_path / "runs", "budget")
+    evals = table[table["metric"] == "eval/success_rate"]
+    assert sorted(evals["step"].unique()) == [0, 100, 200]
+    assert evals["cpu_h"].notna().all()
+    for method, group in evals.groupby("method"):  # CPU time only grows along a run
+        assert group.sort_values("step")["cpu_h"].is_monotonic_increasing, method
+    reached = table[table["metric"] == "train/subgoal_reached"]
+    assert set(reached["method"]) == {"hier"}  # a flat learner has no subgoals
+    out = tmp_path / "f"
+    assert fig.plot(tmp_path / "runs", out).read_bytes()[:4] == b"\x89PNG"
+    proc = subprocess.run([sys.executable, str(REPO / "paper" / "fig_success.py"),
+                           "--results", str(tmp_path / "runs"), "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and "nothing drawn" in proc.stdout, proc.stderr

@@ -1,0 +1,127 @@
+"""The budget study (issue 18): how far each task's learners get on a 2-core machine, and why.
+
+One column per task; rows: evaluation success against environment steps, the same against
+the CPU hours the run had spent training and evaluating (its ``timing`` events), the low
+level's own success (share of windows ending within ``subgoal_eps`` of their subgoal) and
+the high level's mean reward, both for the two-level learners. A flat success curve is read
+down the column: a low level that does not reach its subgoals, or a high-level reward that
+does not move, says which level is stuck. Lines are means over seeds, bands +-1 std.
+Reads stored results only; never trains.
+
+Usage: python paper/fig_budget.py [--results results/runs] [--out paper/figures]
+           [--profile budget] [--unfinished]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import pandas as pd  # noqa: E402
+from _curves import save_figure  # noqa: E402
+from _methods import STUDY_PROFILE, ordered, style  # noqa: E402
+
+from benchmark.harness.results import SUCCESS, load_results, load_timing  # noqa: E402
+
+ROWS = (  # (metric, x axis, y label)
+    (SUCCESS, "step", "evaluation success"),
+    (SUCCESS, "cpu_h", "evaluation success"),
+    ("train/subgoal_reached", "step", "low level: subgoals reached"),
+    ("train/high_reward", "step", "high level: mean reward"),
+)
+XLABEL = {"step": "environment steps", "cpu_h": "CPU hours (training + evaluation)"}
+
+
+def budget_table(results: Path, profile: str, unfinished: bool = False) -> pd.DataFrame:
+    """The study's tidy rows with each row's CPU hours (``cpu_h``; NaN where the run
+    recorded no timing at that step)."""
+    df = load_results(results, include_unfinished=unfinished)
+    df = df[df["profile"] == profile]
+    timing = load_timing(results, include_unfinished=unfinished)
+    timing = timing[timing["profile"] == profile][["run_id", "step", "cpu_s"]]
+    df = df.merge(timing, on=["run_id", "step"], how="left")
+    df["cpu_h"] = df["cpu_s"] / 3600.0
+    return df.drop(columns="cpu_s")
+
+
+def plot(results: Path, out: Path, profile: str = STUDY_PROFILE,
+         unfinished: bool = False) -> Path | None:
+    """Draws the study's runs under ``results``; returns the PNG path (None: no runs)."""
+    df = budget_table(results, profile, unfinished)
+    if df.empty:
+        print(f"fig_budget: no {profile} runs under {results}; nothing drawn")
+        return None
+    tasks = sorted(df["task"].unique())
+    methods = ordered(df["method"].unique())
+    fig, axes = plt.subplots(len(ROWS), len(tasks), figsize=(3.6 * len(tasks), 2.5 * len(ROWS)),
+                             squeeze=False)
+    for col, task in enumerate(tasks):
+        for row, (metric, x, ylabel) in enumerate(ROWS):
+            ax = axes[row][col]
+            part = df[(df["task"] == task) & (df["metric"] == metric)].dropna(subset=[x])
+            for method in methods:
+                _draw(ax, part[part["method"] == method], method, x, methods,
+                      clip=metric == SUCCESS or metric.endswith("_reached"))
+            if row == 0:
+                ax.set_title(task)
+            if col == 0:
+                ax.set_ylabel(ylabel, fontsize=8)
+            ax.set_xlabel(XLABEL[x], fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+            if part.empty:
+                ax.text(0.5, 0.5, "not logged" if metric.startswith("train/") else "no runs",
+                        ha="center", va="center", transform=ax.transAxes, fontsize=8)
+    handles, names = [], []
+    for ax in axes.flat:
+        for h, n in zip(*ax.get_legend_handles_labels()):
+            if n not in names:
+                handles.append(h)
+                names.append(n)
+    fig.legend(handles, names, loc="lower center", ncol=max(1, len(names)), fontsize=8,
+               frameon=False)
+    fig.suptitle(f"Budget study ({profile} profile; FM roles answered by offline stand-ins). "
+                 "Line: mean over seeds; band: ±1 std", fontsize=10)
+    return save_figure(fig, out, "fig_budget.png", dpi=110, bottom=0.04)
+
+
+def _draw(ax, rows: pd.DataFrame, method: str, x: str, methods: list[str], clip: bool) -> None:
+    if rows.empty:
+        return
+    if x == "step":
+        stats = rows.groupby("step")["value"].agg(["mean", "std"]).fillna(0.0)
+        xs = stats.index
+    else:  # seeds reach a step at different CPU times: the mean time at each step
+        stats = rows.groupby("step").agg(mean=("value", "mean"), std=("value", "std"),
+                                         at=(x, "mean")).fillna(0.0)
+        xs = stats["at"]
+    look = style(method, methods)
+    ax.plot(xs, stats["mean"], color=look.color, linestyle=look.linestyle,
+            label=f"{method}, n={rows['seed'].nunique()}")
+    lo, hi = stats["mean"] - stats["std"], stats["mean"] + stats["std"]
+    if clip:
+        lo, hi = lo.clip(0, 1), hi.clip(0, 1)
+        ax.set_ylim(-0.02, 1.02)
+    ax.fill_between(xs, lo, hi, alpha=0.15, color=look.color)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", type=Path, default=Path("results/runs"))
+    parser.add_argument("--out", type=Path, default=Path("paper/figures"))
+    parser.add_argument("--profile", default=STUDY_PROFILE,
+                        help=f"the study's profile (default: {STUDY_PROFILE})")
+    parser.add_argument("--unfinished", action="store_true",
+                        help="also draw runs still in progress (to watch a study)")
+    args = parser.parse_args(argv)
+    plot(args.results, args.out, args.profile, args.unfinished)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
