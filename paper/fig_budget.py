@@ -2,8 +2,9 @@
 
 One column per task; rows: evaluation success against environment steps, the same against
 the CPU hours the run had spent training and evaluating (its ``timing`` events), the low
-level's own success (share of windows ending within ``subgoal_eps`` of their subgoal) and
-the high level's mean reward, both for the two-level learners. A flat success curve is read
+level's own success (share of windows ending within ``subgoal_eps`` of their subgoal; then
+the same among the windows whose subgoal asked for a change) and the high level's mean
+reward, for the two-level learners. A flat success curve is read
 down the column: a low level that does not reach its subgoals, or a high-level reward that
 does not move, says which level is stuck. Lines are means over seeds, bands +-1 std.
 Reads stored results only; never trains.
@@ -32,6 +33,7 @@ ROWS = (  # (metric, x axis, y label)
     (SUCCESS, "step", "evaluation success"),
     (SUCCESS, "cpu_h", "evaluation success"),
     ("train/subgoal_reached", "step", "low level: subgoals reached"),
+    ("train/asked_reached", "step", "low level: moving subgoals reached"),
     ("train/high_reward", "step", "high level: mean reward"),
 )
 XLABEL = {"step": "environment steps", "cpu_h": "CPU hours (training + evaluation)"}

@@ -139,6 +139,8 @@ class EpisodeLog:
     subgoal_gaps: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
     """Distance from each window's subgoal to where the window ended (the low level's own
     success is a gap at most ``subgoal_eps``); empty for episodes logged before it existed."""
+    subgoal_asks: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    """Distance from where each window started to its subgoal (what the subgoal asked)."""
 
 
 @dataclass(frozen=True)
@@ -297,11 +299,12 @@ class TwoLevelLearner:
         seed = self.ctx.episode_seed(self.episodes)
         obs, _ = self.env.reset(seed=seed)
         o, ag, subs, acts, info = [obs["observation"]], [obs["achieved_goal"]], [], [], {}
-        high_o, high_g, high_a, missed, gaps = [], [], [], [], []
+        high_o, high_g, high_a, missed, gaps, asks = [], [], [], [], [], []
         t, done, testing = 0, False, False
         while not done:
             if t % cfg.k == 0:
                 subgoal, action = self._propose(obs, warm)
+                asks.append(np.linalg.norm(self.sub.project(obs["achieved_goal"]) - subgoal))
                 high_o.append(obs["observation"])
                 high_g.append(obs["desired_goal"])
                 high_a.append(action)
@@ -333,7 +336,7 @@ class TwoLevelLearner:
         self.sub_norm.update(np.concatenate([achieved_low, np.array(subs)]))
         self.episodes += 1
         return EpisodeLog(seed, t, bool(info.get("is_success", False)), np.array(acts),
-                          np.array(gaps, np.float32))
+                          np.array(gaps, np.float32), np.array(asks, np.float32))
 
     def _propose(self, obs: dict[str, np.ndarray], warm: bool) -> tuple[np.ndarray, np.ndarray]:
         """Returns a training window's subgoal and high-level action (the proposer's
@@ -437,23 +440,30 @@ class TwoLevelLearner:
                     on_episode: Callable[[EpisodeLog], None] | None = None) -> None:
         """Plays whole episodes, training after each, until ``env_steps`` steps are taken;
         logs training success and the mean high-level reward (the densification figure's
-        input) for the chunk, and the low level's own success: the fraction of windows that
-        ended within ``subgoal_eps`` of their subgoal and the mean distance they ended at (a
-        flat curve is then diagnosed by level). ``on_episode`` sees every episode before its
-        gradient steps."""
-        taken, successes, losses, gaps = 0, [], [], []
+        input) for the chunk, and the low level's own success (a flat curve is then
+        diagnosed by level): the share of windows that ended within ``subgoal_eps`` of their
+        subgoal, the mean distance they ended at, the share of windows whose subgoal asked
+        for a change (lay farther than ``subgoal_eps`` from where the window started), and
+        the share of those that got it (a subgoal that asks for nothing is reached by
+        leaving the subgoal's entries alone, e.g. not touching a block). ``on_episode`` sees
+        every episode before its gradient steps."""
+        taken, successes, losses, gaps, asks = 0, [], [], [], []
         while taken < env_steps:
             episode = self.rollout()
             taken += episode.steps
             successes.append(float(episode.success))
             gaps.append(episode.subgoal_gaps)
+            asks.append(episode.subgoal_asks)
             if on_episode is not None:
                 on_episode(episode)
             losses += self.train(episode.steps)
         self.ctx.log("train/success_rate", float(np.mean(successes)))
-        gap = np.concatenate(gaps)
-        self.ctx.log("train/subgoal_reached", float(np.mean(gap <= self.cfg.subgoal_eps)))
+        gap, ask, eps = np.concatenate(gaps), np.concatenate(asks), self.cfg.subgoal_eps
+        self.ctx.log("train/subgoal_reached", float(np.mean(gap <= eps)))
         self.ctx.log("train/subgoal_gap", float(np.mean(gap)))
+        self.ctx.log("train/subgoal_asked", float(np.mean(ask > eps)))
+        if np.any(ask > eps):
+            self.ctx.log("train/asked_reached", float(np.mean(gap[ask > eps] <= eps)))
         for name in ("high_reward", "low_critic", "high_critic"):
             values = [x[name] for x in losses if name in x]  # a level may have had no step
             if values:

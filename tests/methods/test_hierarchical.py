@@ -184,7 +184,11 @@ def test_the_low_levels_own_success_is_logged_with_the_distance_it_ends_at(tmp_p
         execute(planned)
         runs[eps] = planned.run_dir
     assert set(_train_values(runs["10.0"], "train/subgoal_reached")) == {1.0}
+    assert set(_train_values(runs["10.0"], "train/subgoal_asked")) == {0.0}
+    assert not _train_values(runs["10.0"], "train/asked_reached")  # nothing was asked
     assert set(_train_values(runs["1e-9"], "train/subgoal_reached")) == {0.0}
+    assert set(_train_values(runs["1e-9"], "train/subgoal_asked")) == {1.0}
+    assert set(_train_values(runs["1e-9"], "train/asked_reached")) == {0.0}
     gaps = _train_values(runs["1e-9"], "train/subgoal_gap")
     assert len(gaps) == 2 and all(0 < g < 1 for g in gaps)
 
