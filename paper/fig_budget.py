@@ -37,6 +37,8 @@ ROWS = (  # (metric, x axis, y label)
     ("train/high_reward", "step", "high level: mean reward"),
 )
 XLABEL = {"step": "environment steps", "cpu_h": "CPU hours (training + evaluation)"}
+SOLVED = 0.5
+"""The success at which the summary says when a run first got there."""
 
 
 def budget_table(results: Path, profile: str, unfinished: bool = False) -> pd.DataFrame:
@@ -51,13 +53,44 @@ def budget_table(results: Path, profile: str, unfinished: bool = False) -> pd.Da
     return df.drop(columns="cpu_s")
 
 
+def summary(df: pd.DataFrame, level: float = SOLVED) -> pd.DataFrame:
+    """One row per run: its last step and success, the CPU minutes it took, and the first
+    evaluation at or above ``level`` success with the CPU minutes spent by then (NaN: never)."""
+    evals = df[df["metric"] == SUCCESS].sort_values("step")
+    rows = []
+    for (task, method, seed), run in evals.groupby(["task", "method", "seed"]):
+        hit = run[run["value"] >= level]
+        last = run.iloc[-1]
+        rows.append({"task": task, "method": method, "seed": seed, "steps": int(last["step"]),
+                     "final": last["value"], "peak": run["value"].max(),
+                     "cpu_min": 60 * last["cpu_h"],
+                     "first_step": hit["step"].iloc[0] if len(hit) else float("nan"),
+                     "first_cpu_min": 60 * hit["cpu_h"].iloc[0] if len(hit) else float("nan")})
+    return pd.DataFrame(rows)
+
+
+def summary_text(table: pd.DataFrame, level: float = SOLVED) -> str:
+    """The summary as a Markdown table."""
+    head = ("| task | method | seed | steps | final success (%) | peak (%) | CPU min | "
+            f"first eval >= {100 * level:.0f}% (step) | CPU min by then |")
+    lines = [head, "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in table.itertuples():
+        first = "never" if pd.isna(r.first_step) else f"{int(r.first_step):,}"
+        by = "-" if pd.isna(r.first_cpu_min) else f"{r.first_cpu_min:.1f}"
+        lines.append(f"| {r.task} | {r.method} | {r.seed} | {r.steps:,} | {100 * r.final:.0f} "
+                     f"| {100 * r.peak:.0f} | {r.cpu_min:.1f} | {first} | {by} |")
+    return "\n".join(lines)
+
+
 def plot(results: Path, out: Path, profile: str = STUDY_PROFILE,
          unfinished: bool = False) -> Path | None:
-    """Draws the study's runs under ``results``; returns the PNG path (None: no runs)."""
+    """Draws the study's runs under ``results`` and prints their summary (``summary``);
+    returns the PNG path (None: no runs)."""
     df = budget_table(results, profile, unfinished)
     if df.empty:
         print(f"fig_budget: no {profile} runs under {results}; nothing drawn")
         return None
+    print(summary_text(summary(df)))
     tasks = sorted(df["task"].unique())
     methods = ordered(df["method"].unique())
     fig, axes = plt.subplots(len(ROWS), len(tasks), figsize=(3.6 * len(tasks), 2.5 * len(ROWS)),
@@ -87,8 +120,8 @@ def plot(results: Path, out: Path, profile: str = STUDY_PROFILE,
                 names.append(n)
     fig.legend(handles, names, loc="lower center", ncol=max(1, len(names)), fontsize=8,
                frameon=False)
-    fig.suptitle(f"Budget study ({profile} profile; FM roles answered by offline stand-ins). "
-                 "Line: mean over seeds; band: ±1 std", fontsize=10)
+    fig.suptitle(f"Budget study ({profile} profile, FM roles answered by offline stand-ins)\n"
+                 "line: mean over seeds; band: ±1 std", fontsize=10)
     return save_figure(fig, out, "fig_budget.png", dpi=110, bottom=0.04)
 
 

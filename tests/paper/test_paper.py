@@ -91,6 +91,12 @@ def test_the_budget_figure_puts_each_evaluation_at_its_cpu_time_and_only_it_draw
         assert group.sort_values("step")["cpu_h"].is_monotonic_increasing, method
     reached = table[table["metric"] == "train/subgoal_reached"]
     assert set(reached["method"]) == {"hier"}  # a flat learner has no subgoals
+    rows = fig.summary(table, level=0.0)  # level 0: every run is "there" at step 0
+    assert list(rows["steps"]) == [200, 200] and list(rows["first_step"]) == [0, 0]
+    assert (rows["cpu_min"] > rows["first_cpu_min"]).all()
+    never = fig.summary(table, level=1.01)
+    assert never["first_step"].isna().all()
+    assert "| reach | hier | 0 | 200 | " in fig.summary_text(never)
     out = tmp_path / "f"
     assert fig.plot(tmp_path / "runs", out).read_bytes()[:4] == b"\x89PNG"
     proc = subprocess.run([sys.executable, str(REPO / "paper" / "fig_success.py"),
