@@ -26,6 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 from _curves import save_figure  # noqa: E402
 from _methods import STUDY_PROFILE, ordered, style  # noqa: E402
+from matplotlib.ticker import FuncFormatter  # noqa: E402
 
 from benchmark.harness.results import SUCCESS, load_results, load_timing  # noqa: E402
 
@@ -103,10 +104,15 @@ def plot(results: Path, out: Path, profile: str = STUDY_PROFILE,
                 _draw(ax, part[part["method"] == method], method, x, methods,
                       clip=metric == SUCCESS or metric.endswith("_reached"))
             if row == 0:
-                ax.set_title(task)
+                seeds = df[df["task"] == task].groupby("method")["seed"].nunique()
+                counts = [f"{m}: {seeds[m]} seed" + ("s" if seeds[m] > 1 else "")
+                          for m in methods if m in seeds]
+                ax.set_title(f"{task}\n" + ", ".join(counts), fontsize=9)
             if col == 0:
                 ax.set_ylabel(ylabel, fontsize=8)
             ax.set_xlabel(XLABEL[x], fontsize=8)
+            if x == "step":
+                ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v / 1000:g}k"))
             ax.tick_params(labelsize=7)
             ax.grid(alpha=0.3)
             if part.empty:
@@ -137,7 +143,7 @@ def _draw(ax, rows: pd.DataFrame, method: str, x: str, methods: list[str], clip:
         xs = stats["at"]
     look = style(method, methods)
     ax.plot(xs, stats["mean"], color=look.color, linestyle=look.linestyle,
-            label=f"{method}, n={rows['seed'].nunique()}")
+            label=method)
     lo, hi = stats["mean"] - stats["std"], stats["mean"] + stats["std"]
     if clip:
         lo, hi = lo.clip(0, 1), hi.clip(0, 1)
