@@ -33,6 +33,22 @@ their latency (benchmark/harness/evaluation.py). Other runs' evals.csv have no s
 TRAIN_HEADER = ("step", "name", "value")
 
 
+def read_events(run_dir: Path | str, kind: str | None = None) -> list[dict[str, Any]]:
+    """Returns a run folder's events in order (those of ``kind`` only, when given); a
+    partial last line, left by a run killed mid-write, is skipped. A folder without the file
+    has none."""
+    path = Path(run_dir) / EVENTS
+    events = []
+    for line in path.read_text(encoding="utf-8").splitlines() if path.exists() else ():
+        try:
+            event = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if kind is None or event.get("kind") == kind:
+            events.append(event)
+    return events
+
+
 class RunLog:
     """The three append-only logs of one run folder."""
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 from pathlib import Path
 
@@ -29,7 +28,8 @@ from _methods import coincidences, label  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from benchmark.fm.backends import is_standin  # noqa: E402
-from benchmark.harness.run_folder import EVALS, EVENTS, find_runs, read_manifest  # noqa: E402
+from benchmark.harness.run_folder import EVALS, find_runs, read_manifest  # noqa: E402
+from benchmark.runlog import read_events  # noqa: E402
 from envs._maze_scene import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M  # noqa: E402
 from envs.maze_wall import LAYOUT, OPENING_CELL  # noqa: E402
 
@@ -43,9 +43,6 @@ def _run_dirs(results: Path, method: str) -> list[Path]:
     return sorted(runs, key=lambda d: read_manifest(d)["seed"])
 
 
-def _events(run_dir: Path, kind: str) -> list[dict]:
-    lines = (run_dir / EVENTS).read_text().splitlines()
-    return [e for e in map(json.loads, lines) if e["kind"] == kind]
 
 
 def _success(run_dir: Path) -> dict[int, tuple[float, int]]:
@@ -58,11 +55,11 @@ def _success(run_dir: Path) -> dict[int, tuple[float, int]]:
 def panels(run_dir: Path, method: str, mark: bool = False) -> list[dict]:
     """What to draw for one run: (title, path) of the last evaluation under each program;
     ``mark``: the method coincides with the other one drawn (``_methods.coincidences``)."""
-    paths = [e for e in _events(run_dir, "eval_path") if e.get("path")]
+    paths = [e for e in read_events(run_dir, "eval_path") if e.get("path")]
     if not paths:
         return []
     success = _success(run_dir)
-    versions = [(e["step"], e["version"]) for e in _events(run_dir, "reward_version")]
+    versions = [(e["step"], e["version"]) for e in read_events(run_dir, "reward_version")]
     seed = read_manifest(run_dir)["seed"]
 
     def version_at(step: int) -> int:

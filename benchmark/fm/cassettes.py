@@ -8,7 +8,6 @@ export -> import -> export round trip is byte-identical.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import statistics
 from collections import Counter
@@ -20,7 +19,7 @@ from benchmark.errors import RsbenchError, path_problem
 from benchmark.fm.errors import FMDamagedEntry
 from benchmark.fm.request import canonical_json
 from benchmark.fm.store import CassetteLayer, Store, check_entry, parse_line
-from benchmark.runlog import EVENTS
+from benchmark.runlog import EVENTS, read_events
 
 
 def run_keys(run_dir: Path) -> set[str]:
@@ -28,15 +27,7 @@ def run_keys(run_dir: Path) -> set[str]:
     path = Path(run_dir) / EVENTS
     if not path.exists():
         raise RsbenchError(f"{run_dir} has no {EVENTS}; is it a run folder?")
-    keys = set()
-    for line in path.read_text(encoding="utf-8").splitlines():
-        try:
-            event = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if event.get("kind") == "fm_call":
-            keys.add(event["key"])
-    return keys
+    return {event["key"] for event in read_events(run_dir, "fm_call")}
 
 
 def _sources(store: Store, layer: CassetteLayer | None) -> list[tuple[str, str, bool]]:

@@ -39,6 +39,7 @@ from benchmark.harness.run_folder import (
     find_runs,
     read_manifest,
 )
+from benchmark.runlog import read_events
 
 
 def pin_to_one_core() -> int:
@@ -139,11 +140,8 @@ def recorded_model_latency(run_dir: Path, manifest: dict[str, Any],
     roles = [r for r in manifest.get("fm_models", {}) if r in IN_THE_LOOP_ROLES]
     if not roles:
         return None
-    latencies = []
-    for line in (Path(run_dir) / EVENTS).read_text().splitlines():
-        event = json.loads(line)
-        if event.get("kind") == "fm_call" and event.get("role") in roles:
-            latencies.append(float(event["latency_s"]))
+    latencies = [float(event["latency_s"]) for event in read_events(run_dir, "fm_call")
+                 if event.get("role") in roles]
     if not latencies:
         raise RunError(f"{run_dir}: no recorded {'/'.join(roles)} calls in {EVENTS}")
     record: dict[str, Any] = dict(summarise(np.array(latencies)))

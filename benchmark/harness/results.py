@@ -8,7 +8,6 @@ the control loop); training scalars keep the name the method logged (``train/...
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -16,8 +15,8 @@ import numpy as np
 import pandas as pd
 
 from benchmark.fm.backends import is_standin
-from benchmark.harness.run_folder import EVALS, EVENTS, TRAIN, find_runs, read_manifest
-from benchmark.runlog import LATENCY_AWARE_SUCCESS
+from benchmark.harness.run_folder import EVALS, TRAIN, find_runs, read_manifest
+from benchmark.runlog import LATENCY_AWARE_SUCCESS, read_events
 
 COLUMNS = ["profile", "task", "method", "seed", "run_id", "step", "metric", "value"]
 SUCCESS = "eval/success_rate"
@@ -88,15 +87,8 @@ def load_timing(paths: Iterable[Path | str] | Path | str,
         manifest = read_manifest(run_dir)
         if manifest.get("status") != "finished" and not include_unfinished:
             continue
-        events = run_dir / EVENTS
         cpu = wall = 0.0
-        for line in events.read_text().splitlines() if events.exists() else ():
-            try:
-                event = json.loads(line)
-            except json.JSONDecodeError:  # a partial last line of a killed run
-                continue
-            if event.get("kind") != "timing":
-                continue
+        for event in read_events(run_dir, "timing"):
             cpu += event["train_cpu_s"] + event["eval_cpu_s"]
             wall += event["train_wall_s"] + event["eval_wall_s"]
             rows.append({**{k: manifest[k] for k in TIMING_COLUMNS[:5]}, "step": event["step"],

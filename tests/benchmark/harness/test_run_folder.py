@@ -18,7 +18,7 @@ from benchmark.harness.run_folder import (
     write_manifest,
 )
 from benchmark.harness.runner import RunSpec, plan
-from benchmark.runlog import RunLog
+from benchmark.runlog import EVENTS, RunLog, read_events
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -136,3 +136,11 @@ def test_no_other_module_spells_the_run_folder_names():
                     node.value in names or "seed*" in node.value) and id(node) not in pieces:
                 offenders.append(f"{rel}:{node.lineno} {node.value!r}")
     assert not offenders, "use benchmark.harness.run_folder instead: " + ", ".join(offenders)
+
+
+def test_read_events_filters_by_kind_and_skips_a_partial_last_line(tmp_path):
+    assert read_events(tmp_path) == []  # no file yet: no events
+    (tmp_path / EVENTS).write_text('{"kind": "a", "step": 0}\n{"kind": "b", "step": 1}\n'
+                                   '{"kind": "a", "st')
+    assert [e["step"] for e in read_events(tmp_path)] == [0, 1]
+    assert read_events(tmp_path, "b") == [{"kind": "b", "step": 1}]
