@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 
 TASK    ?= reach
 METHODS ?= all
-SEEDS   ?= 0-4
+SEEDS   ?= 0-2
 PROFILE ?= quick
 WORKERS ?= 2
 # pytest processes for `make test`; each test file runs whole in one of them (fixtures that

@@ -143,11 +143,11 @@ def test_help_gives_every_option_and_the_expected_duration():
 
 def test_a_set_override_is_timed_for_its_method_only_and_a_bad_one_exits_2(tmp_path, capsys):
     plan = plan_jobs(["maze"], ["sac", "hier"], "quick", 10, 0, False,
-                     ("hier.high_update_ratio=0.1",))
+                     ("hier.n_batches=5",))
     configs = {job.subject: job.config for job in plan if not isinstance(job, Row)
                and job.config is not None}
-    assert configs["hier"].method.high_update_ratio == 0.1
-    assert not hasattr(configs["sac"].method, "high_update_ratio")
+    assert configs["hier"].method.n_batches == 5
+    assert not hasattr(configs["sac"].method, "n_batches")
     out = tmp_path / "speed.json"
     assert main(["speed", "--tasks", "maze", "--methods", "sac", "--set",
                  "method.high_update_ratio=0.1", "--out", str(out)]) == 2

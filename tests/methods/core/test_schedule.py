@@ -108,13 +108,13 @@ def test_committed_runs_keep_their_run_ids():
 
 @pytest.mark.parametrize("setting", ["method.high_update_ratio=0.1", "method.n_batches=10"])
 def test_a_schedule_field_off_its_default_makes_another_run_id(setting):
-    profile = load_profile("quick")
+    profile = load_profile("smoke")  # quick and paper take n_batches = 10 already
     default = resolve(profile, "maze", "hier")
     changed = resolve(profile, "maze", "hier", (setting,))
     name = setting.split(".")[1].split("=")[0]
     assert name not in default.identity()["method"] and name in changed.identity()["method"]
     assert name in default.to_dict()["method"]  # the manifest still shows every field
-    assert run_id("quick", "maze", "hier", 0, default) != run_id("quick", "maze", "hier", 0,
+    assert run_id("smoke", "maze", "hier", 0, default) != run_id("smoke", "maze", "hier", 0,
                                                                   changed)
 
 
