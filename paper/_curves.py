@@ -21,6 +21,7 @@ from _methods import (  # noqa: E402
     scripted_cells,
     scripted_note,
     style,
+    task_order,
 )
 from matplotlib.transforms import offset_copy  # noqa: E402
 
@@ -38,7 +39,7 @@ def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, ti
     behind each method (stand-ins marked).
     """
     scripted, same = scripted_cells(results), coincidences(results)
-    tasks = sorted(df["task"].unique())
+    tasks = task_order(df["task"].unique())
     methods = ordered(df["method"].unique())
     lines = df.groupby("task")[["profile", "method"]].apply(lambda g: len(g.drop_duplicates()))
     ncol = 2 if int(lines.max()) > 6 else 1  # long legends in two columns

@@ -24,6 +24,17 @@ STUDY_PROFILE = "budget"
 """The budget study's profile (issue 18): ``fig_budget`` draws its runs; the comparison
 figures and tables leave them out (two methods, at another schedule and budget)."""
 
+PAPER_TASKS = ("maze", "pick_place", "bin", "kitchen")
+"""The paper's four tasks, in the order its figures take them; other tasks (the case study's
+maze_wall, reach, Meta-World) follow in name order."""
+
+
+def task_order(tasks: Iterable[str]) -> list[str]:
+    """``tasks`` in the figures' order: the paper's four first, then the rest by name."""
+    rank = {t: i for i, t in enumerate(PAPER_TASKS)}
+    return sorted(set(tasks), key=lambda t: (rank.get(t, len(rank)), t))
+
+
 # --- families and styles ---------------------------------------------------------------------
 
 FAMILY_LINESTYLE: dict[str, str | tuple] = {

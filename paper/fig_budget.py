@@ -25,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 from _curves import save_figure  # noqa: E402
-from _methods import STUDY_PROFILE, ordered, style  # noqa: E402
+from _methods import STUDY_PROFILE, ordered, style, task_order  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
 from benchmark.harness.results import SUCCESS, load_results, load_timing  # noqa: E402
@@ -92,7 +92,7 @@ def plot(results: Path, out: Path, profile: str = STUDY_PROFILE,
         print(f"fig_budget: no {profile} runs under {results}; nothing drawn")
         return None
     print(summary_text(summary(df)))
-    tasks = sorted(df["task"].unique())
+    tasks = task_order(df["task"].unique())
     methods = ordered(df["method"].unique())
     fig, axes = plt.subplots(len(ROWS), len(tasks), figsize=(3.6 * len(tasks), 2.5 * len(ROWS)),
                              squeeze=False)

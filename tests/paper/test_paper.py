@@ -103,3 +103,10 @@ def test_the_budget_figure_puts_each_evaluation_at_its_cpu_time_and_only_it_draw
                            "--results", str(tmp_path / "runs"), "--out", str(out)],
                           capture_output=True, text=True)
     assert proc.returncode == 0 and "nothing drawn" in proc.stdout, proc.stderr
+
+
+def test_figures_take_the_paper_tasks_in_its_order_then_the_rest_by_name(monkeypatch):
+    methods = _load_script(monkeypatch, "_methods")
+    assert methods.task_order(["reach", "maze_wall", "kitchen", "bin", "maze", "pick_place",
+                               "maze"]) == ["maze", "pick_place", "bin", "kitchen",
+                                            "maze_wall", "reach"]
