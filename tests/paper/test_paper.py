@@ -106,7 +106,10 @@ def test_the_budget_figure_puts_each_evaluation_at_its_cpu_time_and_only_it_draw
 
 
 def test_figures_take_the_paper_tasks_in_its_order_then_the_rest_by_name(monkeypatch):
-    methods = _load_script(monkeypatch, "_methods")
+    import importlib
+
+    monkeypatch.syspath_prepend(str(REPO / "paper"))
+    methods = importlib.import_module("_methods")
     assert methods.task_order(["reach", "maze_wall", "kitchen", "bin", "maze", "pick_place",
                                "maze"]) == ["maze", "pick_place", "bin", "kitchen",
                                             "maze_wall", "reach"]
