@@ -2,7 +2,8 @@
 
 A cassette is a ``.jsonl`` file with one entry a line in canonical JSON, sorted by key, so
 exporting the same entries always gives the same bytes (clean git diffs) and an
-export -> import -> export round trip is byte-identical.
+export -> import -> export round trip is byte-identical. A name ending in ``.jsonl.gz``
+gives the same lines gzip-compressed (also byte-identical from one export to the next).
 """
 
 from __future__ import annotations
@@ -18,7 +19,14 @@ from typing import Any
 from benchmark.errors import RsbenchError, path_problem
 from benchmark.fm.errors import FMDamagedEntry
 from benchmark.fm.request import canonical_json
-from benchmark.fm.store import CassetteLayer, Store, check_entry, parse_line
+from benchmark.fm.store import (
+    CassetteLayer,
+    Store,
+    cassette_bytes,
+    check_entry,
+    parse_line,
+    read_cassette,
+)
 from benchmark.runlog import EVENTS, read_events
 
 
@@ -70,7 +78,7 @@ def export(store: Store, out: Path, task: str | None = None,
     tmp = out.with_name(f"{out.name}.tmp{os.getpid()}")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text("".join(canonical_json(e) + "\n" for e in chosen), encoding="utf-8")
+        tmp.write_bytes(cassette_bytes("".join(canonical_json(e) + "\n" for e in chosen), out))
         os.replace(tmp, out)
     except OSError as exc:
         if exc.filename in (str(tmp), None):  # the message names the file the user gave
@@ -86,9 +94,10 @@ def import_cassette(store: Store, path: Path) -> tuple[int, list[str]]:
     """Imports a cassette's valid entries into the store; returns (count, problems)."""
     imported, problems = 0, []
     try:  # a damaged byte spoils only its line, which then fails its checksum
-        text = Path(path).read_text(encoding="utf-8", errors="replace")
+        text, whole = read_cassette(Path(path))
     except OSError as exc:
         raise path_problem(exc, "cassette") from None
+    n = 0
     for n, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
@@ -99,6 +108,9 @@ def import_cassette(store: Store, path: Path) -> tuple[int, list[str]]:
             continue
         store.put(entry)
         imported += 1
+    if not whole:
+        problems.append(f"{path}:{n + 1}: damaged gzip stream; the entries from here on "
+                        "could not be read")
     return imported, problems
 
 

@@ -3,8 +3,9 @@
 An entry is a JSON object ``{key, request, response, meta, created, checksum}``; the checksum
 is the SHA-256 of the canonical JSON of the entry without it, so a damaged entry (bit rot, a
 hand edit, a truncated line) is detected and never used. Cassettes under
-``results/cassettes/*.jsonl`` hold one entry a line, sorted by key, and are consulted after
-the local store so a fresh clone replays committed runs with no import step.
+``results/cassettes/`` (``*.jsonl``, or ``*.jsonl.gz`` gzip-compressed) hold one entry a
+line, sorted by key, and are consulted after the local store so a fresh clone replays
+committed runs with no import step.
 
 ``RSBENCH_FM_CACHE`` is a folder for the diskcache store, or a ``redis://host:port/db`` URL for
 the shared Redis store (``benchmark/fm/redis_store.py``); ``open_store`` picks between them.
@@ -13,10 +14,12 @@ the shared Redis store (``benchmark/fm/redis_store.py``); ``open_store`` picks b
 from __future__ import annotations
 
 import fcntl
+import gzip
 import json
 import os
 import sqlite3
 import time
+import zlib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -209,14 +212,58 @@ class _Parsed:
 _PARSED: dict[tuple, _Parsed] = {}
 
 
+CASSETTE_SUFFIXES = (".jsonl", ".jsonl.gz")
+"""A cassette's name ends in one of these: plain JSON lines, or the same gzip-compressed
+(the large cassettes of model-in-the-loop methods, whose JSON repeats its prompts)."""
+
+
+def cassette_paths(folder: Path) -> list[Path]:
+    """Returns the cassettes of ``folder`` in name order (none if it is not a folder)."""
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.iterdir() if p.name.endswith(CASSETTE_SUFFIXES))
+
+
+def read_cassette(path: Path) -> tuple[str, bool]:
+    """Returns a cassette's text and whether all of it could be read.
+
+    In a plain cassette a damaged byte spoils only its line (that entry then fails its
+    checksum). A damaged gzip stream cannot be read past the damage: the lines before it are
+    kept, and the False says the rest was lost (the caller reports where).
+    """
+    path = Path(path)
+    if not path.name.endswith(".gz"):
+        return path.read_text(encoding="utf-8", errors="replace"), True
+    # Decompressed a chunk at a time, so that what precedes a damaged or cut-off part is kept.
+    inflate, out, whole = zlib.decompressobj(wbits=31), bytearray(), True
+    with path.open("rb") as f:
+        try:
+            while chunk := f.read(1 << 16):
+                out += inflate.decompress(chunk)
+            whole = inflate.eof and not inflate.unused_data
+        except zlib.error:
+            whole = False
+    text = out.decode("utf-8", errors="replace")
+    if not whole:  # the last line may be cut off: it is not kept either
+        text = text[:text.rfind("\n") + 1]
+    return text, whole
+
+
+def cassette_bytes(text: str, path: Path) -> bytes:
+    """Encodes a cassette's text for ``path``: gzip-compressed (mtime 0, so the same
+    entries always give the same bytes) where its name ends in ``.gz``."""
+    data = text.encode("utf-8")
+    return gzip.compress(data, compresslevel=9, mtime=0) if path.name.endswith(".gz") else data
+
+
 def _parse_cassettes(paths: list[Path]) -> _Parsed:
     """Reads every line of the cassettes, keyed by the key each line says it has."""
     lines: list[tuple[str, str, str]] = []
     copies: dict[str, list[tuple[str, str]]] = {}
     unreadable: list[str] = []
     for path in paths:
-        # A damaged byte spoils only its line: it fails that entry's checksum, with file:line.
-        text = path.read_text(encoding="utf-8", errors="replace")
+        text, whole = read_cassette(path)
+        n = 0
         for n, line in enumerate(text.splitlines(), 1):
             if not line.strip():
                 continue
@@ -228,11 +275,14 @@ def _parse_cassettes(paths: list[Path]) -> _Parsed:
                 unreadable.append(where)
             lines.append((key, line, where))
             copies.setdefault(key, []).append((line, where))
+        if not whole:
+            unreadable.append(f"{path}:{n + 1} onwards (a damaged gzip stream)")
     return _Parsed(lines, copies, unreadable)
 
 
 class CassetteLayer:
-    """Read-only entries from ``*.jsonl`` cassettes, loaded once per process."""
+    """Read-only entries from the ``*.jsonl`` and ``*.jsonl.gz`` cassettes of a folder,
+    loaded once per process."""
 
     def __init__(self, folder: Path | str | None = None) -> None:
         self.folder = Path(folder or DEFAULT_CASSETTES)
@@ -240,7 +290,7 @@ class CassetteLayer:
 
     def _load(self) -> _Parsed:
         if self._parsed is None:
-            paths = sorted(self.folder.glob("*.jsonl")) if self.folder.is_dir() else []
+            paths = cassette_paths(self.folder)
             try:
                 stamp = (str(self.folder.resolve()),
                          tuple((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in paths))

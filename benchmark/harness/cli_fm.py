@@ -343,7 +343,7 @@ def add_parsers(sub) -> None:
 
     cache = sub.add_parser("cache", help="inspect, export and import cached FM answers")
     cache_sub = cache.add_subparsers(dest="cache_command", required=True, metavar="COMMAND")
-    helps = {"export": "write entries to a cassette (.jsonl, sorted by key)",
+    helps = {"export": "write entries to a cassette (.jsonl, sorted by key; .jsonl.gz compressed)",
              "import": "add a cassette's entries to the local store",
              "stats": "entries, hits, misses, models, recorded latencies and tokens",
              "verify": "check every entry's checksum and key",
@@ -356,7 +356,7 @@ def add_parsers(sub) -> None:
         p.add_argument("--cassettes", default=None,
                        help="cassette folder (default: results/cassettes)")
         if name in ("export", "import"):
-            p.add_argument("file", help="cassette file (.jsonl)")
+            p.add_argument("file", help="cassette file (.jsonl, or .jsonl.gz: gzip-compressed)")
         if name == "export":
             p.add_argument("--task", default=None, help="only entries of this task")
             p.add_argument("--run", action="append", type=Path,

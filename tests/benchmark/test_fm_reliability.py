@@ -3,6 +3,7 @@ unreadable cassette lines, keys recorded twice, and a damaged SQLite store."""
 
 from __future__ import annotations
 
+import gzip
 import json
 import time
 import warnings
@@ -142,6 +143,42 @@ def test_auto_warns_once_naming_the_line_before_it_asks_the_model(tmp_path):
         assert not _standins(tmp_path, store="other").complete("coder", MSG,
                                                                context=_ctx(7)).cached
     assert CassetteLayer(tmp_path / "cassettes").unreadable() == [f"{path}:2"]
+
+
+# --- gzip-compressed cassettes -----------------------------------------------------------
+
+def test_a_gzip_cassette_exports_the_same_bytes_twice_and_replays_and_imports(tmp_path):
+    lines = _cassette(tmp_path, 3)
+    folder = tmp_path / "cassettes"
+    first, second = folder / "reach.jsonl.gz", tmp_path / "again.jsonl.gz"
+    assert export(DiskStore(tmp_path / "recorder"), first) == 3
+    export(DiskStore(tmp_path / "recorder"), second)
+    assert first.read_bytes() == second.read_bytes()
+    assert first.read_bytes()[:2] == b"\x1f\x8b"  # gzip's magic number
+    assert gzip.decompress(first.read_bytes()).decode().splitlines() == lines
+    gw = _standins(tmp_path, "replay")  # an empty store: only the .gz cassette can answer
+    assert all(_ask_line(gw, line).cached for line in lines)
+    assert import_cassette(DiskStore(tmp_path / "imported"), first) == (3, [])
+
+
+def test_a_cut_off_gzip_cassette_keeps_the_lines_before_the_damage_and_says_where(tmp_path):
+    lines = _cassette(tmp_path, 40)
+    folder = tmp_path / "cassettes"
+    folder.mkdir()
+    path = folder / "reach.jsonl.gz"
+    whole = gzip.compress(("\n".join(lines) + "\n").encode(), mtime=0)
+    path.write_bytes(whole[: len(whole) // 2])
+    layer = CassetteLayer(folder)
+    kept = [line for _, line, _ in layer.items()]
+    assert 0 < len(kept) < len(lines) and kept == lines[: len(kept)]
+    assert layer.unreadable() == [f"{path}:{len(kept) + 1} onwards (a damaged gzip stream)"]
+    gw = _standins(tmp_path, "replay")
+    assert _ask_line(gw, lines[0]).cached
+    with pytest.raises(FMReplayMiss) as err:
+        _ask_line(gw, lines[-1])
+    assert f"{path}:{len(kept) + 1} onwards" in str(err.value)
+    count, problems = import_cassette(DiskStore(tmp_path / "imported"), path)
+    assert count == len(kept) and "damaged gzip stream" in problems[0]
 
 
 # --- a key recorded twice ---------------------------------------------------------------
