@@ -58,10 +58,12 @@ figures: $(STAMP)
 
 # Re-runs the committed runs of TASK from the committed cassettes (--fm-mode replay, empty
 # local cache) and compares each new evals.csv with the stored one; non-zero on any change.
+# METHODS, SEEDS and PROFILE, when given, pick a part (default: every profile's runs of TASK).
 reproduce: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/rsbench reproduce --task $(TASK) --workers $(WORKERS) \
 		$(if $(filter command line,$(origin METHODS)),--methods $(METHODS)) \
-		$(if $(filter command line,$(origin SEEDS)),--seeds $(SEEDS))
+		$(if $(filter command line,$(origin SEEDS)),--seeds $(SEEDS)) \
+		$(if $(filter command line,$(origin PROFILE)),--profile $(PROFILE))
 
 # Times the deployed policies of the runs under RUNS (folders with a local checkpoint) at
 # batch 1 on one core, then one forward pass of a VLA-sized transformer (benchmark/studies).

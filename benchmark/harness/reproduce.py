@@ -28,10 +28,11 @@ if TYPE_CHECKING:
 
 
 def stored_runs(root: Path, task: str, methods: list[str] | None = None,
-                seeds: list[int] | None = None) -> list[Path]:
+                seeds: list[int] | None = None, profile: str | None = None) -> list[Path]:
     """Returns the finished run folders of ``task`` under ``root`` (any profile), optionally
-    only those of some methods or seeds."""
-    return find_runs(root, status="finished", task=task, method=methods, seed=seeds)
+    only those of some methods, seeds or one profile."""
+    return find_runs(root, status="finished", task=task, method=methods, seed=seeds,
+                     profile=profile)
 
 
 def replan(run_dir: Path, work: Path) -> tuple[PlannedRun, str | None]:
@@ -92,9 +93,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         raise RsbenchError(f"--workers must be >= 1, got {args.workers}")
     methods = args.methods.split(",") if args.methods else None
     seeds = parse_seeds(args.seeds) if args.seeds else None
-    runs = stored_runs(args.results, args.task, methods, seeds)
+    runs = stored_runs(args.results, args.task, methods, seeds, args.profile)
     if not runs:
-        raise RsbenchError(f"no finished runs of task '{args.task}' under {args.results}")
+        of = f" at profile '{args.profile}'" if args.profile else ""
+        raise RsbenchError(f"no finished runs of task '{args.task}'{of} under {args.results}")
     scratch = args.work is None  # a folder of our own, removed unless asked or needed
     work = Path(args.work or tempfile.mkdtemp(prefix="rsbench-reproduce-"))
     # An empty local cache: every answer a replay needs must come from the cassettes.
@@ -164,6 +166,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="comma list: only these methods' runs (default: all of the task's)")
     p.add_argument("--seeds", default=None,
                    help="only these seeds, as a range 0-2 or a list 0,2 (default: all)")
+    p.add_argument("--profile", default=None,
+                   help="only runs of this profile (default: every profile's)")
     p.add_argument("--workers", type=int, default=2, help="runs at a time (default: 2)")
     p.add_argument("--work", default=None,
                    help="folder for the replays, kept (default: a new temporary folder, removed "

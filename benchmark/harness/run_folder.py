@@ -121,7 +121,8 @@ def _matches(value: Any, wanted: Wanted) -> bool:
 
 
 def find_runs(roots: Iterable[Path | str] | Path | str, *, status: Wanted = None,
-              task: Wanted = None, method: Wanted = None, seed: Wanted = None) -> list[Path]:
+              task: Wanted = None, method: Wanted = None, seed: Wanted = None,
+              profile: Wanted = None) -> list[Path]:
     """Returns the run folders under ``roots``, each root's sorted, optionally filtered.
 
     A root that is itself a run folder gives just itself; a root that does not exist gives
@@ -134,6 +135,7 @@ def find_runs(roots: Iterable[Path | str] | Path | str, *, status: Wanted = None
         task: task name(s).
         method: method name(s).
         seed: seed(s).
+        profile: profile name(s).
 
     Raises:
         RunError: a filter was given and a manifest is damaged.
@@ -143,7 +145,8 @@ def find_runs(roots: Iterable[Path | str] | Path | str, *, status: Wanted = None
     runs: list[Path] = []
     for root in map(Path, roots):
         runs += [root] if is_run(root) else sorted(p.parent for p in root.rglob(MANIFEST))
-    filters = {"status": status, "task": task, "method": method, "seed": seed}
+    filters = {"status": status, "task": task, "method": method, "seed": seed,
+               "profile": profile}
     if all(f is None for f in filters.values()):
         return runs
     out = []

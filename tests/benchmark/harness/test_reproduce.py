@@ -34,6 +34,19 @@ def test_a_stored_run_reproduces_from_its_cassette(stored, capsys):
     assert f"same     {run_dir}" in out and "1 of 1 runs reproduced" in out
 
 
+def test_a_profile_picks_the_runs_and_a_gzip_cassette_answers_the_replay(stored, capsys):
+    root, run_dir, _ = stored
+    packed = root / "packed"
+    assert main(["cache", "export", str(packed / "reach.jsonl.gz"), "--cache",
+                 str(root / "fm-cache"), "--run", str(run_dir)]) == 0
+    args = ["reproduce", "--task", "reach", "--results", str(root / "results"),
+            "--cassettes", str(packed), "--workers", "1"]
+    assert main([*args, "--profile", "smoke", "--work", str(root / "w")]) == 0
+    assert "1 of 1 runs reproduced" in capsys.readouterr().out
+    assert main([*args, "--profile", "quick", "--work", str(root / "w2")]) == 2
+    assert "no finished runs of task 'reach' at profile 'quick'" in capsys.readouterr().err
+
+
 def test_a_changed_result_or_a_missing_answer_is_reported(stored, capsys):
     root, run_dir, cassettes = stored
     evals = run_dir / "evals.csv"
