@@ -93,7 +93,7 @@ def export(store: Store, out: Path, task: str | None = None,
 def import_cassette(store: Store, path: Path) -> tuple[int, list[str]]:
     """Imports a cassette's valid entries into the store; returns (count, problems)."""
     imported, problems = 0, []
-    try:  # a damaged byte spoils only its line, which then fails its checksum
+    try:  # a damaged byte spoils its line (it fails its checksum), or a gzip stream's rest
         text, whole = read_cassette(Path(path))
     except OSError as exc:
         raise path_problem(exc, "cassette") from None
