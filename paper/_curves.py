@@ -22,6 +22,7 @@ from _methods import (  # noqa: E402
     scripted_note,
     style,
     task_order,
+    task_title,
 )
 from matplotlib.transforms import offset_copy  # noqa: E402
 
@@ -65,7 +66,7 @@ def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, ti
             if clip is not None:
                 lo, hi = lo.clip(*clip), hi.clip(*clip)
             ax.fill_between(stats.index, lo, hi, alpha=0.15, color=look.color)
-        ax.set_title(task)
+        ax.set_title(task_title(task))
         ax.set_xlabel("environment steps")
         if clip is not None:
             ax.set_ylim(clip[0] - 0.02, clip[1] + 0.02)

@@ -29,6 +29,15 @@ PAPER_TASKS = ("maze", "pick_place", "bin", "kitchen")
 maze_wall, reach, Meta-World) follow in name order."""
 
 
+CASE_STUDY_TASK = "maze_wall"
+"""The case study's task (RQ4), which figures title as such."""
+
+
+def task_title(task: str) -> str:
+    """A panel's title: the task's name, the case study's marked."""
+    return f"{task} (case study)" if task == CASE_STUDY_TASK else task
+
+
 def task_order(tasks: Iterable[str]) -> list[str]:
     """``tasks`` in the figures' order: the paper's four first, then the rest by name."""
     rank = {t: i for i, t in enumerate(PAPER_TASKS)}

@@ -113,3 +113,5 @@ def test_figures_take_the_paper_tasks_in_its_order_then_the_rest_by_name(monkeyp
     assert methods.task_order(["reach", "maze_wall", "kitchen", "bin", "maze", "pick_place",
                                "maze"]) == ["maze", "pick_place", "bin", "kitchen",
                                             "maze_wall", "reach"]
+    assert methods.task_title("maze_wall") == "maze_wall (case study)"
+    assert methods.task_title("maze") == "maze"
