@@ -24,6 +24,7 @@ from benchmark.fm.store import (
     Store,
     cassette_bytes,
     check_entry,
+    damaged_stream,
     parse_line,
     read_cassette,
 )
@@ -109,8 +110,7 @@ def import_cassette(store: Store, path: Path) -> tuple[int, list[str]]:
         store.put(entry)
         imported += 1
     if not whole:
-        problems.append(f"{path}:{n + 1}: damaged gzip stream; the entries from here on "
-                        "could not be read")
+        problems.append(f"{damaged_stream(path, n + 1)}: these entries could not be read")
     return imported, problems
 
 

@@ -249,6 +249,11 @@ def read_cassette(path: Path) -> tuple[str, bool]:
     return text, whole
 
 
+def damaged_stream(path: Path, line: int) -> str:
+    """Where a damaged gzip stream's unread part begins, as every report names it."""
+    return f"{path}:{line} onwards (a damaged gzip stream)"
+
+
 def cassette_bytes(text: str, path: Path) -> bytes:
     """Encodes a cassette's text for ``path``: gzip-compressed (mtime 0, so the same
     entries always give the same bytes) where its name ends in ``.gz``."""
@@ -276,7 +281,7 @@ def _parse_cassettes(paths: list[Path]) -> _Parsed:
             lines.append((key, line, where))
             copies.setdefault(key, []).append((line, where))
         if not whole:
-            unreadable.append(f"{path}:{n + 1} onwards (a damaged gzip stream)")
+            unreadable.append(damaged_stream(path, n + 1))
     return _Parsed(lines, copies, unreadable)
 
 
