@@ -146,9 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     ax.grid(axis="y", alpha=0.3)
     if any(b.get("standin_rate") for b in bars):
         fig.text(0.01, 0.005, "Hatched: rates from an offline stand-in's recorded call latency "
-                 "(a function call, not a model's inference; with a live model the same "
+                 "(a function call, not a model's inference;\nwith a live model the same "
                  "command reads the model's latencies).", fontsize=7, ha="left", va="bottom")
-    save_figure(fig, args.out, "fig_latency.png")
+    save_figure(fig, args.out, "fig_latency.png",
+                bottom=0.07 if any(b.get("standin_rate") for b in bars) else 0.0)
     return 0
 
 

@@ -12,7 +12,8 @@ networks are timed side by side on the same observations:
 For a two-level policy each call is one control step: the high level runs every ``k`` calls,
 so the median is a low-level step and the p99 and the mean rate include the high level.
 A method with a model in the loop (cap, direct_vlm) is reported from the per-call latencies
-its run's cache recorded instead (``model_calls``).
+its run's cache recorded instead (``model_calls``), from the run folder alone: it needs no
+checkpoint, so the committed runs of those methods are measured as they are.
 Results go to ``latency.json`` in the run folder; ``paper/fig_latency.py`` reads them. The
 VLA-sized transformer drawn beside them is timed by ``python -m benchmark.studies.vla_latency``.
 """
@@ -154,20 +155,30 @@ def recorded_model_latency(run_dir: Path, manifest: dict[str, Any],
     return record
 
 
+def calls_model_in_the_loop(manifest: dict[str, Any]) -> bool:
+    """Whether the run's method calls a model while it acts (it is then measured from the
+    latencies its run recorded, which needs no checkpoint)."""
+    return any(r in IN_THE_LOOP_ROLES for r in manifest.get("fm_models", {}))
+
+
 def measure_run(run_dir: Path, calls: int = 20_000, episodes: int = 5) -> dict[str, Any]:
     """Times a run's deployment policy in both forms; returns the record (not yet written).
 
     A method that calls a model while it acts (code-as-policies, the direct planner) is not
     timed by calling it (that would time the cache); its record holds the model latencies its
-    run recorded (``model_calls``) and its evaluation success."""
-    method, task, manifest = load_trained(run_dir)
-    in_loop = recorded_model_latency(run_dir, manifest, getattr(method.cfg, "k", None))
+    run recorded (``model_calls``) and its evaluation success, read from the run folder alone
+    (manifest and events), so a committed run without its checkpoint is measured too."""
+    run_dir = Path(run_dir)
+    manifest = read_manifest(run_dir)
+    k = (manifest.get("config", {}).get("method") or {}).get("k")
+    in_loop = recorded_model_latency(run_dir, manifest, k)
     if in_loop is not None:
-        return {"run": str(run_dir), "task": task.name, "method": manifest["method"],
+        return {"run": str(run_dir), "task": manifest["task"], "method": manifest["method"],
                 "seed": manifest["seed"], "step": (manifest.get("final") or {}).get("step"),
                 "eval_success": (manifest.get("final") or {}).get("success_rate"),
                 "fm_models": manifest.get("fm_models", {}), "model_calls": in_loop,
                 "machine": provenance.machine()}
+    method, task, manifest = load_trained(run_dir)
     observations, success = visited_observations(task, method.act, method.reset_episode,
                                                  episodes)
     forms: dict[str, tuple[Any, Any]] = {"torch": (method.act, method.reset_episode)}
@@ -209,23 +220,26 @@ def _largest_difference(method, fast, observations: list[dict], episode_steps: i
     return worst
 
 
-def runs_with_checkpoint(paths: list[Path]) -> list[Path]:
-    """Returns the run folders under ``paths`` that hold a checkpoint (only those can be timed).
+def measurable_runs(paths: list[Path]) -> list[Path]:
+    """Returns the run folders under ``paths`` that can be measured: those holding a
+    checkpoint, and those of a method with a model in the loop (measured from their events).
 
     Raises:
         RunError: there is none.
     """
-    with_ckpt = [r for r in find_runs(paths) if (r / CHECKPOINT).exists()]
-    if not with_ckpt:
-        raise RunError(f"no run folder with a checkpoint under {', '.join(map(str, paths))}")
-    return with_ckpt
+    runs = [r for r in find_runs(paths)
+            if (r / CHECKPOINT).exists() or calls_model_in_the_loop(read_manifest(r))]
+    if not runs:
+        raise RunError(f"no run folder with a checkpoint (or a model in the loop) under "
+                       f"{', '.join(map(str, paths))}")
+    return runs
 
 
 def cmd_latency(args: argparse.Namespace) -> int:
     """``rsbench latency``: times each run's deployment policy and writes its latency.json."""
     cpu = pin_to_one_core()
     print(f"pinned to CPU {cpu}; torch threads 1; batch 1")
-    for run_dir in runs_with_checkpoint([Path(p) for p in args.run]):
+    for run_dir in measurable_runs([Path(p) for p in args.run]):
         record = measure_run(run_dir, args.calls, args.episodes)
         (run_dir / LATENCY).write_text(json.dumps(record, indent=1) + "\n")
         line = f"{record['task']}/{record['method']}/seed{record['seed']}:"
@@ -251,7 +265,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("latency", help="time deployed policies at batch 1 on one core",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--run", nargs="+", required=True, metavar="DIR",
-                   help="run folders, or folders to search for runs with a checkpoint")
+                   help="run folders, or folders to search for runs with a checkpoint "
+                        "(or a model in the loop)")
     p.add_argument("--calls", type=int, default=20_000, help="timed calls per form")
     p.add_argument("--episodes", type=int, default=5,
                    help="evaluation episodes whose observations are timed")

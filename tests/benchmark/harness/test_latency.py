@@ -95,6 +95,8 @@ def test_models_in_the_loop_are_reported_from_the_latencies_their_run_recorded(t
 
     planned = plan(RunSpec("smoke", "reach", "cap", 0, ("run.eval_episodes=1",)), tmp_path)
     execute(planned)
+    # Measured from the run folder alone: a committed run has no checkpoint.
+    (planned.run_dir / "checkpoint.pt").unlink()
     events = [json.loads(x) for x in (planned.run_dir / "events.jsonl").read_text().splitlines()]
     recorded = [e["latency_s"] for e in events if e["kind"] == "fm_call"]
     record = measure_run(planned.run_dir)
