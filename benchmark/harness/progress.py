@@ -45,7 +45,7 @@ class Eta:
     seconds: float | None
     """Seconds left for the sweep (None: no rate measured yet)."""
     per_run: dict[str, float]
-    """Seconds left per unfinished run, by label."""
+    """Seconds left per unfinished run, by its key (the run folder)."""
     rates: dict[str, tuple[float, str]]
     """Measured steps/s by method, and where: "sweep" (this sweep) or "disk" (finished runs)."""
     guessed: tuple[str, ...]
@@ -105,7 +105,7 @@ def estimate_eta(states: list[RunState], workers: int, now: float | None = None)
             wait = max(startup - (now - s.started), 0.0)
         else:
             wait = 0.0
-        per_run[s.label] = wait + max(s.total - s.step, 0) / rate
+        per_run[s.key] = wait + max(s.total - s.step, 0) / rate
     total = sum(per_run.values()) / max(workers, 1)
     return Eta(max(total, *per_run.values()) if per_run else 0.0, per_run, rates, guessed,
                startup)
@@ -117,7 +117,7 @@ def table_rows(states: list[RunState], eta: Eta) -> list[tuple[str, str, str, st
     Running runs and failures always get a row of their own (failures past
     ``MAX_FAILED_ROWS`` are counted); finished, skipped and pending runs are counted.
     """
-    rows = [(s.label, s.state, f"{s.step}/{s.total}", _fmt_eta(eta.per_run.get(s.label)))
+    rows = [(s.label, s.state, f"{s.step}/{s.total}", _fmt_eta(eta.per_run.get(s.key)))
             for s in states if s.state == "running"]
     failed = [s for s in states if s.state in ("failed", "interrupted")]
     rows += [(s.label, s.state, f"{s.step}/{s.total}", "") for s in failed[:MAX_FAILED_ROWS]]
@@ -163,8 +163,8 @@ class PlainDisplay:
         eta = estimate_eta(states, self.workers)
         changed = False
         for s in states:
-            if self._seen.get(s.label) != s.state:
-                self._seen[s.label] = s.state
+            if self._seen.get(s.key) != s.state:
+                self._seen[s.key] = s.state
                 if s.state == "pending":
                     continue
                 changed = True

@@ -125,6 +125,12 @@ class RunState:
         return f"{spec.task}/{spec.method}/seed{spec.seed}"
 
     @property
+    def key(self) -> str:
+        """The run's folder: unique in a sweep, where the label may not be (reproduce replays
+        one task's runs of several profiles, e.g. quick's and the budget study's seed 0)."""
+        return str(self.planned.run_dir)
+
+    @property
     def method(self) -> str:
         return self.planned.spec.method
 

@@ -10,9 +10,11 @@ from benchmark.harness.progress import PlainDisplay, estimate_eta, table_rows
 from benchmark.harness.sweep import RunState
 
 
-def _state(method: str, seed: int, state: str = "pending", total: int = 1000, **kw) -> RunState:
+def _state(method: str, seed: int, state: str = "pending", total: int = 1000,
+           profile: str = "quick", **kw) -> RunState:
     spec = SimpleNamespace(task="reach", method=method, seed=seed)
-    planned = SimpleNamespace(spec=spec, run_dir=Path(f"/nonexistent/{method}/seed{seed}"))
+    planned = SimpleNamespace(spec=spec,
+                              run_dir=Path(f"/nonexistent/{profile}/reach/{method}/seed{seed}"))
     return RunState(planned, state=state, total=total, **kw)  # type: ignore[arg-type]
 
 
@@ -36,10 +38,11 @@ def test_eta_adds_each_runs_steps_left_at_its_methods_measured_rate():
     eta = estimate_eta(_sweep(), workers=2, now=260)
     assert eta.rates == {"sac": (10.0, "sweep"), "random": (40.0, "disk")}
     assert eta.startup_s == 5
-    assert eta.per_run == {"reach/sac/seed1": 50.0,           # 500 left at 10/s
-                           "reach/sac/seed2": 105.0,          # 5 s start-up + 1000 at 10/s
-                           "reach/random/seed1": 30.0,        # 5 + 1000 at 40/s
-                           "reach/hier/seed0": 45.0}          # 5 + 1000 at 25/s
+    run = "/nonexistent/quick/reach/{}".format
+    assert eta.per_run == {run("sac/seed1"): 50.0,            # 500 left at 10/s
+                           run("sac/seed2"): 105.0,           # 5 s start-up + 1000 at 10/s
+                           run("random/seed1"): 30.0,         # 5 + 1000 at 40/s
+                           run("hier/seed0"): 45.0}           # 5 + 1000 at 25/s
     assert eta.seconds == pytest.approx(230 / 2)
     # Four workers for four runs: the longest run bounds the sweep, not the sum over workers.
     assert estimate_eta(_sweep(), workers=4, now=260).seconds == 105.0
@@ -94,6 +97,24 @@ def test_plain_display_prints_a_line_per_state_change_with_the_eta_basis():
     assert lines[2].endswith(": verdict of reach/sac/seed0")
     assert lines[3] == "  eta from steps/s of sac (this sweep)"
     assert len(lines) == 4
+
+
+def test_two_runs_with_one_label_are_followed_apart():
+    # reproduce replays quick's and the budget study's seed 0 of one method side by side:
+    # the same label, two folders. Each change is printed once, and each run has its ETA.
+    stream = io.StringIO()
+    display = PlainDisplay(2, stream)
+    states = [_state("sac", 0, "running", started=5, first_step=0, first_at=10, last_at=110),
+              _state("sac", 0, "running", total=5000, profile="budget", started=5)]
+    display.start(states)
+    states[0].step, states[0].state = 1000, "finished"  # 1000 steps in 100 s: 10 steps/s
+    for _ in range(3):
+        display.update(states)
+    lines = stream.getvalue().splitlines()[1:]
+    assert sum("finished (1000/1000 steps)" in line for line in lines) == 1
+    assert sum("running (0/5000 steps)" in line for line in lines) == 1
+    eta = estimate_eta(states, workers=2, now=120)
+    assert eta.per_run == {"/nonexistent/budget/reach/sac/seed0": 500.0}  # 5000 at 10/s
 
 
 def test_the_live_table_shows_the_rows_and_what_its_eta_rests_on():
