@@ -144,12 +144,13 @@ def main(argv: list[str] | None = None) -> int:
     ax.set_ylabel("control rate (Hz, median per call, log scale)")
     ax.set_title("Deployment: control rate on one CPU core, and success")
     ax.grid(axis="y", alpha=0.3)
-    if any(b.get("standin_rate") for b in bars):
+    hatched = any(b.get("standin_rate") for b in bars)
+    if hatched:
         fig.text(0.01, 0.005, "Hatched: rates from an offline stand-in's recorded call latency "
                  "(a function call, not a model's inference;\nwith a live model the same "
                  "command reads the model's latencies).", fontsize=7, ha="left", va="bottom")
     save_figure(fig, args.out, "fig_latency.png",
-                bottom=0.07 if any(b.get("standin_rate") for b in bars) else 0.0)
+                bottom=0.07 if hatched else 0.0)
     return 0
 
 

@@ -132,13 +132,19 @@ def summarise(durations: np.ndarray) -> dict[str, float]:
 IN_THE_LOOP_ROLES = ("policy", "planner")
 
 
+def in_the_loop_roles(manifest: dict[str, Any]) -> list[str]:
+    """The run's model roles called while it acts (none: it is timed from its checkpoint; some:
+    it is measured from the latencies its run recorded, which needs no checkpoint)."""
+    return [r for r in manifest.get("fm_models", {}) if r in IN_THE_LOOP_ROLES]
+
+
 def recorded_model_latency(run_dir: Path, manifest: dict[str, Any],
                            k: int | None) -> dict[str, Any] | None:
     """Returns the per-call latencies of in-the-loop models as the run's ``fm_call`` events
     recorded them (a cache hit carries the original call's latency), and the control rate
     they allow: one call per step for code-as-policies, one per ``k`` steps for a planner.
     None when the run calls no model while acting."""
-    roles = [r for r in manifest.get("fm_models", {}) if r in IN_THE_LOOP_ROLES]
+    roles = in_the_loop_roles(manifest)
     if not roles:
         return None
     latencies = [float(event["latency_s"]) for event in read_events(run_dir, "fm_call")
@@ -153,12 +159,6 @@ def recorded_model_latency(run_dir: Path, manifest: dict[str, Any],
                   # Calls alone, the low level's own compute left out: an upper bound.
                   control_hz=steps_per_call * record["median_hz"])
     return record
-
-
-def calls_model_in_the_loop(manifest: dict[str, Any]) -> bool:
-    """Whether the run's method calls a model while it acts (it is then measured from the
-    latencies its run recorded, which needs no checkpoint)."""
-    return any(r in IN_THE_LOOP_ROLES for r in manifest.get("fm_models", {}))
 
 
 def measure_run(run_dir: Path, calls: int = 20_000, episodes: int = 5) -> dict[str, Any]:
@@ -228,7 +228,7 @@ def measurable_runs(paths: list[Path]) -> list[Path]:
         RunError: there is none.
     """
     runs = [r for r in find_runs(paths)
-            if (r / CHECKPOINT).exists() or calls_model_in_the_loop(read_manifest(r))]
+            if (r / CHECKPOINT).exists() or in_the_loop_roles(read_manifest(r))]
     if not runs:
         raise RunError(f"no run folder with a checkpoint (or a model in the loop) under "
                        f"{', '.join(map(str, paths))}")
