@@ -7,7 +7,8 @@ recorded (``model_calls`` in their ``latency.json``: one policy call per control
 planner call per k steps, the low level's compute left out, so an upper bound); and one
 forward pass of a VLA-sized transformer (SmolVLA's dimensions, random weights: its rate is
 measured, its success is not) from ``results/latency/vla.json``
-(``python -m benchmark.studies.vla_latency``).
+(``python -m benchmark.studies.vla_latency``). One panel per task, in the paper's order, on
+one log axis; the VLA-sized model, measured for no task, has its own.
 Each bar is labelled with its median rate and the mean evaluation success of the runs behind
 it; where those runs were also evaluated latency-aware (``run.latency_aware``: the model's last
 answer held while a call is in flight), the label gives that success too, with the latency
@@ -31,7 +32,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from _curves import save_figure  # noqa: E402
-from _methods import label  # noqa: E402
+from _methods import label, task_order, task_title  # noqa: E402
 
 from benchmark.fm.backends import is_standin  # noqa: E402
 from benchmark.harness.run_folder import LATENCY, find_runs, read_manifest  # noqa: E402
@@ -85,16 +86,17 @@ def _bars(results: Path) -> list[dict]:
             how = (f"{calls['role']} call every step" if calls["steps_per_call"] == 1
                    else f"{calls['role']} call every {calls['steps_per_call']} steps")
             standin = calls["standin"]
-            name = f"{label(method, scripted=standin)} on {task}\n{how}\n" + (
+            name = f"{label(method, scripted=standin)}\n{how}\n" + (
                 "(no model inference)" if standin else ", ".join(calls["models"].values()))
             hz = float(np.mean([r[form]["control_hz"] for r in records]))
         else:
-            name = (f"{method} on {task}\n{FORMS[form]}, batch 1"
+            name = (f"{method}\n{FORMS[form]}, batch 1"
                     + ("\n(offline stand-in models)" if standin else ""))
             hz = float(np.mean([r[form]["median_hz"] for r in records]))
         held = [r for r in records if "latency_aware_success" in r]
         assumed = {r.get("standin_latency_s") for r in held}
         bars.append({
+            "task": task,
             "label": name,
             "hz": hz,
             # A stand-in's recorded latency is a function call, not a model's inference:
@@ -110,10 +112,27 @@ def _bars(results: Path) -> list[dict]:
     vla = results.parent / "latency" / "vla.json"
     if vla.exists():
         record = json.loads(vla.read_text())
-        bars.append({"label": f"VLA-sized transformer\n({record['parameters'] / 1e6:.0f}M, random "
-                              f"weights)\none forward = {record['chunk_actions']} actions",
+        bars.append({"task": None,  # measured once, for no task
+                     "label": f"VLA-sized transformer\n({record['parameters'] / 1e6:.0f}M, "
+                              f"random weights)\none forward = {record['chunk_actions']} actions",
                      "hz": record["median_hz"], "success": None, "n": record["calls"]})
     return bars
+
+
+def _draw_panel(ax: plt.Axes, bars: list[dict]) -> None:
+    """Draws one panel's bars, each labelled with its rate and its success."""
+    x = np.arange(len(bars))
+    ax.bar(x, [b["hz"] for b in bars], color=["C0" if b["success"] is not None else "C7"
+                                            for b in bars],
+           hatch=["//" if b.get("standin_rate") else "" for b in bars], edgecolor="white")
+    ax.set_yscale("log")
+    for i, b in enumerate(bars):
+        ax.text(i, b["hz"] * 1.15, f"{b['hz']:,.0f} Hz" if b["hz"] >= 1 else f"{b['hz']:.2f} Hz",
+                ha="center", va="bottom", fontsize=8)
+        ax.text(i, b["hz"] / 1.15, _success_text(b), ha="center", va="top", fontsize=7,
+                color="white" if b["success"] is not None else "black")
+    ax.set_xticks(x, [b["label"] for b in bars], fontsize=7)
+    ax.grid(axis="y", alpha=0.3)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -126,24 +145,24 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fig_latency: no {LATENCY} under {args.results}; nothing drawn "
               "(run `rsbench latency --run RUN_DIR`)")
         return 0
-    fig, ax = plt.subplots(figsize=(1.9 * len(bars) + 1.5, 4.2))
-    x = np.arange(len(bars))
-    ax.bar(x, [b["hz"] for b in bars], color=["C0" if b["success"] is not None else "C7"
-                                            for b in bars],
-           hatch=["//" if b.get("standin_rate") else "" for b in bars], edgecolor="white")
-    ax.set_yscale("log")
-    for i, b in enumerate(bars):
-        success = _success_text(b)
-        ax.text(i, b["hz"] * 1.15, f"{b['hz']:,.0f} Hz" if b["hz"] >= 1 else f"{b['hz']:.2f} Hz",
-                ha="center", va="bottom", fontsize=8)
-        ax.text(i, b["hz"] / 1.15, success, ha="center", va="top", fontsize=7,
-                color="white" if b["success"] is not None else "black")
-    ax.set_xticks(x, [b["label"] for b in bars], fontsize=7)
-    top = max(b["hz"] for b in bars)
-    ax.set_ylim(min(b["hz"] for b in bars) / 10, top * 10)
-    ax.set_ylabel("control rate (Hz, median per call, log scale)")
-    ax.set_title("Deployment: control rate on one CPU core, and success")
-    ax.grid(axis="y", alpha=0.3)
+    # One panel per task (the VLA-sized model, measured once and for no task, last), the
+    # panels sharing the log rate axis, each as wide as its bars.
+    panels: dict[str | None, list[dict]] = {
+        task: [b for b in bars if b["task"] == task]
+        for task in [*task_order(b["task"] for b in bars if b["task"] is not None), None]}
+    panels = {task: group for task, group in panels.items() if group}
+    fig, axes = plt.subplots(
+        1, len(panels), sharey=True, squeeze=False,
+        figsize=(1.7 * len(bars) + 1.5, 4.4),
+        gridspec_kw={"width_ratios": [len(group) for group in panels.values()]})
+    low = min(b["hz"] for b in bars) / 10
+    high = max(b["hz"] for b in bars) * 10
+    for ax, (task, group) in zip(axes[0], panels.items(), strict=True):
+        _draw_panel(ax, group)
+        ax.set_title(task_title(task) if task is not None else "model size reference", fontsize=9)
+        ax.set_ylim(low, high)
+    axes[0][0].set_ylabel("control rate (Hz, median per call, log scale)")
+    fig.suptitle("Deployment: control rate on one CPU core, and success")
     hatched = any(b.get("standin_rate") for b in bars)
     if hatched:
         fig.text(0.01, 0.005, "Hatched: rates from an offline stand-in's recorded call latency "
