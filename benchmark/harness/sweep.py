@@ -118,11 +118,15 @@ class RunState:
     error: str | None = None
     """Why a run failed when it was not its own exit code (a Ray worker lost, a locked folder)."""
     proc: subprocess.Popen | None = field(default=None, repr=False)
+    show_profile: bool = False
+    """Whether the label names the profile: set where one sweep holds runs of several
+    (reproduce replays quick's and the budget study's seed 0 side by side)."""
 
     @property
     def label(self) -> str:
         spec = self.planned.spec
-        return f"{spec.task}/{spec.method}/seed{spec.seed}"
+        name = f"{spec.task}/{spec.method}/seed{spec.seed}"
+        return f"{self.planned.profile.name}/{name}" if self.show_profile else name
 
     @property
     def key(self) -> str:
@@ -158,7 +162,8 @@ class SweepInterrupted(Exception):
 
 def initial_states(runs: list[PlannedRun]) -> list[RunState]:
     """Returns a state per planned run: finished ones "skipped" (with their rate if known)."""
-    states = [RunState(r, total=r.config.run.total_steps) for r in runs]
+    several = len({r.profile.name for r in runs}) > 1
+    states = [RunState(r, total=r.config.run.total_steps, show_profile=several) for r in runs]
     for s in states:
         if run_status(s.planned) == "finished":
             s.state, s.step = "skipped", s.total

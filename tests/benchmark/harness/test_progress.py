@@ -13,7 +13,7 @@ from benchmark.harness.sweep import RunState
 def _state(method: str, seed: int, state: str = "pending", total: int = 1000,
            profile: str = "quick", **kw) -> RunState:
     spec = SimpleNamespace(task="reach", method=method, seed=seed)
-    planned = SimpleNamespace(spec=spec,
+    planned = SimpleNamespace(spec=spec, profile=SimpleNamespace(name=profile),
                               run_dir=Path(f"/nonexistent/{profile}/reach/{method}/seed{seed}"))
     return RunState(planned, state=state, total=total, **kw)  # type: ignore[arg-type]
 
@@ -104,8 +104,11 @@ def test_two_runs_with_one_label_are_followed_apart():
     # the same label, two folders. Each change is printed once, and each run has its ETA.
     stream = io.StringIO()
     display = PlainDisplay(2, stream)
-    states = [_state("sac", 0, "running", started=5, first_step=0, first_at=10, last_at=110),
-              _state("sac", 0, "running", total=5000, profile="budget", started=5)]
+    states = [_state("sac", 0, "running", started=5, first_step=0, first_at=10, last_at=110,
+                     show_profile=True),
+              _state("sac", 0, "running", total=5000, profile="budget", started=5,
+                     show_profile=True)]
+    assert [s.label for s in states] == ["quick/reach/sac/seed0", "budget/reach/sac/seed0"]
     display.start(states)
     states[0].step, states[0].state = 1000, "finished"  # 1000 steps in 100 s: 10 steps/s
     for _ in range(3):
@@ -144,3 +147,14 @@ def test_a_finished_run_on_disk_gives_its_rate_from_its_manifest(tmp_path):
     assert _manifest_rate(tmp_path, 20_000) is None
     (tmp_path / "manifest.json").write_text("{not json")
     assert _manifest_rate(tmp_path, 20_000) is None
+
+
+def test_a_sweep_of_several_profiles_names_the_profile_in_each_label(tmp_path):
+    from benchmark.harness.runner import RunSpec, plan
+    from benchmark.harness.sweep import initial_states
+
+    one = [plan(RunSpec("smoke", "reach", "random", 0), tmp_path)]
+    assert [s.label for s in initial_states(one)] == ["reach/random/seed0"]
+    both = [*one, plan(RunSpec("quick", "reach", "random", 0), tmp_path)]
+    assert [s.label for s in initial_states(both)] == ["smoke/reach/random/seed0",
+                                                       "quick/reach/random/seed0"]
