@@ -137,8 +137,9 @@ CELL = ["profile", "task", "method"]
 
 
 def final_success(df: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Returns final success per (profile, task, method): mean, std over seeds, n, and the
-    FM models (runs of different profiles are never pooled).
+    """Returns final success per (profile, task, method): mean, std over seeds, n, each
+    seed's own (``seeds``: (seed, success) pairs in seed order), and the FM models (runs of
+    different profiles are never pooled).
 
     A run's final success is its ``eval/success_rate`` at its last evaluated step. The std is
     the sample std (ddof=1) and is NaN for a single seed. ``runs`` (from ``load_manifests``)
@@ -153,6 +154,9 @@ def final_success(df: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
     last = evals.sort_values("step").groupby([*CELL, "seed"]).tail(1)
     table = last.groupby(CELL)["value"].agg(["mean", "std", "count"])
     table = table.rename(columns={"count": "n"}).reset_index()
+    by_seed = last.sort_values("seed").groupby(CELL)[["seed", "value"]]
+    table = table.merge(by_seed.apply(lambda g: list(zip(g["seed"], g["value"], strict=True)))
+                        .rename("seeds").reset_index(), on=CELL)
     held = df[df["metric"] == LATENCY_AWARE]
     if not held.empty:
         held_last = held.sort_values("step").groupby([*CELL, "seed"]).tail(1)
@@ -175,15 +179,16 @@ def markdown_table(table: pd.DataFrame) -> str:
     """
     with_models = "models" in table.columns
     held = "latency_aware" in table.columns
-    head = ("| profile | task | method | success (%) mean | std | n |"
+    head = ("| profile | task | method | success (%) mean | std | n | per seed (%) |"
             + (" latency-aware success (%) |" if held else "")
             + (" models |" if with_models else ""))
-    rule = ("|---|---|---|---:|---:|---:|" + ("---:|" if held else "")
+    rule = ("|---|---|---|---:|---:|---:|---|" + ("---:|" if held else "")
             + ("---|" if with_models else ""))
     lines = [head, rule]
     for row in table.to_dict("records"):
         std = "-" if np.isnan(row["std"]) else f"{100 * row['std']:.1f}"
-        method, cells = row["method"], [f"{100 * row['mean']:.1f}", std, str(row["n"])]
+        seeds = ", ".join(f"{seed}: {100 * value:.0f}" for seed, value in row["seeds"])
+        method, cells = row["method"], [f"{100 * row['mean']:.1f}", std, str(row["n"]), seeds]
         if held:
             value = row["latency_aware"]
             cells.append("-" if pd.isna(value) else f"{100 * value:.1f}")

@@ -18,8 +18,12 @@ def test_sweep_folders_load_into_one_tidy_table(tmp_path):
     assert len(table) == 1 and table.iloc[0]["n"] == 2
     last = evals[evals["step"] == 200]["value"]
     assert math.isclose(table.iloc[0]["mean"], last.mean())
+    assert [seed for seed, _ in table.iloc[0]["seeds"]] == [0, 1]
     md = markdown_table(table)
+    by_seed = ", ".join(f"{seed}: {100 * v:.0f}" for seed, v in
+                        zip(evals[evals["step"] == 200]["seed"], last, strict=True))
     assert md.splitlines()[2].startswith("| smoke | reach | random |")
+    assert f"| 2 | {by_seed} |" in md.splitlines()[2]
 
 
 def test_unfinished_runs_are_left_out_unless_asked(tmp_path):
