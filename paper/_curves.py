@@ -24,6 +24,7 @@ from _methods import (  # noqa: E402
     task_order,
     task_title,
 )
+from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 from matplotlib.transforms import offset_copy  # noqa: E402
 
 from benchmark.harness.results import CELL, load_manifests  # noqa: E402
@@ -68,6 +69,8 @@ def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, ti
             ax.fill_between(stats.index, lo, hi, alpha=0.15, color=look.color)
         ax.set_title(task_title(task))
         ax.set_xlabel("environment steps")
+        ax.xaxis.set_major_locator(MaxNLocator(5))
+        ax.xaxis.set_major_formatter(FuncFormatter(_steps))
         if clip is not None:
             ax.set_ylim(clip[0] - 0.02, clip[1] + 0.02)
         ax.grid(alpha=0.3)
@@ -85,6 +88,11 @@ def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, ti
     fig.savefig(out_file, dpi=120)
     plt.close(fig)
     return out_file
+
+
+def _steps(x: float, _pos: int) -> str:
+    """An env-step tick in thousands ("50k"), so five ticks fit a 4-inch panel."""
+    return f"{x / 1000:g}k" if x else "0"
 
 
 def _footer(df: pd.DataFrame, runs: pd.DataFrame, methods: list[str],
