@@ -147,20 +147,17 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     # One panel per task (the VLA-sized model, measured once and for no task, last), the
     # panels sharing the log rate axis, each as wide as its bars.
-    panels: dict[str | None, list[dict]] = {
-        task: [b for b in bars if b["task"] == task]
-        for task in [*task_order(b["task"] for b in bars if b["task"] is not None), None]}
-    panels = {task: group for task, group in panels.items() if group}
+    order = [*task_order(b["task"] for b in bars if b["task"] is not None), None]
+    panels = {task: group for task in order
+              if (group := [b for b in bars if b["task"] == task])}
     fig, axes = plt.subplots(
         1, len(panels), sharey=True, squeeze=False,
         figsize=(1.7 * len(bars) + 1.5, 4.4),
         gridspec_kw={"width_ratios": [len(group) for group in panels.values()]})
-    low = min(b["hz"] for b in bars) / 10
-    high = max(b["hz"] for b in bars) * 10
     for ax, (task, group) in zip(axes[0], panels.items(), strict=True):
         _draw_panel(ax, group)
         ax.set_title(task_title(task) if task is not None else "model size reference", fontsize=9)
-        ax.set_ylim(low, high)
+    axes[0][0].set_ylim(min(b["hz"] for b in bars) / 10, max(b["hz"] for b in bars) * 10)
     axes[0][0].set_ylabel("control rate (Hz, median per call, log scale)")
     fig.suptitle("Deployment: control rate on one CPU core, and success")
     hatched = any(b.get("standin_rate") for b in bars)
