@@ -1,10 +1,7 @@
-"""rsbench's floor and harness.
-
-The floor (this package's top-level modules, ``fm/`` and ``reward_code/``) is what tasks and
-methods stand on: registries, errors, the run context and run log, the foundation-model gateway
-and the reward-program sandbox; it imports neither ``envs`` nor ``methods``. ``harness/``
-(profiles, runs, sweeps, executors, results, the CLI) sits above methods, and ``studies/``
-above the harness. The layers are an import-linter contract (pyproject.toml).
-"""
+"""rsbench's own packages, in layers from the bottom: ``floor/`` (registries, errors, the run
+context and run log, the FM gateway, the reward-program sandbox), then ``envs`` and
+``methods`` (top-level packages), then ``harness/`` (profiles, runs, sweeps, executors,
+results), ``studies/`` (measurements that are not runs) and ``cli/`` (the command line). The
+layers are an import-linter contract in pyproject.toml."""
 
 __version__ = "0.1.0"

@@ -8,7 +8,7 @@ import sys
 if not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
-from benchmark.registry import import_submodules
+from benchmark.floor.registry import import_submodules
 from envs.base import TASKS, TaskSpec, get_task, register_task
 
 __all__ = ["TASKS", "TaskSpec", "get_task", "register_task"]

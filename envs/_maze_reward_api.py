@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmark.fm.observations import ended_away, stayed_behind_a_wall, went_nowhere
+from benchmark.floor.fm.observations import ended_away, stayed_behind_a_wall, went_nowhere
 from envs._maze_scene import (
     CELL_M,
     GRID_HIGH,

@@ -9,10 +9,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from benchmark.fm.standins import STANDIN_TASKS, DenseTerm, StandInKnowledge
-from benchmark.fm.vision import Palette
-from benchmark.registry import Registry
-from benchmark.reward_code.signature import RewardSignature
+from benchmark.floor.fm.standins import STANDIN_TASKS, DenseTerm, StandInKnowledge
+from benchmark.floor.fm.vision import Palette
+from benchmark.floor.registry import Registry
+from benchmark.floor.reward_code.signature import RewardSignature
 
 TASKS: Registry[TaskSpec] = Registry("task")
 

@@ -27,7 +27,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from benchmark.fm.observations import did_not_move, ended_off, never_rose
+from benchmark.floor.fm.observations import did_not_move, ended_off, never_rose
 from envs._fetch import (
     ASSET_DIR,
     BLOCK_HALF_M,

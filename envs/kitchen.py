@@ -36,7 +36,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from benchmark.fm.observations import did_not_move, never_appeared, went_nowhere
+from benchmark.floor.fm.observations import did_not_move, never_appeared, went_nowhere
 from envs import _kitchen_demo as demo
 from envs import _kitchen_scene as scene
 from envs.base import DenseTerm, StandInKnowledge, SubgoalSpace, TaskSpec, register_task

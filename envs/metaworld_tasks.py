@@ -36,7 +36,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from benchmark.fm.observations import ended_away, never_rose, went_nowhere
+from benchmark.floor.fm.observations import ended_away, never_rose, went_nowhere
 from envs.base import (
     DenseTerm,
     HandState,

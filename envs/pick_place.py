@@ -25,7 +25,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from benchmark.fm.observations import did_not_move, ended_off, never_rose
+from benchmark.floor.fm.observations import did_not_move, ended_off, never_rose
 from envs._fetch import (
     BLOCK_HALF_M,
     FETCH_ASSETS,

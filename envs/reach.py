@@ -12,7 +12,7 @@ import io
 import gymnasium as gym
 import numpy as np
 
-from benchmark.fm.observations import ended_away, went_nowhere
+from benchmark.floor.fm.observations import ended_away, went_nowhere
 
 # gymnasium_robotics prints a notice about Adroit hand envs (unrelated to Fetch) to stderr on
 # import; swallow it so every rsbench command does not start with it.

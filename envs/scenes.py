@@ -2,14 +2,14 @@
 
 One place per task for the colours of the objects in its rendered frames (read off frames
 rendered with the task's camera at 256x256, ``rsbench render``), for the frame-only critic
-(``benchmark.fm.vision``). Reference colours are several shades of one material (lit top,
+(``benchmark.floor.fm.vision``). Reference colours are several shades of one material (lit top,
 shaded sides); ``observations.describe`` turns the descriptions into the sentence a prompt gives
 a VLM ("In the frames, the gripper is ...; the goal marker is a bright green disc; ...").
 """
 
 from __future__ import annotations
 
-from benchmark.fm.vision import Colour, Palette
+from benchmark.floor.fm.vision import Colour, Palette
 
 _GRID = (0.1, 0.1, 0.9, 0.9)  # the maze grid inside its border in the top-down frame
 

@@ -5,7 +5,7 @@
 
 import sys
 
-from benchmark.registry import import_submodules
+from benchmark.floor.registry import import_submodules
 from methods.base import METHODS, Method, get_method, register_method
 
 __all__ = ["METHODS", "Method", "get_method", "register_method"]

@@ -8,11 +8,11 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from benchmark.errors import RsbenchError
-from benchmark.registry import Registry
+from benchmark.floor.errors import RsbenchError
+from benchmark.floor.registry import Registry
 
 if TYPE_CHECKING:
-    from benchmark.context import RunContext
+    from benchmark.floor.context import RunContext
     from envs.base import TaskSpec
     from methods.core.model_in_loop import HeldAnswers, LatencyClock
 

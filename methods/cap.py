@@ -38,9 +38,9 @@ from typing import Annotated, Any
 
 import numpy as np
 
-from benchmark.context import RunContext
-from benchmark.fm.prompts import declare_stage
-from benchmark.ranges import Range, check_ranges
+from benchmark.floor.context import RunContext
+from benchmark.floor.fm.prompts import declare_stage
+from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.model_in_loop import (

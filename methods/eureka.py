@@ -28,11 +28,11 @@ from typing import Annotated, Any
 
 import numpy as np
 
-from benchmark.context import RunContext
-from benchmark.fm.prompts import declare_stage
-from benchmark.fm.standins import TERM_MARK, DenseTerm, compose_program
-from benchmark.ranges import Range, check_ranges
-from benchmark.reward_code import RewardCodeError, extract_code
+from benchmark.floor.context import RunContext
+from benchmark.floor.fm.prompts import declare_stage
+from benchmark.floor.fm.standins import TERM_MARK, DenseTerm, compose_program
+from benchmark.floor.ranges import Range, check_ranges
+from benchmark.floor.reward_code import RewardCodeError, extract_code
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy

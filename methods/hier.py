@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmark.context import RunContext
+from benchmark.floor.context import RunContext
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy

@@ -49,19 +49,19 @@ from typing import Annotated, Any
 
 import numpy as np
 
-from benchmark.context import RunContext
-from benchmark.errors import RunError
-from benchmark.fm.prompts import (
+from benchmark.floor.context import RunContext
+from benchmark.floor.errors import RunError
+from benchmark.floor.fm.prompts import (
     all_cut_off_message,
     ask_stage,
     cut_off_phrase,
     declare_stage,
     render,
 )
-from benchmark.fm.standins import mentions
-from benchmark.ranges import Range, check_ranges
-from benchmark.reward_code import compile_reward
-from benchmark.reward_code.extract import fenced_blocks
+from benchmark.floor.fm.standins import mentions
+from benchmark.floor.ranges import Range, check_ranges
+from benchmark.floor.reward_code import compile_reward
+from benchmark.floor.reward_code.extract import fenced_blocks
 from envs.base import DenseTerm, TaskSpec
 from methods.base import Method, register_method
 from methods.core.flat import FlatGoalLearner

@@ -14,8 +14,8 @@ from typing import Annotated, Any
 
 import numpy as np
 
-from benchmark.context import RunContext
-from benchmark.ranges import Range, check_ranges
+from benchmark.floor.context import RunContext
+from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy

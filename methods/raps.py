@@ -49,8 +49,8 @@ from typing import Annotated, Any, NamedTuple
 
 import numpy as np
 
-from benchmark.context import RunContext
-from benchmark.ranges import Range
+from benchmark.floor.context import RunContext
+from benchmark.floor.ranges import Range
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.normalizer import Normalizer

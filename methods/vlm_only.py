@@ -19,10 +19,10 @@ from typing import Annotated, Any
 
 import numpy as np
 
-from benchmark.context import RunContext
-from benchmark.fm.prompts import declare_stage
-from benchmark.fm.standins import frame_diagnosis, refine_answer
-from benchmark.ranges import Range, check_ranges
+from benchmark.floor.context import RunContext
+from benchmark.floor.fm.prompts import declare_stage
+from benchmark.floor.fm.standins import frame_diagnosis, refine_answer
+from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy

@@ -14,9 +14,9 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchmark.errors import RsbenchError
-from benchmark.fm.backends import is_standin
-from benchmark.harness.cli_reward import read_attempts
+from benchmark.cli.reward import read_attempts
+from benchmark.floor.errors import RsbenchError
+from benchmark.floor.fm.backends import is_standin
 from benchmark.harness.results import CONTROL_ROLES, SCRIPTED
 from benchmark.harness.run_folder import EVALS, find_runs, read_manifest
 
@@ -110,7 +110,7 @@ def ordered(methods: Iterable[str]) -> list[str]:
 
 _SCRIPTS = {"policy": "the task's scripted controller",
             "planner": "the task's scripted route planner"}
-"""What answers each control-loop role offline (benchmark/fm/standins.py), for footnotes."""
+"""What answers each control-loop role offline (benchmark/floor/fm/standins.py), for footnotes."""
 
 Cell = tuple[str, str, str]
 """(profile, task, method), as ``benchmark.harness.results.CELL``."""

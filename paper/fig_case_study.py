@@ -27,9 +27,9 @@ from _curves import save_figure  # noqa: E402
 from _methods import coincidences, label  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from benchmark.fm.backends import is_standin  # noqa: E402
+from benchmark.floor.fm.backends import is_standin  # noqa: E402
+from benchmark.floor.runlog import read_events  # noqa: E402
 from benchmark.harness.run_folder import EVALS, find_runs, read_manifest  # noqa: E402
-from benchmark.runlog import read_events  # noqa: E402
 from envs._maze_scene import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M  # noqa: E402
 from envs.maze_wall import LAYOUT, OPENING_CELL  # noqa: E402
 

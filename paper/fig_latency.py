@@ -34,9 +34,9 @@ import numpy as np  # noqa: E402
 from _curves import save_figure  # noqa: E402
 from _methods import label, task_order, task_title  # noqa: E402
 
-from benchmark.fm.backends import is_standin  # noqa: E402
+from benchmark.floor.fm.backends import is_standin  # noqa: E402
+from benchmark.floor.runlog import LATENCY_AWARE_SUCCESS  # noqa: E402
 from benchmark.harness.run_folder import LATENCY, find_runs, read_manifest  # noqa: E402
-from benchmark.runlog import LATENCY_AWARE_SUCCESS  # noqa: E402
 
 METHODS = ("vgrs", "cap", "direct_vlm")
 FORMS = {"numpy": "NumPy", "torch": "PyTorch"}

@@ -51,8 +51,8 @@ def server(monkeypatch):
 def isolated_fm_cache(tmp_path, monkeypatch):
     """Points the FM gateway's default store and cassettes at the test's own folder, so a
     test neither reads the committed cassettes nor writes the local cache."""
-    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
-    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CASSETTES", tmp_path / "cassettes")
+    monkeypatch.setattr("benchmark.floor.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
+    monkeypatch.setattr("benchmark.floor.fm.store.DEFAULT_CASSETTES", tmp_path / "cassettes")
 
 @dataclass(frozen=True)
 class TinyConfig:

@@ -19,7 +19,7 @@ the file and the closest valid key.
 
 Every numeric field has a valid range, checked here before a config is built (so before any
 run folder exists). A range is declared once, in the annotation of the field where the field
-is defined (``hidden: Annotated[int, Range(ge=1)] = 256``, see ``benchmark/ranges.py``). A
+is defined (``hidden: Annotated[int, Range(ge=1)] = 256``, see ``benchmark/floor/ranges.py``). A
 method's Config that spells out a shared group's fields (``AgentConfig``, ``TwoLevelConfig``,
 ``FeedbackConfig``: tests check that the copies agree) takes the group's ranges by field name
 and declares only its own fields' ranges; ``field_ranges`` merges the two. A test fails when a
@@ -36,9 +36,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
-from benchmark.errors import ConfigError, UnknownNameError, closest, unknown_name_message
-from benchmark.fm.config import FMConfig, with_model_overrides
-from benchmark.ranges import (
+from benchmark.floor.errors import ConfigError, UnknownNameError, closest, unknown_name_message
+from benchmark.floor.fm.config import FMConfig, with_model_overrides
+from benchmark.floor.ranges import (
     AddedLater,
     Range,
     added_later,

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from benchmark.errors import ConfigError
+from benchmark.floor.errors import ConfigError
 from envs.base import TaskSpec
 from methods.base import Method
 from methods.core.model_in_loop import HeldAnswers, LatencyClock

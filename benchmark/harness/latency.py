@@ -29,8 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from benchmark.errors import RunError
-from benchmark.fm.backends import is_standin
+from benchmark.floor.errors import RunError
+from benchmark.floor.fm.backends import is_standin
+from benchmark.floor.runlog import read_events
 from benchmark.harness import provenance
 from benchmark.harness.run_folder import (
     CHECKPOINT,
@@ -40,7 +41,6 @@ from benchmark.harness.run_folder import (
     find_runs,
     read_manifest,
 )
-from benchmark.runlog import read_events
 
 
 def pin_to_one_core() -> int:
@@ -58,7 +58,7 @@ def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
     checkpoint (the state after the run's last evaluation)."""
     import torch
 
-    from benchmark.context import RunContext
+    from benchmark.floor.context import RunContext
     from benchmark.harness.config import build_config
     from envs import get_task
     from methods import get_method

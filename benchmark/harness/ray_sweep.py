@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmark.errors import RsbenchError, RunError
+from benchmark.floor.errors import RsbenchError, RunError
 from benchmark.harness.ray_worker import RunTask, read_folder, run_task, write_folder
 from benchmark.harness.run_folder import RUN_LOG, FolderLock
 from benchmark.harness.runner import PlannedRun
@@ -70,8 +70,8 @@ def task_env() -> dict[str, str]:
     A folder cache is resolved against the driver's directory (so a local Ray instance shares
     the local pool's cache); on a cluster give ``RSBENCH_FM_CACHE=redis://...`` instead.
     """
-    from benchmark.fm import store
-    from benchmark.fm.redis_store import is_store_url
+    from benchmark.floor.fm import store
+    from benchmark.floor.fm.redis_store import is_store_url
 
     env = {k: v for k, v in os.environ.items()
            if k.startswith("RSBENCH_") and k not in ("RSBENCH_PARENT_PID", "RSBENCH_RESULTS")}
@@ -357,7 +357,7 @@ def _check_fits(ray: Any, runs: list[RunState], options: RayOptions) -> None:
 
 
 def _warn_unshared_cache(env: dict[str, str], runs: list[RunState], options: RayOptions) -> None:
-    from benchmark.fm.redis_store import is_store_url
+    from benchmark.floor.fm.redis_store import is_store_url
 
     uses_fm = any(s.planned.config.fm_roles for s in runs)
     if options.address and uses_fm and not is_store_url(env.get("RSBENCH_FM_CACHE")):

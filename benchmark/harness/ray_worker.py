@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmark.errors import RunError
+from benchmark.floor.errors import RunError
 from benchmark.harness.run_folder import (
     CHECKPOINT,
     MANIFEST,

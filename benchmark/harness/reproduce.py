@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from benchmark.errors import RsbenchError
+from benchmark.floor.errors import RsbenchError
 from benchmark.harness.run_folder import EVALS, find_runs, read_manifest, run_path
 
 if TYPE_CHECKING:

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from benchmark.fm.backends import is_standin
+from benchmark.floor.fm.backends import is_standin
+from benchmark.floor.runlog import LATENCY_AWARE_SUCCESS, read_events
 from benchmark.harness.run_folder import EVALS, TRAIN, find_runs, read_manifest
-from benchmark.runlog import LATENCY_AWARE_SUCCESS, read_events
 
 COLUMNS = ["profile", "task", "method", "seed", "run_id", "step", "metric", "value"]
 SUCCESS = "eval/success_rate"

@@ -20,13 +20,13 @@ from collections.abc import Collection, Iterable
 from pathlib import Path
 from typing import Any
 
-from benchmark.errors import FolderError, RunError, path_problem
+from benchmark.floor.errors import FolderError, RunError, path_problem
 
-# The logs the floor writes while a run trains, named once (benchmark/runlog.py).
-from benchmark.runlog import EVALS as EVALS
-from benchmark.runlog import EVENTS as EVENTS
-from benchmark.runlog import REWARD_VERSIONS as REWARD_VERSIONS
-from benchmark.runlog import TRAIN as TRAIN
+# The logs the floor writes while a run trains, named once (benchmark/floor/runlog.py).
+from benchmark.floor.runlog import EVALS as EVALS
+from benchmark.floor.runlog import EVENTS as EVENTS
+from benchmark.floor.runlog import REWARD_VERSIONS as REWARD_VERSIONS
+from benchmark.floor.runlog import TRAIN as TRAIN
 
 DEFAULT_RESULTS = Path(os.environ.get("RSBENCH_RESULTS", "results/runs"))
 """The results root runs go to unless told otherwise (``$RSBENCH_RESULTS``)."""

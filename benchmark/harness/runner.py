@@ -23,10 +23,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from benchmark.context import RunContext
-from benchmark.errors import ConfigError, FolderError, RunError
-from benchmark.fm.config import fm_mode as resolve_mode
-from benchmark.fm.gateway import FMGateway
+from benchmark.floor.context import RunContext
+from benchmark.floor.errors import ConfigError, FolderError, RunError
+from benchmark.floor.fm.config import fm_mode as resolve_mode
+from benchmark.floor.fm.gateway import FMGateway
+from benchmark.floor.runlog import LATENCY_AWARE_SUCCESS, RunLog
 from benchmark.harness import provenance
 from benchmark.harness.config import Profile, ResolvedConfig, load_profile, resolve
 from benchmark.harness.evaluation import evaluate, evaluate_latency_aware
@@ -43,7 +44,6 @@ from benchmark.harness.run_folder import (
     temporary_path,
     write_manifest,
 )
-from benchmark.runlog import LATENCY_AWARE_SUCCESS, RunLog
 from envs import get_task
 from methods import get_method
 

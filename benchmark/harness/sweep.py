@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
-from benchmark.errors import RsbenchError, UnknownNameError, unknown_name_message
+from benchmark.floor.errors import RsbenchError, UnknownNameError, unknown_name_message
 from benchmark.harness.run_folder import CHECKPOINT, RUN_LOG, read_manifest
 from benchmark.harness.runner import PlannedRun, RunSpec, plan, run_status
 from envs import get_task
@@ -216,7 +216,7 @@ def plan_sweep(tasks: list[str], methods: list[str], seeds: list[int], profile: 
 def child_command(planned: PlannedRun, fm_mode: str | None) -> list[str]:
     """Returns the `rsbench run` command of one run of a sweep (progress as JSON lines)."""
     spec = planned.spec
-    cmd = [sys.executable, "-m", "benchmark.harness.cli", "run", "--task", spec.task,
+    cmd = [sys.executable, "-m", "benchmark.cli.main", "run", "--task", spec.task,
            "--method", spec.method, "--seed", str(spec.seed),
            "--profile", str(planned.profile.path), "--out", str(planned.run_dir),
            "--progress", "jsonl"]

@@ -3,7 +3,7 @@
 Same environment, network sizes (3x256 ReLU), batch (256), update ratio (one gradient step
 per environment step, taken after each episode), discount, Polyak rate, fixed entropy
 temperature, HER "future" with 4 sampled goals (= relabelling probability 0.8), and the same
-number of environment steps; SB3's side is built by ``benchmark.harness.speed.sb3_sac_her``,
+number of environment steps; SB3's side is built by ``benchmark.studies.speed.sb3_sac_her``,
 which ``rsbench speed`` times too.
 Prints, per task, success after the budget (fixed eval seeds, deterministic policy) and
 environment steps per second including updates, with the ratios suite/SB3.
@@ -53,9 +53,9 @@ def _config(task: Any, steps: int) -> Any:
 
 def run_suite(env_id: str, steps: int, seed: int, episodes: int) -> dict[str, float]:
     """Trains the suite's sac for ``steps`` steps; returns success and steps/s."""
-    from benchmark.context import RunContext
+    from benchmark.floor.context import RunContext
+    from benchmark.floor.runlog import RunLog
     from benchmark.harness.evaluation import evaluate
-    from benchmark.runlog import RunLog
     from methods.sac import SAC
 
     torch.manual_seed(seed)
@@ -78,7 +78,7 @@ def run_suite(env_id: str, steps: int, seed: int, episodes: int) -> dict[str, fl
 def run_sb3(env_id: str, steps: int, seed: int, episodes: int) -> dict[str, float]:
     """Trains stable-baselines3 SAC with HER for ``steps`` steps; returns success, steps/s."""
     from benchmark.harness.evaluation import evaluate
-    from benchmark.harness.speed import sb3_sac_her
+    from benchmark.studies.speed import sb3_sac_her
 
     task = _task(env_id)
     model = sb3_sac_her(task, _config(task, steps), seed, max(steps, 1000))

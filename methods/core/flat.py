@@ -13,7 +13,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from benchmark.context import RunContext
+from benchmark.floor.context import RunContext
 from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer, play_episode
 from methods.core.deploy import FlatPolicy

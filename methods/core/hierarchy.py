@@ -19,8 +19,8 @@ from typing import Annotated, Any, NamedTuple, cast
 
 import numpy as np
 
-from benchmark.context import RunContext
-from benchmark.ranges import AddedLater, Range
+from benchmark.floor.context import RunContext
+from benchmark.floor.ranges import AddedLater, Range
 from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer
 from methods.core.deploy import SubgoalMap, TwoLevelPolicy

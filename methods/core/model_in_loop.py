@@ -26,11 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from benchmark.context import RunContext
-from benchmark.errors import RsbenchError
-from benchmark.fm.backends import is_standin
-from benchmark.fm.prompts import PromptStage, ask_stage, cut_off_phrase
-from benchmark.reward_code.extract import fenced_blocks
+from benchmark.floor.context import RunContext
+from benchmark.floor.errors import RsbenchError
+from benchmark.floor.fm.backends import is_standin
+from benchmark.floor.fm.prompts import PromptStage, ask_stage, cut_off_phrase
+from benchmark.floor.reward_code.extract import fenced_blocks
 from envs.base import TaskSpec
 
 

@@ -29,11 +29,11 @@ from typing import Any, TypeAlias
 
 import numpy as np
 
-from benchmark.fm.gateway import FMGateway, FMResponse
-from benchmark.fm.prompts import ask_stage, cut_off_phrase, declare_stage
-from benchmark.reward_code.extract import RewardCodeError, extract_code
-from benchmark.reward_code.probe import Limits
-from benchmark.reward_code.program import RewardProgram, compile_reward
+from benchmark.floor.fm.gateway import FMGateway, FMResponse
+from benchmark.floor.fm.prompts import ask_stage, cut_off_phrase, declare_stage
+from benchmark.floor.reward_code.extract import RewardCodeError, extract_code
+from benchmark.floor.reward_code.probe import Limits
+from benchmark.floor.reward_code.program import RewardProgram, compile_reward
 from envs.base import TaskSpec
 
 REPAIR = declare_stage("repair", "coder")

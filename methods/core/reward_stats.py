@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from benchmark.reward_code import RewardCodeError, RewardProgram, compile_reward
+from benchmark.floor.reward_code import RewardCodeError, RewardProgram, compile_reward
 from methods.core.hierarchy import TwoLevelLearner
 
 TERM_PREFIX = "term_"

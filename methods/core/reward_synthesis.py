@@ -19,17 +19,17 @@ from typing import Annotated, Any
 
 import numpy as np
 
-from benchmark.context import RunContext
-from benchmark.errors import RunError
-from benchmark.fm.prompts import (
+from benchmark.floor.context import RunContext
+from benchmark.floor.errors import RunError
+from benchmark.floor.fm.prompts import (
     PromptStage,
     all_cut_off_message,
     ask_stage,
     cut_off_phrase,
     declare_stage,
 )
-from benchmark.ranges import Range, check_ranges
-from benchmark.reward_code import RewardCodeError, compile_reward, extract_code
+from benchmark.floor.ranges import Range, check_ranges
+from benchmark.floor.reward_code import RewardCodeError, compile_reward, extract_code
 from envs.base import TaskSpec, record_episode
 from methods.core.hierarchy import EpisodeLog
 from methods.core.reward_repair import CoderAnswer, SynthesisResult, gateway_repairer, synthesize

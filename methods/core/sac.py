@@ -13,7 +13,7 @@ from typing import Annotated, Any, TypeVar
 import numpy as np
 import torch
 
-from benchmark.ranges import Range, check_ranges
+from benchmark.floor.ranges import Range, check_ranges
 from methods.core.nets import (
     Dense,
     SquashedGaussianActor,

@@ -212,8 +212,8 @@ def test_frames_are_not_blank_and_show_the_scene(name):
 def test_the_frame_critic_on_a_random_episode_calls_for_a_term(name):
     """The critic stand-in looks at a random episode's frames; what it says calls for a
     dense term the sparse program lacks."""
-    from benchmark.fm.request import attach_images, to_png
-    from benchmark.fm.standins import called_for, frame_diagnosis
+    from benchmark.floor.fm.request import attach_images, to_png
+    from benchmark.floor.fm.standins import called_for, frame_diagnosis
 
     task = TASKS.get(name)
     episode = record_episode(task, None, task.eval_seeds(1)[0], n_frames=4)
@@ -227,8 +227,8 @@ def test_the_frame_critic_on_a_random_episode_calls_for_a_term(name):
 
 @pytest.mark.parametrize("name", FETCH_TASKS)
 def test_standin_programs_compile_in_the_sandbox(name):
-    from benchmark.fm.standins import compose_program
-    from benchmark.reward_code.program import compile_reward
+    from benchmark.floor.fm.standins import compose_program
+    from benchmark.floor.reward_code.program import compile_reward
 
     task = TASKS.get(name)
     terms = [t.name for t in task.standin.dense_terms]
@@ -243,7 +243,7 @@ def test_standin_programs_compile_in_the_sandbox(name):
 def test_no_reward_api_names_a_path_solver(name):
     """Reward APIs expose what the paper names (goal, distances, door positions, ...); no
     shortest-path helper does the coder's work."""
-    from benchmark.fm.prompts import describe_api
+    from benchmark.floor.fm.prompts import describe_api
 
     text = describe_api(TASKS.get(name).reward_api()).lower()
     for word in ("route", "shortest", "next_door", "path", "solver"):

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from benchmark.fm.standins import compose_program
+from benchmark.floor.fm.standins import compose_program
 from envs import _kitchen_scene as scene
 from envs import get_task
 from envs.base import record_episode
@@ -116,7 +116,7 @@ def test_reward_api_is_batched_and_consistent(task):
 
 
 def test_standin_programs_compile_through_the_sandbox(task):
-    from benchmark.reward_code.program import compile_reward
+    from benchmark.floor.reward_code.program import compile_reward
 
     terms = [t.name for t in task.standin.dense_terms]
     inputs = task.sample_reward_inputs(8, np.random.default_rng(1))
@@ -127,8 +127,8 @@ def test_standin_programs_compile_through_the_sandbox(task):
 
 
 def test_the_frame_critic_sees_the_knob_was_never_turned(task):
-    from benchmark.fm.request import attach_images, to_png
-    from benchmark.fm.standins import called_for, frame_diagnosis
+    from benchmark.floor.fm.request import attach_images, to_png
+    from benchmark.floor.fm.standins import called_for, frame_diagnosis
 
     episode = record_episode(task, None, seed=task.eval_seeds(1)[0], n_frames=4, size=256)
     messages = attach_images([{"role": "user", "content": "Why did it fail?"}],

@@ -14,20 +14,20 @@ import numpy as np
 import pytest
 from fm_server import FakeOpenAI
 
-from benchmark.context import RunContext
-from benchmark.errors import RunError
-from benchmark.fm import FMConfig, FMGateway
-from benchmark.fm.gateway import FMResponse
-from benchmark.fm.prompts import ask_stage
+from benchmark.floor.context import RunContext
+from benchmark.floor.errors import RunError
+from benchmark.floor.fm import FMConfig, FMGateway
+from benchmark.floor.fm.gateway import FMResponse
+from benchmark.floor.fm.prompts import ask_stage
+from benchmark.floor.reward_code import RewardCodeError, compile_reward
+from benchmark.floor.runlog import RunLog
 from benchmark.harness.runner import RunSpec, execute, plan
-from benchmark.reward_code import RewardCodeError, compile_reward
-from benchmark.runlog import RunLog
 from envs import get_task
 from methods import get_method
 from methods.core.reward_repair import gateway_repairer, synthesize
 from methods.core.reward_synthesis import INITIAL
 
-RSBENCH = [sys.executable, "-m", "benchmark.harness.cli"]
+RSBENCH = [sys.executable, "-m", "benchmark.cli.main"]
 TASK = get_task("reach")
 GOOD = (Path(__file__).resolve().parents[1] / "reward_corpus" /
         "good_batched_distance.py").read_text()

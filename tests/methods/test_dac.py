@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from benchmark.context import RunContext
+from benchmark.floor.context import RunContext
+from benchmark.floor.runlog import RunLog
 from benchmark.harness.runner import RunSpec, execute, plan
-from benchmark.runlog import RunLog
 from envs.base import get_task
 from methods.dac import DAC, AbsorbingBuffer, DACConfig
 

@@ -5,15 +5,15 @@ import json
 import numpy as np
 import pytest
 
-from benchmark.context import RunContext
-from benchmark.fm.config import FMConfig
-from benchmark.fm.gateway import FMResponse
-from benchmark.fm.prompts import render
-from benchmark.fm.standins import STANDIN_TASKS, answer, compose_program
+from benchmark.floor.context import RunContext
+from benchmark.floor.fm.config import FMConfig
+from benchmark.floor.fm.gateway import FMResponse
+from benchmark.floor.fm.prompts import render
+from benchmark.floor.fm.standins import STANDIN_TASKS, answer, compose_program
+from benchmark.floor.reward_code import RewardCodeError, compile_reward
+from benchmark.floor.runlog import RunLog
 from benchmark.harness.config import load_profile, resolve
 from benchmark.harness.runner import RunSpec, execute, plan
-from benchmark.reward_code import RewardCodeError, compile_reward
-from benchmark.runlog import RunLog
 from envs import get_task
 from methods import get_method
 from methods.core.reward_stats import (

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from benchmark.context import RunContext
-from benchmark.fm.gateway import FMResponse
+from benchmark.floor.context import RunContext
+from benchmark.floor.fm.gateway import FMResponse
+from benchmark.floor.runlog import RunLog
 from benchmark.harness.runner import RunSpec, execute, plan
-from benchmark.runlog import RunLog
 from envs import get_task
 from methods import get_method
 from methods.core.model_in_loop import ModelAnswerError, parse_vector

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from benchmark.context import RunContext
-from benchmark.errors import RunError
+from benchmark.floor.context import RunContext
+from benchmark.floor.errors import RunError
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs.base import get_task
 from methods import METHODS
@@ -194,7 +194,7 @@ def test_the_low_levels_own_success_is_logged_with_the_distance_it_ends_at(tmp_p
 
 
 def test_a_method_without_an_accepted_first_program_fails_clearly(tmp_path, monkeypatch):
-    from benchmark.fm import standins as surrogate
+    from benchmark.floor.fm import standins as surrogate
 
     monkeypatch.setattr(surrogate, "compose_program",
                         lambda *a, **k: "import os\ndef compute_reward(a, s, g, api):\n    "

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from run_files import program_bytes
 
-from benchmark.errors import RunError
-from benchmark.fm.prompts import STAGES
+from benchmark.floor.errors import RunError
+from benchmark.floor.fm.prompts import STAGES
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs import TASKS, get_task
 from methods import l2r
@@ -76,7 +76,7 @@ def test_the_parser_lists_every_problem_and_leaves_out_unweighted_terms():
 
 
 def test_the_composed_program_gives_the_expected_rewards():
-    from benchmark.reward_code import compile_reward
+    from benchmark.floor.reward_code import compile_reward
 
     task = get_task("reach")
     goal = np.array([[1.3, 0.7, 0.5]] * 3)
@@ -119,7 +119,7 @@ def test_a_coder_that_never_answers_usable_parameters_stops_the_run(tmp_path, mo
 
 
 def test_the_standins_weight_only_the_terms_the_description_names():
-    from benchmark.fm.standins import answer
+    from benchmark.floor.fm.standins import answer
 
     maze = get_task("maze")
     motion = answer("surrogate/coder", "coder", [], {"task": "maze", "stage": "l2r_motion"})

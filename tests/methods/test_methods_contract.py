@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from conftest import contract_pairs
 
-from benchmark.context import RunContext
+from benchmark.floor.context import RunContext
+from benchmark.floor.runlog import RunLog
 from benchmark.harness.config import load_profile, resolve
-from benchmark.runlog import RunLog
 from envs import TASKS
 from methods import METHODS
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import contract_tasks
 
-from benchmark.context import RunContext
+from benchmark.floor.context import RunContext
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs import TASKS, get_task
 from methods.core.primitives import PrimitiveExecutor, PrimitiveLibrary

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from benchmark.context import RunContext
+from benchmark.floor.context import RunContext
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs.base import get_task
 from methods.saga import SAGA, SAGAConfig

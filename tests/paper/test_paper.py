@@ -43,7 +43,7 @@ def test_aggregate_table_iqm_and_seeded_intervals(tmp_path, monkeypatch):
 
 
 def test_densification_figure_reads_the_high_level_reward(tmp_path, monkeypatch):
-    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
+    monkeypatch.setattr("benchmark.floor.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
     for method in ("hier", "vgrs"):
         execute(plan(RunSpec("smoke", "reach", method, 0), tmp_path / "runs"))
     proc = subprocess.run([sys.executable, str(REPO / "paper" / "fig_densify.py"),
@@ -78,7 +78,7 @@ def _load_script(monkeypatch, name):
 
 def test_the_budget_figure_puts_each_evaluation_at_its_cpu_time_and_only_it_draws_the_study(
         tmp_path, monkeypatch):
-    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
+    monkeypatch.setattr("benchmark.floor.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
     tiny = ("run.total_steps=200", "run.eval_every=100", "run.eval_episodes=2")
     for method in ("hier", "sac"):
         execute(plan(RunSpec("budget", "reach", method, 0, tiny), tmp_path / "runs"))

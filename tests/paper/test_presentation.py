@@ -35,8 +35,8 @@ def built(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("built")
     out = {}
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("benchmark.fm.store.DEFAULT_CACHE", root / "fm-cache")
-        mp.setattr("benchmark.fm.store.DEFAULT_CASSETTES", root / "cassettes")
+        mp.setattr("benchmark.floor.fm.store.DEFAULT_CACHE", root / "fm-cache")
+        mp.setattr("benchmark.floor.fm.store.DEFAULT_CASSETTES", root / "cassettes")
         for key, (task, method, overrides) in RUNS.items():
             planned = plan(RunSpec("smoke", task, method, 0, overrides), root / "runs")
             assert execute(planned)["status"] == "finished"

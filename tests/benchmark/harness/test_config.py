@@ -2,7 +2,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmark.errors import ConfigError, UnknownNameError
+from benchmark.floor.errors import ConfigError, UnknownNameError
 from benchmark.harness.config import PROFILE_DIR, RunConfig, build_config, load_profile, resolve
 
 

@@ -12,8 +12,9 @@ from typing import Annotated
 
 import pytest
 
-from benchmark.errors import ConfigError
-from benchmark.fm.config import FMConfig
+from benchmark.floor.errors import ConfigError
+from benchmark.floor.fm.config import FMConfig
+from benchmark.floor.ranges import Range, check_ranges, declared_ranges
 from benchmark.harness.config import (
     SHARED_PARTS,
     RunConfig,
@@ -22,7 +23,6 @@ from benchmark.harness.config import (
     load_profile,
     resolve,
 )
-from benchmark.ranges import Range, check_ranges, declared_ranges
 from envs import TASKS
 from methods import METHODS
 from methods.core.hierarchy import TwoLevelConfig
@@ -204,7 +204,7 @@ PROBES = [
 @pytest.mark.parametrize("method,override,message", PROBES, ids=[p[1] for p in PROBES])
 def test_cli_refuses_with_exit_2_and_writes_nothing(tmp_path, method, override, message):
     done = subprocess.run(
-        [sys.executable, "-m", "benchmark.harness.cli", "run", "--task", "reach", "--method",
+        [sys.executable, "-m", "benchmark.cli.main", "run", "--task", "reach", "--method",
          method, "--profile", "smoke", "--progress", "none", "--results", str(tmp_path),
          "--set", override], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert done.returncode == 2, done.stderr
@@ -215,7 +215,7 @@ def test_cli_refuses_with_exit_2_and_writes_nothing(tmp_path, method, override, 
 def test_a_sweep_refuses_before_any_run_and_writes_nothing(tmp_path):
     # The random runs are valid; the sac runs are refused, so none of them starts.
     done = subprocess.run(
-        [sys.executable, "-m", "benchmark.harness.cli", "sweep", "--tasks", "reach",
+        [sys.executable, "-m", "benchmark.cli.main", "sweep", "--tasks", "reach",
          "--methods", "random,sac", "--seeds", "0-1", "--profile", "smoke", "--plain",
          "--results", str(tmp_path), "--set", "sac.hidden=0"],
         cwd=REPO, capture_output=True, text=True, timeout=300)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from benchmark.errors import RsbenchError
-from benchmark.harness.cli_tasks import add_parsers, demo_success, render_initial
+from benchmark.cli.tasks import add_parsers, demo_success, render_initial
+from benchmark.floor.errors import RsbenchError
 from envs import TASKS, get_task
 
 

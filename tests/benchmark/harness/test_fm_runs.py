@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from benchmark.errors import RunError
+from benchmark.floor.errors import RunError
 from benchmark.harness.runner import RunSpec, execute, plan
 
 pytestmark = pytest.mark.usefixtures("isolated_fm_cache")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from benchmark.harness.cli import main
+from benchmark.cli.main import main
 from benchmark.harness.runner import RunSpec, execute, plan
 from methods.core.deploy import NumpyActor
 from methods.core.nets import SquashedGaussianActor

@@ -10,15 +10,15 @@ import sys
 import numpy as np
 import pytest
 
-from benchmark.context import RunContext
-from benchmark.errors import ConfigError
-from benchmark.fm.config import FMConfig
-from benchmark.fm.gateway import FMGateway
+from benchmark.floor.context import RunContext
+from benchmark.floor.errors import ConfigError
+from benchmark.floor.fm.config import FMConfig
+from benchmark.floor.fm.gateway import FMGateway
+from benchmark.floor.runlog import RunLog
 from benchmark.harness.config import load_profile, resolve
 from benchmark.harness.evaluation import control_period_s
 from benchmark.harness.results import final_success, load_manifests, load_results, markdown_table
 from benchmark.harness.runner import RunSpec, execute, plan, run_id
-from benchmark.runlog import RunLog
 from envs import get_task
 from methods import get_method
 from methods.core.model_in_loop import ControlAnswer, HeldAnswers, LatencyClock
@@ -176,7 +176,7 @@ def test_a_negative_standin_latency_is_refused(tmp_path):
     with pytest.raises(ValueError, match="standin_latency_s"):
         FMConfig(standin_latency_s=-1.0)
     out = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-m", "benchmark.harness.cli", "run", "--task", "maze",
+    done = subprocess.run([sys.executable, "-m", "benchmark.cli.main", "run", "--task", "maze",
                            "--method", "cap", "--profile", "smoke", "--set",
                            "fm.standin_latency_s=-1", "--out", str(out)],
                           capture_output=True, text=True, timeout=120)

@@ -20,15 +20,15 @@ import pytest
 from run_files import program_bytes
 from services import ray_env, ray_head, redis_server, require
 
-from benchmark.fm.redis_store import RedisStore
-from benchmark.fm.store import DiskStore
+from benchmark.floor.fm.redis_store import RedisStore
+from benchmark.floor.fm.store import DiskStore
 from benchmark.harness.results import find_runs
 
 require(importlib.util.find_spec("ray") is not None and importlib.util.find_spec("redis")
         is not None, "the [ray] extra (make setup-ray)")
 require(shutil.which("redis-server") is not None, "redis-server (Debian package redis-server)")
 
-RSBENCH = [sys.executable, "-m", "benchmark.harness.cli"]
+RSBENCH = [sys.executable, "-m", "benchmark.cli.main"]
 SMOKE = ["--tasks", "reach", "--seeds", "0-1", "--profile", "smoke", "--plain",
          "--set", "run.total_steps=600", "--set", "run.eval_every=100"]
 
@@ -129,7 +129,7 @@ def _run_child(label_args: list[str]) -> int | None:
             continue
         args = [a.decode(errors="replace") for a in cmd]
         joined = " ".join(args)
-        if "benchmark.harness.cli run" in joined and all(a in args for a in label_args) \
+        if "benchmark.cli.main run" in joined and all(a in args for a in label_args) \
                 and "rsbench-ray-" in joined:
             return int(proc.name)
     return None

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from benchmark.harness.cli import main
-from benchmark.harness.cli_tasks import render_episode, render_initial
+from benchmark.cli.main import main
+from benchmark.cli.tasks import render_episode, render_initial
 
-RSBENCH = [sys.executable, "-m", "benchmark.harness.cli"]
+RSBENCH = [sys.executable, "-m", "benchmark.cli.main"]
 
 
 def _pixels(path):

@@ -2,15 +2,15 @@
 
 import pytest
 
-from benchmark.harness.cli import main
+from benchmark.cli.main import main
 from benchmark.harness.runner import RunSpec, execute, plan
 
 
 @pytest.fixture
 def stored(tmp_path, monkeypatch):
     """A finished smoke run of llm_static (one coder call) and a cassette of its calls."""
-    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
-    monkeypatch.setattr("benchmark.fm.store.DEFAULT_CASSETTES", tmp_path / "no-cassettes")
+    monkeypatch.setattr("benchmark.floor.fm.store.DEFAULT_CACHE", tmp_path / "fm-cache")
+    monkeypatch.setattr("benchmark.floor.fm.store.DEFAULT_CASSETTES", tmp_path / "no-cassettes")
     # The command points its children at its own cache; restore the variables afterwards.
     monkeypatch.setenv("RSBENCH_FM_CACHE", str(tmp_path / "unused"))
     monkeypatch.setenv("RSBENCH_CASSETTES", str(tmp_path / "unused"))

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from benchmark.errors import RunError
+from benchmark.floor.errors import RunError
+from benchmark.floor.runlog import EVENTS, RunLog, read_events
 from benchmark.harness import run_folder
 from benchmark.harness.run_folder import (
     MANIFEST,
@@ -18,7 +19,6 @@ from benchmark.harness.run_folder import (
     write_manifest,
 )
 from benchmark.harness.runner import RunSpec, plan
-from benchmark.runlog import EVENTS, RunLog, read_events
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -126,7 +126,7 @@ def test_no_other_module_spells_the_run_folder_names():
     offenders = []
     for path in files:
         rel = path.relative_to(REPO).as_posix()
-        if rel in ("benchmark/harness/run_folder.py", "benchmark/runlog.py"):
+        if rel in ("benchmark/harness/run_folder.py", "benchmark/floor/runlog.py"):
             continue
         tree = ast.parse(path.read_text())
         # Pieces of f-strings are other files' names (the FM store's per-key ".lock").

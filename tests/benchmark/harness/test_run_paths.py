@@ -15,7 +15,7 @@ from benchmark.harness.run_folder import MANIFEST, remove_leftovers
 from benchmark.harness.runner import RunSpec, execute, plan
 
 REPO = Path(__file__).resolve().parents[3]
-RUN = [sys.executable, "-m", "benchmark.harness.cli", "run", "--task", "reach",
+RUN = [sys.executable, "-m", "benchmark.cli.main", "run", "--task", "reach",
        "--method", "random", "--profile", "smoke", "--progress", "none"]
 
 

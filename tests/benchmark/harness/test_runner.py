@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from benchmark.errors import FolderError, RunError
+from benchmark.floor.errors import FolderError, RunError
 from benchmark.harness.run_folder import CHECKPOINT
 from benchmark.harness.runner import RunSpec, execute, plan
 

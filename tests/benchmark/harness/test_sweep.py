@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from benchmark.errors import RsbenchError
+from benchmark.floor.errors import RsbenchError
 from benchmark.harness.results import find_runs
 from benchmark.harness.sweep import parse_names, parse_seeds
 
-RSBENCH = [sys.executable, "-m", "benchmark.harness.cli"]
+RSBENCH = [sys.executable, "-m", "benchmark.cli.main"]
 SMOKE = ["--profile", "smoke", "--set", "run.total_steps=600", "--set", "run.eval_every=100"]
 
 
@@ -101,7 +101,7 @@ def test_failed_runs_are_listed_and_the_sweep_exits_nonzero(tmp_path):
 
 
 def test_executor_options_are_checked(capsys):
-    from benchmark.harness.cli import main
+    from benchmark.cli.main import main
 
     base = ["sweep", "--tasks", "reach", "--methods", "random", "--seeds", "0"]
     assert main([*base, "--ray-address", "127.0.0.1:6379"]) == 2
@@ -123,7 +123,7 @@ def test_repeated_names_plan_one_run_each_in_order():
 
 
 def test_a_sweep_of_too_many_runs_is_refused_before_planning(tmp_path, capsys):
-    from benchmark.harness.cli import main
+    from benchmark.cli.main import main
 
     assert main(["sweep", "--tasks", "reach,maze", "--methods", "random,sac", "--seeds", "0-9999",
                  "--profile", "smoke", "--results", str(tmp_path)]) == 2

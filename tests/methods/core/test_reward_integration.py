@@ -7,15 +7,15 @@ from pathlib import Path
 import pytest
 from conftest import contract_tasks
 
-from benchmark.fm import FMConfig, FMGateway
-from benchmark.fm.prompts import render
-from benchmark.fm.standins import compose_program
-from benchmark.reward_code import compile_reward
+from benchmark.floor.fm import FMConfig, FMGateway
+from benchmark.floor.fm.prompts import render
+from benchmark.floor.fm.standins import compose_program
+from benchmark.floor.reward_code import compile_reward
 from envs import TASKS
 from methods.core.reward_repair import gateway_repairer, synthesize
 
 CORPUS = Path(__file__).resolve().parents[2] / "reward_corpus"
-RSBENCH = [sys.executable, "-m", "benchmark.harness.cli"]
+RSBENCH = [sys.executable, "-m", "benchmark.cli.main"]
 
 
 @pytest.fixture
@@ -104,8 +104,8 @@ _BODY = {
 
 @pytest.mark.parametrize("task_name", contract_tasks())
 def test_reward_check_refuses_each_category_on_every_task(task_name, tmp_path):
-    from benchmark.reward_code.probe import Limits
-    from benchmark.reward_code.program import check_file
+    from benchmark.floor.reward_code.probe import Limits
+    from benchmark.floor.reward_code.program import check_file
 
     task = TASKS.get(task_name)
     sig = task.reward_signature

@@ -10,11 +10,11 @@ from typing import Annotated
 import pytest
 import torch
 
-from benchmark.context import RunContext
-from benchmark.errors import ConfigError
+from benchmark.floor.context import RunContext
+from benchmark.floor.errors import ConfigError
+from benchmark.floor.ranges import AddedLater, Range
 from benchmark.harness.config import config_identity, fields_added_later, load_profile, resolve
 from benchmark.harness.runner import run_id
-from benchmark.ranges import AddedLater, Range
 from envs.base import get_task
 from methods import METHODS
 from methods.core.hierarchy import TwoLevelConfig, TwoLevelLearner

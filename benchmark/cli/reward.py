@@ -1,0 +1,71 @@
+"""``rsbench reward check`` and ``rsbench reward show``."""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+from pathlib import Path
+
+from benchmark.floor.errors import RsbenchError
+from benchmark.harness.run_folder import REWARD_VERSIONS
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from benchmark.floor.reward_code.program import check_file
+    from envs import get_task
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise RsbenchError(f"no such file: {path}")
+    ok, category, message = check_file(path, get_task(args.task))
+    if ok:
+        print(f"{path}: {message}")
+        return 0
+    print(f"{path}: refused [{category}]\n{message}")
+    return 1
+
+
+def read_attempts(run_dir: Path) -> list[dict]:
+    """Returns every saved synthesis attempt of a run, in order."""
+    index = Path(run_dir) / REWARD_VERSIONS / "attempts.jsonl"
+    if not index.exists():
+        raise RsbenchError(f"{run_dir} has no reward_versions/attempts.jsonl (no reward "
+                           "programs were synthesized in this run)")
+    return [json.loads(line) for line in index.read_text(encoding="utf-8").splitlines() if line]
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    attempts = read_attempts(Path(args.run_dir))
+    previous: tuple[int, str] | None = None
+    for a in attempts:
+        outcome = "accepted" if a["accepted"] else f"refused [{a['category']}]"
+        print(f"v{a['version']} attempt {a['index']}: "
+              f"{outcome} ({a['file']})")
+        if not a["accepted"]:
+            print("    " + a["message"].splitlines()[0])
+            continue
+        code = a["code"] or ""
+        if previous is None:
+            print("    " + code.rstrip().replace("\n", "\n    "))
+        else:
+            diff = difflib.unified_diff(previous[1].splitlines(), code.splitlines(),
+                                        f"v{previous[0]}", f"v{a['version']}", lineterm="")
+            print("    " + "\n    ".join(diff))
+        previous = (a["version"], code)
+    return 0
+
+
+def add_parsers(sub) -> None:
+    """Registers ``reward check`` and ``reward show`` under the main parser's subcommands."""
+    reward = sub.add_parser("reward", help="check reward programs and show a run's versions")
+    rsub = reward.add_subparsers(dest="reward_command", required=True, metavar="COMMAND")
+    p = rsub.add_parser("check", help="compile and probe one reward program file",
+                        description="Exit 0 if the program is accepted; otherwise print the "
+                                    "refusal's category and message and exit 1.")
+    p.add_argument("--task", required=True, help="task whose reward signature and API apply")
+    p.add_argument("file", help="a .py program or a saved model answer")
+    p.set_defaults(func=cmd_check)
+    p = rsub.add_parser("show", help="list a run's reward versions with their diffs")
+    p.add_argument("run_dir", help="run folder (holding reward_versions/)")
+    p.set_defaults(func=cmd_show)

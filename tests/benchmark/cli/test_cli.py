@@ -1,0 +1,96 @@
+import dataclasses
+import subprocess
+import sys
+
+import pytest
+
+from benchmark.cli.main import build_parser, main
+from benchmark.harness.runner import RunSpec, plan
+
+RSBENCH = [sys.executable, "-m", "benchmark.cli.main"]
+
+
+def test_list_shows_every_task_and_method(capsys):
+    from envs import TASKS
+    from methods import METHODS
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in [*TASKS, *METHODS, "smoke", "quick", "paper"]:
+        assert f"  {name} " in out
+
+
+def test_list_aligns_each_section_on_its_longest_name(capsys):
+    assert main(["list"]) == 0
+    sections = capsys.readouterr().out.split("\n")
+    for title in ("tasks:", "methods:", "profiles:"):
+        start = sections.index(title) + 1
+        rows = []
+        for line in sections[start:]:
+            if not line.startswith("  "):
+                break
+            rows.append(line)
+        name_width = max(len(r[2:].split(" ", 1)[0]) for r in rows)
+        assert {r[2 + name_width:4 + name_width] for r in rows} == {"  "}, title
+        assert all(r[4 + name_width] != " " for r in rows), title
+
+
+def _parsers(parser, path=("rsbench",)):
+    """Yields (command path, parser) for the parser and every subcommand under it."""
+    import argparse
+
+    yield " ".join(path), parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for choice in action._choices_actions:
+                yield " ".join((*path, choice.dest)), choice
+            for name, sub in action.choices.items():
+                yield from _parsers(sub, (*path, name))
+
+
+def test_help_texts_carry_no_docstring_markup():
+    for where, item in _parsers(build_parser()):
+        texts = [getattr(item, "description", None), getattr(item, "help", None)]
+        texts += [a.help for a in getattr(item, "_actions", [])]
+        for text in texts:
+            assert "``" not in (text or ""), f"{where}: {text}"
+    out = subprocess.run([*RSBENCH, "reproduce", "--help"], capture_output=True,
+                         text=True).stdout
+    assert "`rsbench reproduce`: re-run stored runs" in out and "``" not in out
+
+
+@pytest.mark.parametrize("command", ["run", "sweep", "results", "figures", "latency",
+                                     "reproduce"])
+def test_help_describes_every_option(command):
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices[command]
+    for action in sub._actions:
+        if action.dest != "help":
+            assert action.help, f"{command} {action.option_strings} has no help text"
+    out = subprocess.run([*RSBENCH, command, "--help"], capture_output=True, text=True).stdout
+    for action in sub._actions:
+        for opt in action.option_strings:
+            assert opt in out
+
+
+def test_bad_input_exits_nonzero_with_a_message(capsys):
+    assert main(["run", "--task", "reach", "--method", "vgr", "--profile", "smoke"]) == 2
+    assert "unknown method 'vgr'" in capsys.readouterr().err
+    assert main(["sweep", "--tasks", "reach", "--seeds", "3-1", "--profile", "smoke"]) == 2
+    assert "3-1" in capsys.readouterr().err
+
+
+def test_failed_run_exits_nonzero(tmp_path, capsys):
+    code = main(["run", "--task", "reach", "--method", "random", "--profile", "smoke",
+                 "--results", str(tmp_path), "--set", "run.device=nosuchdevice"])
+    assert code == 1
+    assert "failed" in capsys.readouterr().err
+
+
+def test_run_then_results(tmp_path, capsys):
+    assert main(["run", "--task", "reach", "--method", "random", "--profile", "smoke",
+                 "--results", str(tmp_path), "--progress", "none"]) == 0
+    assert main(["results", str(tmp_path)]) == 0
+    assert "| reach | random |" in capsys.readouterr().out
+    planned = plan(RunSpec("smoke", "reach", "random", 0), tmp_path)
+    assert dataclasses.asdict(planned.config.run)["total_steps"] == 200
