@@ -14,7 +14,7 @@ WORKERS ?= 2
 # start a Ray head or a server stay per file). 2 on the 2-core machine: 8 min, against 15 in one.
 TEST_WORKERS ?= 2
 
-.PHONY: setup setup-ray test lint bench figures reproduce latency compare-sb3 speed clean-venv
+.PHONY: setup setup-ray test test-fast lint bench figures reproduce latency compare-sb3 speed clean-venv
 
 setup: $(STAMP)
 
@@ -48,6 +48,11 @@ test: $(STAMP)
 	$(BIN)/lint-imports
 	$(BIN)/mypy
 	MUJOCO_GL=egl $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
+
+# As `make test` (its lint steps are `make lint`), less the tests marked slow: end-to-end
+# sweeps, replays and many-process tests of a minute or more each (pyproject.toml's markers).
+test-fast: lint
+	MUJOCO_GL=egl $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not slow"
 
 bench: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/rsbench sweep --tasks $(TASK) --methods $(METHODS) \

@@ -40,6 +40,7 @@ import numpy as np
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.fm.prompts import declare_stage
+from benchmark.floor.fm.standins import scripted_policy
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
@@ -51,7 +52,7 @@ from methods.core.model_in_loop import (
     ask_vector,
 )
 
-POLICY = declare_stage("policy", "policy")
+POLICY = declare_stage("policy", "policy", scripted_policy, state=True)
 """The policy model's next action, from the instruction and the state, every step."""
 
 

@@ -37,13 +37,13 @@ each SAC step rewarded by the discriminator as it is then; rewards and targets a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any, NamedTuple
 
 import numpy as np
 
 from benchmark.floor.context import RunContext
-from benchmark.floor.ranges import Range
+from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.buffers import play_episode
@@ -54,9 +54,11 @@ from methods.core.sac import AgentConfig, SACAgent, explore
 
 
 @dataclass(frozen=True)
-class DACConfig(AgentConfig):
+class DACConfig:
     """Config of DAC (the SAC fields configure the actor-critic; HER's future_p is unused)."""
 
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """The SAC+HER learner (methods/core/sac.py)."""
     grad_penalty: Annotated[float, Range(ge=0)] = 10.0
     """Weight of the discriminator's gradient penalty (paper: 10)."""
     disc_lr: Annotated[float, Range(gt=0)] = 1e-3
@@ -65,6 +67,9 @@ class DACConfig(AgentConfig):
     """Discriminator gradient steps per environment step (SAC's are ``update_ratio``)."""
     demo_episodes: Annotated[int, Range(ge=1, note="DAC imitates a demonstration")] = 1
     """Scripted demonstrations that form the expert data (the task's single demonstration)."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 class DACBatch(NamedTuple):
@@ -177,15 +182,15 @@ class DAC(Method):
         self.act_dim = self.env.action_space.shape[0]
         self.obs_norm, self.goal_norm = Normalizer(obs_dim), Normalizer(goal_dim)
         horizon = task.episode_steps
-        self.buffer = AbsorbingBuffer(cfg.buffer_episodes, horizon, obs_dim, goal_dim,
+        self.buffer = AbsorbingBuffer(cfg.agent.buffer_episodes, horizon, obs_dim, goal_dim,
                                       self.act_dim)
         self.expert = AbsorbingBuffer(cfg.demo_episodes, horizon, obs_dim, goal_dim,
                                       self.act_dim)
         in_dim = obs_dim + 1 + goal_dim
         # The reward is a learned logit of unknown range: no target clipping.
-        self.agent = SACAgent(in_dim, self.act_dim, cfg.sac_params(), ctx.device)
-        self.disc = Discriminator(in_dim + self.act_dim, cfg.hidden, cfg.layers,
-                                  cfg.activation, cfg.disc_lr, cfg.grad_penalty, ctx.device)
+        self.agent = SACAgent(in_dim, self.act_dim, cfg.agent.sac_params(), ctx.device)
+        self.disc = Discriminator(in_dim + self.act_dim, cfg.agent.hidden, cfg.agent.layers,
+                                  cfg.agent.activation, cfg.disc_lr, cfg.grad_penalty, ctx.device)
         self.rng = ctx.child_rng(0)
         self.episodes, self.update_debt, self.disc_debt = 0, 0.0, 0.0
         self._add_demonstrations()
@@ -218,11 +223,12 @@ class DAC(Method):
 
     def _rollout(self) -> tuple[int, float]:
         """Plays one exploring episode and stores it, wrapped; returns (steps, success)."""
-        warm = self.episodes < self.cfg.warmup_episodes
+        warm = self.episodes < self.cfg.agent.warmup_episodes
 
         def choose(obs: dict[str, np.ndarray]) -> np.ndarray:
             x = self._input(self._wrap(obs["observation"]), obs["desired_goal"])
-            return explore(self.agent, x, self.rng, self.cfg.random_eps, self.cfg.noise_eps,
+            agent = self.cfg.agent
+            return explore(self.agent, x, self.rng, agent.random_eps, agent.noise_eps,
                            self.act_dim, warmup=warm)
 
         ep = play_episode(self.env, self.ctx.episode_seed(self.episodes), choose,
@@ -240,14 +246,14 @@ class DAC(Method):
 
     def _disc_step(self) -> dict[str, float]:
         """One discriminator step: expert transitions positive, policy replay negative."""
-        expert = self.expert.sample(self.cfg.batch_size, self.rng)
-        policy = self.buffer.sample(self.cfg.batch_size, self.rng)
+        expert = self.expert.sample(self.cfg.agent.batch_size, self.rng)
+        policy = self.buffer.sample(self.cfg.agent.batch_size, self.rng)
         return self.disc.update(self._disc_input(expert), self._disc_input(policy), self.rng)
 
     def _sac_step(self) -> dict[str, float]:
         """One SAC step on a replay batch rewarded by the discriminator as it is now; every
         transition is bootstrapped (truncations and absorbing transitions alike)."""
-        b = self.buffer.sample(self.cfg.batch_size, self.rng)
+        b = self.buffer.sample(self.cfg.agent.batch_size, self.rng)
         reward = self.reward(b)
         out = self.agent.update(self._input(b.obs, b.goal), b.action, reward,
                                 self._input(b.next_obs, b.goal))
@@ -259,8 +265,8 @@ class DAC(Method):
         the discriminator's spread evenly before the SAC steps they precede."""
         # As in flat SAC, warm-up steps add to the debt that is paid once learning starts.
         self.disc_debt += steps * self.cfg.disc_updates
-        self.update_debt += steps * self.cfg.update_ratio
-        if self.episodes < self.cfg.warmup_episodes:
+        self.update_debt += steps * self.cfg.agent.update_ratio
+        if self.episodes < self.cfg.agent.warmup_episodes:
             return [], []
         n_disc, n_sac = int(self.disc_debt), int(self.update_debt)
         self.disc_debt -= n_disc

@@ -33,13 +33,14 @@ Deviations and decisions:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 import numpy as np
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.fm.prompts import declare_stage
+from benchmark.floor.fm.standins import scripted_planner
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
@@ -57,9 +58,9 @@ from methods.core.model_in_loop import (
     ModelAnswerError,
     ask_vector,
 )
-from methods.core.sac import config_part
+from methods.core.sac import AgentConfig
 
-PLANNER = declare_stage("planner", "planner")
+PLANNER = declare_stage("planner", "planner", scripted_planner, state=True)
 """The planner model's next waypoint, from a frame and the state, every k steps."""
 
 
@@ -67,66 +68,10 @@ PLANNER = declare_stage("planner", "planner")
 class DirectVLMConfig:
     """A planner model proposes every k-step waypoint; the low level is goal-conditioned SAC."""
 
-    # SAC, at both levels: the fields of methods/core/sac.py's AgentConfig (a test checks
-    # that every copy agrees with them).
-    hidden: int = 256
-    """Units per hidden layer (paper: 512)."""
-    layers: int = 3
-    """Hidden layers of actors and critics (paper: 3)."""
-    activation: str = "relu"
-    """Hidden activation: relu, tanh or elu (paper: tanh)."""
-    lr: float = 1e-3
-    """Adam learning rate (paper: 1e-3)."""
-    batch_size: int = 256
-    """Transitions per gradient step (paper: 1024)."""
-    gamma: float = 0.98
-    """Discount factor."""
-    tau: float = 0.05
-    """Polyak rate of the target critics."""
-    alpha: float = 0.05
-    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
-    future_p: float = 0.8
-    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
-    random_eps: float = 0.2
-    """Probability of a uniformly random action while training (paper: 0.2)."""
-    noise_eps: float = 0.05
-    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
-    update_ratio: float = 1.0
-    """Gradient steps per environment step."""
-    buffer_episodes: int = 5_000
-    """Replay capacity in episodes."""
-    warmup_episodes: int = 2
-    """Episodes of random actions before learning starts."""
-
-    # The two-level learner: the fields of methods/core/hierarchy.py's TwoLevelConfig.
-    k: int = 10
-    """Low-level steps per subgoal."""
-    subgoal_eps: float = 0.05
-    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
-    subgoal_reach: float = 0.3
-    """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
-    where the window starts of at most f times each subgoal entry's range (relative subgoals
-    as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
-    demo_episodes: int = 0
-    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
-    and kitchen)."""
-    bc_weight: float = 1.0
-    """Weight of the behaviour-cloning term when demonstrations are used."""
-    high_future_p: float = 0.8
-    """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
-    the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
-    the window's return and the program's reward are computed for that goal."""
-    high_update_ratio: float = 0.0
-    """Gradient steps of the high level per environment step; 0: as ``update_ratio`` (one
-    high-level step per low-level step, the schedule before issue 17). One per high-level
-    transition is update_ratio / k."""
-    n_batches: int = 0
-    """0: the per-step ratios above; n > 0: n gradient steps at each level after every
-    training episode, whatever its length (the paper's n_batches, with n_cycles 1)."""
-    hindsight_actions: bool = False
-    """Must stay false: hindsight action transitions are HAC's (methods/hac.py); the field
-    is kept so that this method's run ids stay as they were."""
-
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """SAC at both levels (methods/core/sac.py)."""
+    two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
+    """The two-level learner (methods/core/hierarchy.py)."""
     # The planner in the loop.
     frame_size: Annotated[int, Range(ge=0)] = 128
     """Width and height (pixels) of the frame sent with each planner call; 0: no frame."""
@@ -136,10 +81,6 @@ class DirectVLMConfig:
     """Unreadable answers logged as events, at most (all of them are counted)."""
 
     def __post_init__(self) -> None:
-        config_part(TwoLevelConfig, self)  # the shared fields' checks
-        if self.hindsight_actions:
-            raise ValueError("hindsight_actions must be false: hindsight action transitions "
-                             "are HAC's (method 'hac')")
         check_ranges(self)
 
 
@@ -156,7 +97,8 @@ class DirectVLM(Method):
         env = task.make_env("rgb_array", cfg.frame_size) if cfg.frame_size else None
         # The planner replaces the high level, which is never trained: no high-level reward.
         hooks = TwoLevelHooks(propose=self._waypoint)
-        self.learner = TwoLevelLearner(task, cfg, ctx, lambda *batch: batch[3], hooks, env)
+        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx,
+                                       lambda *batch: batch[3], hooks, env)
         self.sub = self.learner.sub
         self.goal_dim = self.learner.goal_dim
         self.scene: Any = None  # the env whose frames the planner sees
@@ -214,7 +156,7 @@ class DirectVLM(Method):
 
     def hold_for_latency(self, clock: LatencyClock | None) -> HeldAnswers | None:
         self.held = None if clock is None else HeldAnswers(
-            clock, self.cfg.k, lambda obs: self.sub.project(obs["achieved_goal"]))
+            clock, self.cfg.two_level.k, lambda obs: self.sub.project(obs["achieved_goal"]))
         return self.held
 
     def eval_render_size(self) -> int:

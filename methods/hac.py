@@ -22,7 +22,7 @@ only; subgoals are relative to the window's start (``subgoal_reach``, the suite'
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 import numpy as np
@@ -42,70 +42,17 @@ from methods.core.hierarchy import (
     load_two_level_state,
     two_level_state,
 )
-from methods.core.sac import config_part
+from methods.core.sac import AgentConfig
 
 
 @dataclass(frozen=True)
 class HACConfig:
     """HAC: hindsight actions and goals, and subgoal testing."""
 
-    # SAC, at both levels: the fields of methods/core/sac.py's AgentConfig (a test checks
-    # that every copy agrees with them).
-    hidden: int = 256
-    """Units per hidden layer (paper: 512)."""
-    layers: int = 3
-    """Hidden layers of actors and critics (paper: 3)."""
-    activation: str = "relu"
-    """Hidden activation: relu, tanh or elu (paper: tanh)."""
-    lr: float = 1e-3
-    """Adam learning rate (paper: 1e-3)."""
-    batch_size: int = 256
-    """Transitions per gradient step (paper: 1024)."""
-    gamma: float = 0.98
-    """Discount factor."""
-    tau: float = 0.05
-    """Polyak rate of the target critics."""
-    alpha: float = 0.05
-    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
-    future_p: float = 0.8
-    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
-    random_eps: float = 0.2
-    """Probability of a uniformly random action while training (paper: 0.2)."""
-    noise_eps: float = 0.05
-    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
-    update_ratio: float = 1.0
-    """Gradient steps per environment step."""
-    buffer_episodes: int = 5_000
-    """Replay capacity in episodes."""
-    warmup_episodes: int = 2
-    """Episodes of random actions before learning starts."""
-
-    # The two-level learner: the fields of methods/core/hierarchy.py's TwoLevelConfig.
-    k: int = 10
-    """Low-level steps per subgoal."""
-    subgoal_eps: float = 0.05
-    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
-    subgoal_reach: float = 0.3
-    """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
-    where the window starts of at most f times each subgoal entry's range (relative subgoals
-    as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
-    demo_episodes: int = 0
-    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
-    and kitchen)."""
-    bc_weight: float = 1.0
-    """Weight of the behaviour-cloning term when demonstrations are used."""
-    high_future_p: float = 0.8
-    """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
-    the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
-    the window's return and the program's reward are computed for that goal."""
-    high_update_ratio: float = 0.0
-    """Gradient steps of the high level per environment step; 0: as ``update_ratio`` (one
-    high-level step per low-level step, the schedule before issue 17). One per high-level
-    transition is update_ratio / k."""
-    n_batches: int = 0
-    """0: the per-step ratios above; n > 0: n gradient steps at each level after every
-    training episode, whatever its length (the paper's n_batches, with n_cycles 1)."""
-
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """SAC at both levels (methods/core/sac.py)."""
+    two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
+    """The two-level learner (methods/core/hierarchy.py)."""
     # HAC's own.
     hindsight_actions: bool = True
     """Hindsight action transitions (section 4.2): half the sampled windows take the subgoal
@@ -114,7 +61,6 @@ class HACConfig:
     """Fraction of training windows played as subgoal tests (paper: 0.3)."""
 
     def __post_init__(self) -> None:
-        config_part(TwoLevelConfig, self)  # the shared fields' checks
         check_ranges(self)
 
 
@@ -127,7 +73,7 @@ class HAC(Method):
     def __init__(self, task: TaskSpec, cfg: HACConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         hooks = TwoLevelHooks(test_window=self.test_window, high_targets=self.high_targets)
-        self.learner = TwoLevelLearner(task, cfg, ctx, self.high_reward, hooks)
+        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.high_reward, hooks)
         self.env_reward = self.learner.env_reward
 
     def high_reward(self, next_achieved: np.ndarray, subgoal: np.ndarray, goal: np.ndarray,
@@ -158,7 +104,7 @@ class HAC(Method):
         # Subgoal-testing transitions (section 4.3): a tested subgoal the low level missed,
         # with the action the high level proposed, is penalised -k and not bootstrapped.
         penalised = h.missed_test & ~swap
-        reward = np.where(penalised, -float(self.cfg.k), reward).astype(np.float32)
+        reward = np.where(penalised, -float(self.cfg.two_level.k), reward).astype(np.float32)
         return HighTargets(action, reward, penalised)
 
     def learn(self, env_steps: int) -> None:

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 import numpy as np
@@ -58,6 +58,7 @@ from benchmark.floor.fm.prompts import (
     declare_stage,
     render,
 )
+from benchmark.floor.fm.stages import Example, ExampleInputs
 from benchmark.floor.fm.standins import mentions
 from benchmark.floor.ranges import Range, check_ranges
 from benchmark.floor.reward_code import compile_reward
@@ -66,7 +67,7 @@ from envs.base import DenseTerm, TaskSpec
 from methods.base import Method, register_method
 from methods.core.flat import FlatGoalLearner
 from methods.core.reward_repair import synthesize
-from methods.core.sac import AgentConfig, config_part
+from methods.core.sac import AgentConfig
 
 WEIGHT_RANGE = (0.0, 5.0)
 """Bounds of a term's weight in the coder's answer."""
@@ -243,9 +244,26 @@ def standin_params(task: TaskSpec, context: dict[str, Any], messages: list[dict]
 
 
 # L2R's two stages, each answered offline by the stand-in above.
-MOTION = declare_stage("l2r_motion", "coder", standin_motion)
+def example_motion(inputs: ExampleInputs) -> Example:
+    """What ``rsbench fm ask`` sends: the motion descriptor's messages, as asked here."""
+    return Example(messages=motion_prompt(inputs.task))
+
+
+def example_params(inputs: ExampleInputs) -> Example:
+    """What ``rsbench fm ask`` sends: the reward coder's first attempt, for the description
+    the motion descriptor answers."""
+    description = inputs.answer(MOTION, "the motion description l2r_params needs").strip()
+    return Example(context={"description": description, "attempt": 0},
+                   messages=params_prompt(inputs.task, description))
+
+
+MOTION = declare_stage("l2r_motion", "coder", standin_motion, values=("terms",),
+                       example=example_motion)
 """Stage 1: the motion descriptor describes the motion the instruction asks for."""
-PARAMS = declare_stage("l2r_params", "coder", standin_params)
+PARAMS = declare_stage("l2r_params", "coder", standin_params,
+                       values=("description", "terms", "success_term", "success_threshold",
+                               "target_low", "target_high", "target_note", "max_weight"),
+                       example=example_params)
 """Stage 2: the reward coder sets the weights and target of the fixed term API."""
 
 
@@ -253,42 +271,12 @@ PARAMS = declare_stage("l2r_params", "coder", standin_params)
 class L2RConfig:
     """Config of L2R: reward parameters set once by the coder, then flat SAC+HER."""
 
-    # SAC+HER: the fields of methods/core/sac.py's AgentConfig (a test checks that every
-    # copy agrees with them).
-    hidden: int = 256
-    """Units per hidden layer (paper: 512)."""
-    layers: int = 3
-    """Hidden layers of actors and critics (paper: 3)."""
-    activation: str = "relu"
-    """Hidden activation: relu, tanh or elu (paper: tanh)."""
-    lr: float = 1e-3
-    """Adam learning rate (paper: 1e-3)."""
-    batch_size: int = 256
-    """Transitions per gradient step (paper: 1024)."""
-    gamma: float = 0.98
-    """Discount factor."""
-    tau: float = 0.05
-    """Polyak rate of the target critics."""
-    alpha: float = 0.05
-    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
-    future_p: float = 0.8
-    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
-    random_eps: float = 0.2
-    """Probability of a uniformly random action while training (paper: 0.2)."""
-    noise_eps: float = 0.05
-    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
-    update_ratio: float = 1.0
-    """Gradient steps per environment step."""
-    buffer_episodes: int = 5_000
-    """Replay capacity in episodes."""
-    warmup_episodes: int = 2
-    """Episodes of random actions before learning starts."""
-
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """The SAC+HER learner (methods/core/sac.py)."""
     max_repairs: Annotated[int, Range(ge=0)] = 2
     """Refused parameter answers sent back to the coder before the run fails."""
 
     def __post_init__(self) -> None:
-        config_part(AgentConfig, self)  # the shared fields' checks
         check_ranges(self)
 
 
@@ -305,7 +293,7 @@ class L2R(Method):
         # The program scores the (relabelled) goal; the goal stands in for the subgoal. Its
         # rewards have the scale its weights give them: no target clipping.
         self.learner = FlatGoalLearner(
-            task, cfg, ctx, lambda achieved, goal: self.program(achieved, goal, goal))
+            task, cfg.agent, ctx, lambda achieved, goal: self.program(achieved, goal, goal))
         self.program: Any = None
         self.source: str | None = None
 

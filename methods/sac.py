@@ -11,7 +11,7 @@ update count with fewer switches between acting and learning.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -21,49 +21,17 @@ from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import FlatPolicy
 from methods.core.flat import FlatGoalLearner
-from methods.core.sac import AgentConfig, config_part
+from methods.core.sac import AgentConfig
 
 
 @dataclass(frozen=True)
 class SACConfig:
     """Config of flat SAC+HER."""
 
-    # SAC+HER: the fields of methods/core/sac.py's AgentConfig (a test checks that every
-    # copy agrees with them).
-    hidden: int = 256
-    """Units per hidden layer (paper: 512)."""
-    layers: int = 3
-    """Hidden layers of actors and critics (paper: 3)."""
-    activation: str = "relu"
-    """Hidden activation: relu, tanh or elu (paper: tanh)."""
-    lr: float = 1e-3
-    """Adam learning rate (paper: 1e-3)."""
-    batch_size: int = 256
-    """Transitions per gradient step (paper: 1024)."""
-    gamma: float = 0.98
-    """Discount factor."""
-    tau: float = 0.05
-    """Polyak rate of the target critics."""
-    alpha: float = 0.05
-    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
-    future_p: float = 0.8
-    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
-    random_eps: float = 0.2
-    """Probability of a uniformly random action while training (paper: 0.2)."""
-    noise_eps: float = 0.05
-    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
-    update_ratio: float = 1.0
-    """Gradient steps per environment step."""
-    buffer_episodes: int = 5_000
-    """Replay capacity in episodes."""
-    warmup_episodes: int = 2
-    """Episodes of random actions before learning starts."""
-
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """The SAC+HER learner (methods/core/sac.py)."""
     learn_alpha: bool = False
     """Learn the temperature toward entropy -|A|."""
-
-    def __post_init__(self) -> None:
-        config_part(AgentConfig, self)  # the shared fields' checks
 
 
 @register_method("sac")
@@ -75,8 +43,8 @@ class SAC(Method):
     def __init__(self, task: TaskSpec, cfg: SACConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         # -1/0 rewards: returns lie in [-1/(1-gamma), 0], so targets are clipped there.
-        self.learner = FlatGoalLearner(task, cfg, ctx, None, (-1.0 / (1.0 - cfg.gamma), 0.0),
-                                       cfg.learn_alpha)
+        clip = (-1.0 / (1.0 - cfg.agent.gamma), 0.0)
+        self.learner = FlatGoalLearner(task, cfg.agent, ctx, None, clip, cfg.learn_alpha)
 
     def learn(self, env_steps: int) -> None:
         """Plays whole episodes, updating after each, until ``env_steps`` steps are taken."""

@@ -43,7 +43,7 @@ updates that the adversarial term joins.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 import numpy as np
@@ -65,73 +65,17 @@ from methods.core.hierarchy import (
     two_level_state,
 )
 from methods.core.nets import LOG_STD_MAX, LOG_STD_MIN
-from methods.core.sac import config_part
+from methods.core.sac import AgentConfig
 
 
 @dataclass(frozen=True)
 class SAGAConfig:
     """SAGA: HIER plus a subgoal discriminator and an adversarial term on the high level."""
 
-    # SAC, at both levels: the fields of methods/core/sac.py's AgentConfig (a test checks
-    # that every copy agrees with them).
-    hidden: int = 256
-    """Units per hidden layer (paper: 512)."""
-    layers: int = 3
-    """Hidden layers of actors and critics (paper: 3)."""
-    activation: str = "relu"
-    """Hidden activation: relu, tanh or elu (paper: tanh)."""
-    lr: float = 1e-3
-    """Adam learning rate (paper: 1e-3)."""
-    batch_size: int = 256
-    """Transitions per gradient step (paper: 1024)."""
-    gamma: float = 0.98
-    """Discount factor."""
-    tau: float = 0.05
-    """Polyak rate of the target critics."""
-    alpha: float = 0.05
-    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
-    future_p: float = 0.8
-    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
-    random_eps: float = 0.2
-    """Probability of a uniformly random action while training (paper: 0.2)."""
-    noise_eps: float = 0.05
-    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
-    update_ratio: float = 1.0
-    """Gradient steps per environment step."""
-    buffer_episodes: int = 5_000
-    """Replay capacity in episodes."""
-    warmup_episodes: int = 2
-    """Episodes of random actions before learning starts."""
-
-    # The two-level learner: the fields of methods/core/hierarchy.py's TwoLevelConfig.
-    k: int = 10
-    """Low-level steps per subgoal."""
-    subgoal_eps: float = 0.05
-    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
-    subgoal_reach: float = 0.3
-    """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
-    where the window starts of at most f times each subgoal entry's range (relative subgoals
-    as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
-    demo_episodes: int = 0
-    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
-    and kitchen)."""
-    bc_weight: float = 1.0
-    """Weight of the behaviour-cloning term when demonstrations are used."""
-    high_future_p: float = 0.8
-    """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
-    the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
-    the window's return and the program's reward are computed for that goal."""
-    high_update_ratio: float = 0.0
-    """Gradient steps of the high level per environment step; 0: as ``update_ratio`` (one
-    high-level step per low-level step, the schedule before issue 17). One per high-level
-    transition is update_ratio / k."""
-    n_batches: int = 0
-    """0: the per-step ratios above; n > 0: n gradient steps at each level after every
-    training episode, whatever its length (the paper's n_batches, with n_cycles 1)."""
-    hindsight_actions: bool = False
-    """Must stay false: hindsight action transitions are HAC's (methods/hac.py); the field
-    is kept so that this method's run ids stay as they were."""
-
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """SAC at both levels (methods/core/sac.py)."""
+    two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
+    """The two-level learner (methods/core/hierarchy.py)."""
     # SAGA's own.
     adv_weight: Annotated[float, Range(ge=0)] = 5.0
     """Weight of the adversarial term -log sigmoid D(x, pi(x)) in the high-level actor's
@@ -153,10 +97,6 @@ class SAGAConfig:
     """Discriminator steps, of ``batch_size`` windows each, after every training episode."""
 
     def __post_init__(self) -> None:
-        config_part(TwoLevelConfig, self)  # the shared fields' checks
-        if self.hindsight_actions:
-            raise ValueError("hindsight_actions must be false: hindsight action transitions "
-                             "are HAC's (method 'hac')")
         check_ranges(self)
 
 
@@ -170,11 +110,12 @@ class SAGA(Method):
         super().__init__(task, cfg, ctx)
         # The adversarial term joins every high-level actor loss (none at weight 0).
         hooks = TwoLevelHooks(actor_term=self.adversarial_term if cfg.adv_weight > 0 else None)
-        self.learner = learner = TwoLevelLearner(task, cfg, ctx, self.high_reward, hooks)
+        self.learner = learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx,
+                                                 self.high_reward, hooks)
         # Built after the learner, so both agents start from the same weights as HIER's.
         self.disc = Discriminator(learner.obs_dim + learner.goal_dim + learner.sub.dim,
-                                  cfg.hidden, cfg.layers, cfg.activation, cfg.disc_lr,
-                                  cfg.disc_grad_penalty, ctx.device)
+                                  cfg.agent.hidden, cfg.agent.layers, cfg.agent.activation,
+                                  cfg.disc_lr, cfg.disc_grad_penalty, ctx.device)
         # A stream of its own (D's batches, proposal noise, penalty interpolation), so the
         # learner's stream draws what it would draw in HIER.
         self.disc_rng = ctx.child_rng(2)
@@ -210,7 +151,7 @@ class SAGA(Method):
         low level reached (relative to the window's start), the negative is the actor's.
         """
         learner, sub = self.learner, self.learner.sub
-        h = learner.high_buffer.sample(batch, self.disc_rng, self.cfg.high_future_p)
+        h = learner.high_buffer.sample(batch, self.disc_rng, self.cfg.two_level.high_future_p)
         x = learner.high_input(h.obs, h.goal)
         reached = sub.to_action(sub.project(h.next_achieved), sub.project(h.start_achieved))
         positive = np.concatenate([x, reached], -1).astype(np.float32)
@@ -219,7 +160,7 @@ class SAGA(Method):
 
     def train_discriminator(self) -> dict[str, float]:
         """One discriminator step: reached subgoals -> 1, the actor's proposals -> 0."""
-        positive, negative = self.discriminator_batch(self.cfg.batch_size)
+        positive, negative = self.discriminator_batch(self.cfg.agent.batch_size)
         out = self.disc.update(positive, negative, self.disc_rng)
         self._disc_stats.append(out)
         return out
@@ -241,7 +182,7 @@ class SAGA(Method):
 
     def _after_episode(self, episode: EpisodeLog) -> None:
         """Discriminator steps after each training episode, once the buffer is warm."""
-        if self.learner.high_buffer.size >= self.cfg.warmup_episodes:
+        if self.learner.high_buffer.size >= self.cfg.agent.warmup_episodes:
             for _ in range(self.cfg.disc_updates_per_episode):
                 self.train_discriminator()
 

@@ -14,7 +14,7 @@ Deviations: none beyond VGRS's (frames rendered by replaying the failed episode;
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 import numpy as np
@@ -27,13 +27,20 @@ from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy
 from methods.core.hierarchy import (
+    EpisodeLog,
     TwoLevelConfig,
     TwoLevelLearner,
     load_two_level_state,
     two_level_state,
 )
-from methods.core.reward_synthesis import FeedbackConfig, FeedbackLoop, RewardSynthesizer
-from methods.core.sac import config_part
+from methods.core.reward_synthesis import (
+    FeedbackConfig,
+    FeedbackLoop,
+    Refinement,
+    RewardSynthesizer,
+    failure_frames,
+)
+from methods.core.sac import AgentConfig
 
 
 def standin_single_vlm(task: TaskSpec, context: dict[str, Any], messages: list[dict]) -> str:
@@ -45,7 +52,8 @@ def standin_single_vlm(task: TaskSpec, context: dict[str, Any], messages: list[d
     return refine_answer(task, context, diagnosis, show_diagnosis=True)
 
 
-SINGLE_VLM = declare_stage("vlm_only", "critic", standin_single_vlm)
+SINGLE_VLM = declare_stage("vlm_only", "critic", standin_single_vlm, code=True, frames=True,
+                           program=True)
 """The single VLM reads the failure frames, diagnoses them and rewrites the program."""
 
 
@@ -53,90 +61,18 @@ SINGLE_VLM = declare_stage("vlm_only", "critic", standin_single_vlm)
 class VLMOnlyConfig:
     """Config of vlm_only: VGRS's, with one VLM writing and refining the program."""
 
-    # SAC, at both levels: the fields of methods/core/sac.py's AgentConfig (a test checks
-    # that every copy agrees with them).
-    hidden: int = 256
-    """Units per hidden layer (paper: 512)."""
-    layers: int = 3
-    """Hidden layers of actors and critics (paper: 3)."""
-    activation: str = "relu"
-    """Hidden activation: relu, tanh or elu (paper: tanh)."""
-    lr: float = 1e-3
-    """Adam learning rate (paper: 1e-3)."""
-    batch_size: int = 256
-    """Transitions per gradient step (paper: 1024)."""
-    gamma: float = 0.98
-    """Discount factor."""
-    tau: float = 0.05
-    """Polyak rate of the target critics."""
-    alpha: float = 0.05
-    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
-    future_p: float = 0.8
-    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
-    random_eps: float = 0.2
-    """Probability of a uniformly random action while training (paper: 0.2)."""
-    noise_eps: float = 0.05
-    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
-    update_ratio: float = 1.0
-    """Gradient steps per environment step."""
-    buffer_episodes: int = 5_000
-    """Replay capacity in episodes."""
-    warmup_episodes: int = 2
-    """Episodes of random actions before learning starts."""
-
-    # The two-level learner: the fields of methods/core/hierarchy.py's TwoLevelConfig.
-    k: int = 10
-    """Low-level steps per subgoal."""
-    subgoal_eps: float = 0.05
-    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
-    subgoal_reach: float = 0.3
-    """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
-    where the window starts of at most f times each subgoal entry's range (relative subgoals
-    as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
-    demo_episodes: int = 0
-    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
-    and kitchen)."""
-    bc_weight: float = 1.0
-    """Weight of the behaviour-cloning term when demonstrations are used."""
-    high_future_p: float = 0.8
-    """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
-    the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
-    the window's return and the program's reward are computed for that goal."""
-    high_update_ratio: float = 0.0
-    """Gradient steps of the high level per environment step; 0: as ``update_ratio`` (one
-    high-level step per low-level step, the schedule before issue 17). One per high-level
-    transition is update_ratio / k."""
-    n_batches: int = 0
-    """0: the per-step ratios above; n > 0: n gradient steps at each level after every
-    training episode, whatever its length (the paper's n_batches, with n_cycles 1)."""
-    hindsight_actions: bool = False
-    """Must stay false: hindsight action transitions are HAC's (methods/hac.py); the field
-    is kept so that this method's run ids stay as they were."""
-
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """SAC at both levels (methods/core/sac.py)."""
+    two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
+    """The two-level learner (methods/core/hierarchy.py)."""
+    feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
+    """The trigger and refinement (methods/core/reward_synthesis.py)."""
     # The synthesized program.
     max_repairs: Annotated[int, Range(ge=0)] = 2
     """Repairs asked for after a refused program before the previous version stays."""
 
-    # Step 4, the trigger and refinement: the fields of methods/core/reward_synthesis.py's
-    # FeedbackConfig.
-    window: int = 20
-    """Episodes in the moving average eta_w of training success."""
-    slope_eps: float = 0.002
-    """|slope| of eta_w (per episode) under which training counts as stagnating."""
-    level: float = 0.6
-    """eta_w under which a stagnation triggers a refinement."""
-    max_versions: int = 5
-    """Most reward versions a run may reach (version 1 included)."""
-    critic_frames: int = 4
-    """Frames of the failed episode shown to the critic."""
-
     def __post_init__(self) -> None:
-        config_part(TwoLevelConfig, self)  # the shared fields' checks
-        config_part(FeedbackConfig, self)
         check_ranges(self)
-        if self.hindsight_actions:
-            raise ValueError("hindsight_actions must be false: hindsight action transitions "
-                             "are HAC's (method 'hac')")
 
 
 @register_method("vlm_only")
@@ -149,9 +85,14 @@ class VLMOnly(Method):
     def __init__(self, task: TaskSpec, cfg: VLMOnlyConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs, role="critic")
-        self.learner = TwoLevelLearner(task, cfg, ctx, self.reward)
-        self.feedback = FeedbackLoop(task, ctx, cfg, self.reward,
-                                     single_vlm_stage=SINGLE_VLM)
+        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward)
+        self.feedback = FeedbackLoop(cfg.feedback, ctx, self.reward, self._refine)
+
+    def _refine(self, failure: EpisodeLog) -> Refinement:
+        """One VLM reads the failed episode's frames and writes the program in one answer
+        (its diagnosis is in that answer, saved under reward_versions/)."""
+        frames = failure_frames(self.task, failure, self.cfg.feedback.critic_frames)
+        return Refinement(self.reward.refine("", frames, stage=SINGLE_VLM))
 
     def learn(self, env_steps: int) -> None:
         if self.reward.program is None:

@@ -1,12 +1,29 @@
 """Helpers for tests that compare run folders written in different places or times."""
 
+import json
 import re
 from pathlib import Path
+
+from benchmark.harness.run_folder import EVENTS
+
+MEASURED_EVENTS = ("timing", "probe_timing")
+"""The event kinds that hold measured wall or CPU seconds, which depend on the machine's load:
+the runner's ``timing`` (benchmark/harness/runner.py) and the reward probe's
+``probe_timing`` (methods/core/reward_repair.py). No other event or file of a run holds one."""
 
 _TIMING = re.compile(rb"\d+\.\d+ ms per batch")
 
 
+def reproducible_events(run_dir: Path) -> list[dict]:
+    """A run's events in order, less those of the MEASURED_EVENTS kinds."""
+    events = [json.loads(line) for line in (run_dir / EVENTS).read_text().splitlines()]
+    return [e for e in events if e["kind"] not in MEASURED_EVENTS]
+
+
 def program_bytes(path: Path) -> bytes:
-    """A saved reward program's bytes with its header's measured timing blanked: the probe's
-    milliseconds per batch depend on the machine's load, not on the run."""
+    """A saved reward program's bytes with its header's measured timing blanked, for runs
+    written before the header stopped recording the probe's milliseconds per batch.
+
+    Deprecated: a new run's header holds no timing (methods/core/reward_repair.py); compare
+    ``path.read_bytes()``. Kept while tests/methods/test_l2r.py still calls it."""
     return _TIMING.sub(b"<timing> ms per batch", path.read_bytes())

@@ -8,13 +8,12 @@ import json
 from pathlib import Path
 
 from benchmark.floor.errors import RsbenchError
+from benchmark.floor.reward_code.program import check_file
 from benchmark.harness.run_folder import REWARD_VERSIONS
+from envs import get_task
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from benchmark.floor.reward_code.program import check_file
-    from envs import get_task
-
     path = Path(args.file)
     if not path.is_file():
         raise RsbenchError(f"no such file: {path}")
@@ -55,17 +54,3 @@ def cmd_show(args: argparse.Namespace) -> int:
         previous = (a["version"], code)
     return 0
 
-
-def add_parsers(sub) -> None:
-    """Registers ``reward check`` and ``reward show`` under the main parser's subcommands."""
-    reward = sub.add_parser("reward", help="check reward programs and show a run's versions")
-    rsub = reward.add_subparsers(dest="reward_command", required=True, metavar="COMMAND")
-    p = rsub.add_parser("check", help="compile and probe one reward program file",
-                        description="Exit 0 if the program is accepted; otherwise print the "
-                                    "refusal's category and message and exit 1.")
-    p.add_argument("--task", required=True, help="task whose reward signature and API apply")
-    p.add_argument("file", help="a .py program or a saved model answer")
-    p.set_defaults(func=cmd_check)
-    p = rsub.add_parser("show", help="list a run's reward versions with their diffs")
-    p.add_argument("run_dir", help="run folder (holding reward_versions/)")
-    p.set_defaults(func=cmd_show)

@@ -1,9 +1,5 @@
 """``rsbench demo`` and ``rsbench render``: a task's scripted demonstration, its scene and
-the frames of one episode (what a VLM critic is shown).
-
-The tasks, Gymnasium and MuJoCo are imported by the commands, not by this module, so that
-building the CLI's parser (every ``rsbench`` command) does not import them.
-"""
+the frames of one episode (what a VLM critic is shown)."""
 
 from __future__ import annotations
 
@@ -12,13 +8,14 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
+from benchmark.cli.parsers import Subparsers, add_tasks
 from benchmark.floor.errors import FolderError, RsbenchError, path_problem
-
-POLICIES = ("demo", "random")
-"""Who plays the episode ``rsbench render --frames`` draws: the task's scripted demonstration
-or uniform random actions seeded by the episode's seed."""
+from benchmark.floor.fm.request import to_png
+from benchmark.harness.evaluation import evaluate
+from envs import get_task
 
 
 def demo_success(task_name: str, episodes: int) -> tuple[float, float]:
@@ -27,9 +24,6 @@ def demo_success(task_name: str, episodes: int) -> tuple[float, float]:
     Uses the evaluation protocol of every method (``evaluate``); the
     rate counts the policy's own time too.
     """
-    from benchmark.harness.evaluation import evaluate
-    from envs import get_task
-
     task = get_task(task_name)
     steps = 0
 
@@ -50,11 +44,6 @@ def render_initial(task_name: str, seed: int, out_path: str | Path, size: int = 
     Returns the path and the median time (s) of ``repeat`` renders of the frame (the first,
     which builds the GL context, not counted when ``repeat`` > 1).
     """
-    import gymnasium as gym
-
-    from benchmark.floor.fm.request import to_png
-    from envs import get_task
-
     task = get_task(task_name)
     env = gym.make(task.env_id, max_episode_steps=task.episode_steps, render_mode="rgb_array",
                    width=size, height=size)
@@ -91,8 +80,6 @@ def render_episode(task_name: str, seed: int, policy: str, n_frames: int,
     played again from the same seed with the frames spaced over the steps it took. Returns
     the frames, the episode's steps and whether it ended in success.
     """
-    from envs import get_task
-
     task = get_task(task_name)
 
     def play(length: int) -> tuple[list[np.ndarray], int, bool]:
@@ -129,8 +116,6 @@ def write_frames(frames: list[np.ndarray], out_dir: str | Path) -> list[Path]:
 
     Refuses a folder that already holds frame files, so frames of two episodes never mix.
     """
-    from benchmark.floor.fm.request import to_png
-
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise FolderError(f"--out {out} is a file; give a folder for the frames")
@@ -179,8 +164,6 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def _render_frames(args: argparse.Namespace) -> int:
     """``rsbench render --frames N --policy P --out DIR``: an episode's frames."""
-    from envs import get_task
-
     if args.frames is None:
         raise RsbenchError("--policy needs --frames N (how many frames of the episode to "
                            "write)")
@@ -204,31 +187,10 @@ def _render_frames(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parsers(sub) -> None:
-    """Registers ``demo`` and ``render`` under the main parser's subcommands."""
-    p = sub.add_parser("demo", help="run a task's scripted demonstration and print its "
-                                    "success rate")
-    p.add_argument("--task", required=True, help="task name (see `rsbench list`)")
-    p.add_argument("--episodes", type=int, default=50,
-                   help="evaluation episodes, played on the task's fixed eval seeds "
-                        "(default: 50)")
-    p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("render", help="write a PNG of a task's initial scene, or N evenly "
-                                      "spaced frames of one episode (--frames)")
-    p.add_argument("--task", required=True, help="task name (see `rsbench list`)")
-    p.add_argument("--seed", type=int, default=0, help="env seed of the reset (default: 0)")
-    p.add_argument("--out", required=True, metavar="FILE.png|DIR",
-                   help="output PNG file; with --frames, the folder for frame_00.png ...")
-    p.add_argument("--frames", type=int, default=None, metavar="N",
-                   help="play one episode and write N evenly spaced frames of it, first and "
-                        "last state included")
-    p.add_argument("--policy", choices=POLICIES, default=None,
-                   help="who plays the episode for --frames: the task's scripted "
-                        "demonstration or uniform random actions (default: demo)")
-    p.add_argument("--size", type=int, default=256,
-                   help="frame width and height in pixels (default: 256)")
-    p.add_argument("--repeat", type=int, default=1,
-                   help="render the frame this many times and print the median render time "
-                        "(the first render, which sets up the GL context, is not timed)")
-    p.set_defaults(func=cmd_render)
+def add_parsers(sub: Subparsers) -> None:
+    """Adds ``demo`` and ``render`` to a parser of one's own, each bound to its command as
+    ``func`` (``rsbench`` itself finds them in ``benchmark.cli.main.COMMANDS``)."""
+    add_tasks(sub)
+    sub.choices["demo"].set_defaults(func=cmd_demo)
+    sub.choices["render"].set_defaults(func=cmd_render)

@@ -12,11 +12,6 @@ without extras reads ``int``), so nothing that enters a run id changes. A config
 a config (``benchmark/harness/config.py``), so a bad value is refused, naming the key, the
 value and the range, before any run folder exists. A refusal quotes the first sentence of
 the field's docstring, so the range's reason is written once, under the field.
-
-A field added to a config after results were committed carries ``AddedLater()`` in its
-annotation too: while it holds its default it is left out of the run id
-(``ResolvedConfig.identity()``), so committed runs keep their ids and a changed value still
-makes another configuration.
 """
 
 from __future__ import annotations
@@ -71,24 +66,6 @@ class Range:
         return "a finite number"
 
 
-@dataclass(frozen=True)
-class AddedLater:
-    """Marks a config field added after results were committed: at its default it stays out
-    of the run id (the runs from before it resolve to their old ids)."""
-
-    why: str = ""
-    """What the field added (e.g. the issue), for a reader of the annotation."""
-
-
-def added_later(cls: type) -> frozenset[str]:
-    """Returns the fields of the dataclass ``cls`` marked ``AddedLater`` (inherited ones
-    included)."""
-    hints = typing.get_type_hints(cls, include_extras=True)
-    return frozenset(f.name for f in dataclasses.fields(cls)
-                     if any(isinstance(extra, AddedLater)
-                            for extra in getattr(hints.get(f.name), "__metadata__", ())))
-
-
 def declared_ranges(cls: type) -> dict[str, Range]:
     """Returns field -> Range of the dataclass ``cls`` as its annotations declare them
     (inherited fields included)."""
@@ -116,15 +93,21 @@ def _class_docs(cls: type) -> dict[str, str]:
             and isinstance(n.value.value, str)}
 
 
-def field_summary(cls: type, name: str) -> str:
-    """Returns the first sentence of the docstring under field ``name`` of ``cls`` (or of the
-    base class that declares it); empty if there is none."""
+def field_doc(cls: type, name: str) -> str:
+    """Returns the docstring under field ``name`` of ``cls`` (or of the base class that
+    declares it), whitespace folded; empty if there is none."""
     for klass in cls.__mro__:
         doc = _class_docs(klass).get(name)
         if doc:
-            text = " ".join(doc.replace("``", "'").split())
-            return re.split(r"(?<=\.)\s+(?=[A-Z])", text, maxsplit=1)[0].rstrip(".")
+            return " ".join(doc.replace("``", "'").split())
     return ""
+
+
+def field_summary(cls: type, name: str) -> str:
+    """Returns the first sentence of the docstring under field ``name`` of ``cls`` (or of the
+    base class that declares it); empty if there is none."""
+    text = field_doc(cls, name)
+    return re.split(r"(?<=\.)\s+(?=[A-Z])", text, maxsplit=1)[0].rstrip(".") if text else ""
 
 
 def out_of_range(cls: type, name: str, value: Any, rng: Range, label: str = "",

@@ -1,35 +1,37 @@
-"""Profiles (TOML), frozen config dataclasses and typed ``--set`` overrides.
+"""Profiles (TOML), frozen config dataclasses built from shared parts, typed ``--set``
+overrides, and the run identity.
 
-A profile file has this shape (every section optional)::
+A method's Config names the shared parts it uses as nested dataclasses (``agent``:
+methods/core/sac.py, ``two_level``: methods/core/hierarchy.py, ``feedback``:
+methods/core/reward_synthesis.py) and adds its own fields. A profile file has this shape
+(every section optional)::
 
     description = "..."
     [run]                      # RunConfig: the harness schedule
-    [agent]                    # fields shared by method Configs (each method takes the
-                               # ones its Config has: networks, batch, exploration, ...)
-    [methods.<method>]         # that method's Config
-    [tasks.<task>.run]         # RunConfig overrides for one task
+    [agent]                    # a part: applies to every method whose Config has it
+    [two_level]
+    [feedback]
+    [methods.<method>]         # that method's own fields
+    [methods.<method>.agent]   # one method's part
+    [tasks.<task>.run]         # the same tables again, for one task
     [tasks.<task>.agent]
     [tasks.<task>.methods.<method>]
     [fm]                       # FMConfig: models of the FM roles, sampling, budget
 
-A run's config resolves as: dataclass defaults < [run] / [agent] < [methods.M] <
-[tasks.T.run] / [tasks.T.agent] < [tasks.T.methods.M] < --set.
+A run's config resolves as: dataclass defaults < [run] / part tables < [methods.M] <
+[tasks.T.run] / [tasks.T.<part>] < [tasks.T.methods.M] < --set.
 Every key and value is checked against the dataclass it configures; mistakes name the key,
-the file and the closest valid key.
+the file and the closest valid key. Every numeric field has a valid range, declared once in
+its annotation (``benchmark/floor/ranges.py``) and checked here before a config is built.
 
-Every numeric field has a valid range, checked here before a config is built (so before any
-run folder exists). A range is declared once, in the annotation of the field where the field
-is defined (``hidden: Annotated[int, Range(ge=1)] = 256``, see ``benchmark/floor/ranges.py``). A
-method's Config that spells out a shared group's fields (``AgentConfig``, ``TwoLevelConfig``,
-``FeedbackConfig``: tests check that the copies agree) takes the group's ranges by field name
-and declares only its own fields' ranges; ``field_ranges`` merges the two. A test fails when a
-numeric field of any config has no range.
+What a run id hashes is ``ResolvedConfig.identity``, versioned by ``IDENTITY_SCHEMA``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import sys
+import textwrap
 import types
 import typing
 from dataclasses import dataclass
@@ -38,18 +40,9 @@ from typing import Annotated, Any
 
 from benchmark.floor.errors import ConfigError, UnknownNameError, closest, unknown_name_message
 from benchmark.floor.fm.config import FMConfig, with_model_overrides
-from benchmark.floor.ranges import (
-    AddedLater,
-    Range,
-    added_later,
-    check_ranges,
-    declared_ranges,
-    out_of_range,
-)
+from benchmark.floor.ranges import Range, check_ranges, declared_ranges, field_doc, out_of_range
 from envs import TASKS, get_task
 from methods import METHODS, get_method
-from methods.core.hierarchy import TwoLevelConfig
-from methods.core.reward_synthesis import FeedbackConfig
 from methods.core.sac import LEARNER_VERSION, AgentConfig
 
 if sys.version_info >= (3, 11):
@@ -59,43 +52,49 @@ else:  # pragma: no cover
 
 PROFILE_DIR = Path(__file__).parent / "profiles"
 
-SHARED_PARTS: tuple[type, ...] = (AgentConfig, TwoLevelConfig, FeedbackConfig)
-"""The field groups of the shared learners; a Config with all of a group's fields has its
-ranges."""
+IDENTITY_SCHEMA = 2
+"""The version of what a run id hashes (``ResolvedConfig.identity``): bump it when that
+changes, so that runs made before carry an older schema in their manifest and ``rsbench
+reproduce`` names them as such.
+
+1. flat method configs, fields added later left out at their default (the runs committed
+   before configs were built from parts);
+2. {schema, run, method (every field, parts nested), learner version for a method with an
+   ``agent`` part, FM settings of the method's roles}.
+"""
 
 
-def field_ranges(cls: type) -> dict[str, Range]:
-    """Returns field -> valid Range of the config dataclass ``cls``: those of each shared
-    group whose fields it has, then its own declared ones (which win)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    out: dict[str, Range] = {}
-    for part in SHARED_PARTS:
-        if {f.name for f in dataclasses.fields(part)} <= names:
-            out.update(declared_ranges(part))
-    out.update(declared_ranges(cls))
+def parts_of(cls: type) -> dict[str, type]:
+    """Returns the shared parts of the config dataclass ``cls``: field name -> part class
+    (a field whose type is a dataclass)."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)
+            if dataclasses.is_dataclass(hints[f.name])}
+
+
+def part_tables() -> dict[str, type]:
+    """Returns every part name used by a registered method -> its class (one class a name)."""
+    out: dict[str, type] = {}
+    for name in METHODS:
+        for part, cls in parts_of(METHODS.get(name).Config).items():
+            if out.setdefault(part, cls) is not cls:
+                raise ConfigError(f"part '{part}' of method '{name}' is {cls.__name__}, "
+                                  f"elsewhere {out[part].__name__}: one class a part name")
     return out
 
 
-def fields_added_later(cls: type) -> frozenset[str]:
-    """Returns the fields of the config dataclass ``cls`` marked ``AddedLater``: its own and
-    those of each shared group whose fields it has (a copy takes the group's marker, as it
-    takes its range)."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    out = set(added_later(cls))
-    for part in SHARED_PARTS:
-        if {f.name for f in dataclasses.fields(part)} <= names:
-            out |= added_later(part)
-    return frozenset(out & names)
-
-
-def config_identity(config: Any) -> dict[str, Any]:
-    """Returns a config dataclass as plain data without the ``AddedLater`` fields that hold
-    their default: a field added after results were committed leaves their run ids as they
-    were until it is changed (then the run is another configuration, as it should be)."""
-    out, added = dataclasses.asdict(config), fields_added_later(type(config))
-    for f in dataclasses.fields(config):
-        if f.name in added and out[f.name] == f.default:
-            del out[f.name]
+def nest_flat(cls: type, values: dict[str, Any]) -> dict[str, Any]:
+    """Returns flat ``values`` (a method config as stored before parts, identity schema 1)
+    nested by part: a key that is no own field of ``cls`` goes to the part that has it."""
+    parts = parts_of(cls)
+    owners = {f.name: part for part, pcls in parts.items() for f in dataclasses.fields(pcls)}
+    own = {f.name for f in dataclasses.fields(cls)}
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        if key in own or key not in owners:
+            out[key] = value
+        else:
+            out.setdefault(owners[key], {})[key] = value
     return out
 
 
@@ -113,7 +112,7 @@ class RunConfig:
     """torch intra-op threads (fixed, so results do not depend on the machine's load)."""
     device: str = "cpu"
     """torch device to train on ("cpu" or "cuda")."""
-    latency_aware: Annotated[bool, AddedLater("issue 16")] = False
+    latency_aware: bool = False
     """Also evaluate a method with a model in the control loop (cap, direct_vlm) as a robot
     runs it: its last action or waypoint held while a call is in flight, for ceil(latency /
     control period) steps (benchmark/harness/evaluation.py); evals.csv then has a
@@ -184,39 +183,29 @@ def _check_methods(data: dict[str, Any], where: str, path: Path) -> None:
         build_config(METHODS.get(method).Config, values, f"[{where}methods.{method}]", path)
 
 
-def _agent_values(values: dict[str, Any], config_cls: type) -> dict[str, Any]:
-    """Returns the [agent] entries that ``config_cls`` has a field for."""
-    names = {f.name for f in dataclasses.fields(config_cls)}
-    return {k: v for k, v in values.items() if k in names}
-
-
-def _check_agent(data: dict[str, Any], where: str, path: Path) -> None:
-    """Each [agent] key must configure some method; each value must suit every such one."""
-    values = _section(data, "agent", where, path)
-    configs = {name: METHODS.get(name).Config for name in METHODS}
-    known = sorted({f.name for c in configs.values() for f in dataclasses.fields(c)})
-    _check_keys(values, known, f"[{where}agent]", path)
-    for name, config_cls in configs.items():
-        build_config(config_cls, _agent_values(values, config_cls),
-                     f"[{where}agent] (as method {name} reads it)", path)
+def _check_parts(data: dict[str, Any], where: str, path: Path) -> None:
+    """Each part table ([agent], [two_level], ...) must build its part."""
+    for part, cls in part_tables().items():
+        build_config(cls, _section(data, part, where, path), f"[{where}{part}]", path)
 
 
 def _check_profile(data: dict[str, Any], path: Path) -> None:
-    _check_keys(data, ["description", "run", "agent", "methods", "tasks", "fm"],
+    parts = list(part_tables())
+    _check_keys(data, ["description", "run", *parts, "methods", "tasks", "fm"],
                 "the top level", path)
     build_config(RunConfig, _section(data, "run", "", path), "[run]", path)
     build_config(FMConfig, _section(data, "fm", "", path), "[fm]", path)
-    _check_agent(data, "", path)
+    _check_parts(data, "", path)
     _check_methods(data, "", path)
     for task, values in _section(data, "tasks", "", path).items():
         if task not in TASKS:
             raise ConfigError(f"in {path}: {unknown_name_message('task', task, TASKS)}")
         if not isinstance(values, dict):
             raise ConfigError(f"[tasks.{task}] in {path} must be a table")
-        _check_keys(values, ["run", "agent", "methods"], f"[tasks.{task}]", path)
+        _check_keys(values, ["run", *parts, "methods"], f"[tasks.{task}]", path)
         run_values = _section(values, "run", f"tasks.{task}", path)
         build_config(RunConfig, run_values, f"[tasks.{task}.run]", path)
-        _check_agent(values, f"tasks.{task}.", path)
+        _check_parts(values, f"tasks.{task}.", path)
         _check_methods(values, f"tasks.{task}.", path)
 
 
@@ -282,19 +271,41 @@ def coerce(value: Any, hint: Any, key: str, where: str, path: Path | str) -> Any
     raise ConfigError(f"'{key}' in {where}: unsupported config field type {hint!r}")
 
 
+def _unknown_key(cls: type, key: str, where: str, path: Path | str) -> ConfigError:
+    """The refusal of a key ``cls`` has no field for; a field of one of its parts is named
+    as the part's (``window`` -> ``feedback.window``)."""
+    valid = [f.name for f in dataclasses.fields(cls)]
+    in_parts = [f"{part}.{key}" for part, pcls in parts_of(cls).items()
+                if key in {f.name for f in dataclasses.fields(pcls)}]
+    guess = in_parts[0] if in_parts else closest(key, valid)
+    hint = f"; did you mean '{guess}'?" if guess else ""
+    return ConfigError(f"unknown key '{key}' in {where} of {path}{hint} "
+                       f"valid keys: {', '.join(valid)}")
+
+
 def build_config(cls: type, values: dict[str, Any], where: str, path: Path | str,
                  shown_as: str = "") -> Any:
     """Builds the frozen dataclass ``cls`` from ``values``, rejecting unknown or mistyped keys
-    and values outside their range.
+    and values outside their range; a part's values are a table (a dict) of its own.
 
-    ``shown_as`` is the one key of ``values`` as the user wrote it (``method.hidden`` for
-    ``--set method.hidden=0``); a refusal names it instead of the section and the file.
+    ``shown_as`` is the one key of ``values`` as the user wrote it (``agent.hidden`` for
+    ``--set agent.hidden=0``); a refusal names it instead of the section and the file.
     """
     hints = typing.get_type_hints(cls)
-    valid = [f.name for f in dataclasses.fields(cls)]
-    _check_keys(values, valid, where, Path(path) if not isinstance(path, Path) else path)
-    kwargs = {k: coerce(v, hints[k], k, where, path) for k, v in values.items()}
-    ranges = field_ranges(cls)
+    parts = parts_of(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        if key not in names:
+            raise _unknown_key(cls, key, where, path)
+        if key in parts:
+            if not isinstance(value, dict):
+                raise ConfigError(f"'{key}' in {where} of {path} is a part of the config: "
+                                  f"give it as a table ([...{key}] or {key}.field = value)")
+            kwargs[key] = build_config(parts[key], value, f"{where[:-1]}.{key}]", path, shown_as)
+        else:
+            kwargs[key] = coerce(value, hints[key], key, where, path)
+    ranges = declared_ranges(cls)
     for key, value in kwargs.items():
         if key in ranges and value is not None and value not in ranges[key]:
             raise ConfigError(out_of_range(cls, key, values[key], ranges[key], shown_as,
@@ -325,8 +336,8 @@ def parse_override(text: str) -> tuple[str, str, Any]:
 
 
 def is_learner(method_config: object) -> bool:
-    """Whether a method's config holds every SAC field (the method trains SAC agents)."""
-    return all(hasattr(method_config, f.name) for f in dataclasses.fields(AgentConfig))
+    """Whether a method trains SAC agents (its config has the ``agent`` part)."""
+    return isinstance(getattr(method_config, "agent", None), AgentConfig)
 
 
 @dataclass(frozen=True)
@@ -346,20 +357,67 @@ class ResolvedConfig:
         return out
 
     def identity(self) -> dict[str, Any]:
-        """Returns what defines the run's results (hashed into the run id).
-
-        FM settings count only for the roles the method uses, and only those that change
-        answers (models, sampling), not retries, budgets or the server address. A field
-        marked ``AddedLater`` counts only once it leaves its default (``config_identity``).
-        A method that trains SAC agents counts ``LEARNER_VERSION`` from version 2 on.
-        """
-        out: dict[str, Any] = {"run": config_identity(self.run),
-                               "method": config_identity(self.method)}
-        if is_learner(self.method) and LEARNER_VERSION > 1:
+        """Returns what defines the run's results, hashed into the run id (schema
+        ``IDENTITY_SCHEMA``): the run schedule, every method field (parts nested), the SAC
+        update's version for a method with an ``agent`` part, and the FM settings that change
+        the answers of the method's roles (models, sampling; not retries, budgets or the
+        server address)."""
+        out: dict[str, Any] = {"schema": IDENTITY_SCHEMA, "run": dataclasses.asdict(self.run),
+                               "method": dataclasses.asdict(self.method)}
+        if is_learner(self.method):
             out["learner"] = LEARNER_VERSION
         if self.fm is not None and self.fm_roles:
             out["fm"] = self.fm.identity(self.fm_roles)
         return out
+
+
+def _merge(base: dict[str, Any], more: dict[str, Any]) -> dict[str, Any]:
+    """Returns ``base`` updated by ``more``, tables merged key by key."""
+    out = dict(base)
+    for key, value in more.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _method_layers(data: dict[str, Any], method: str, config_cls: type) -> dict[str, Any]:
+    """Returns one level of a profile (top or one task's) as ``method`` reads it: the part
+    tables its Config has, then its [methods.<method>] table."""
+    parts = {p: data[p] for p in parts_of(config_cls) if p in data}
+    return _merge(parts, data.get("methods", {}).get(method, {}))
+
+
+def _override(values: dict[str, Any], path: list[str], value: Any) -> dict[str, Any]:
+    """Returns ``values`` with the key at ``path`` (a part's key: two names) set."""
+    if len(path) == 1:
+        return {**values, path[0]: value}
+    return {**values, path[0]: _override(values.get(path[0], {}), path[1:], value)}
+
+
+def _apply_override(text: str, method: str, config_cls: type) -> tuple[str, dict[str, Any]]:
+    """Checks one ``--set`` and returns (its section: run, fm or method, and the values it
+    sets there, nested as the section's config is)."""
+    section, key, value = parse_override(text)
+    shown = f"{section}.{key}"
+    head, *sub = section.split(".")
+    parts = part_tables()
+    if section in ("run", "fm"):
+        build_config(RunConfig if section == "run" else FMConfig, {key: value},
+                     f"[{section}]", "--set", shown)
+        return section, {key: value}
+    if head in parts and not sub:  # a part, for the run's method when it has it
+        build_config(parts[head], {key: value}, f"[{head}]", "--set", shown)
+        return "method", ({head: {key: value}} if head in parts_of(config_cls) else {})
+    if head in ("method", method, *METHODS) and len(sub) <= 1:
+        target = config_cls if head in ("method", method) else METHODS.get(head).Config
+        nested = _override({}, [*sub, key], value)
+        build_config(target, nested, f"[methods.{method if target is config_cls else head}]",
+                     "--set", shown)
+        return "method", (nested if target is config_cls else {})
+    sections = ["run", "fm", *parts, "method", *METHODS]
+    raise ConfigError(f"override '{text}': " + unknown_name_message("section", section, sections))
 
 
 def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...] = (),
@@ -370,8 +428,10 @@ def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...]
         profile: a loaded profile.
         task: registered task name.
         method: registered method name.
-        overrides: ``section.key=value`` strings; section ``run``, ``fm``, ``method`` (the
-            run's method) or a method name (applied only when that method runs).
+        overrides: ``section.key=value`` strings; section ``run``, ``fm``, a part (``agent``,
+            ``two_level``, ``feedback``: for the run's method when it has that part),
+            ``method`` (the run's method; ``method.agent`` for its part) or a method name
+            (applied only when that method runs).
         fm_models: role -> model chosen on the command line (wins over the environment's
             ``RSBENCH_<ROLE>_MODEL``, which wins over the profile).
     """
@@ -381,37 +441,51 @@ def resolve(profile: Profile, task: str, method: str, overrides: tuple[str, ...]
         raise ConfigError(f"method '{method}' does not run on task '{task}': {why_not}")
     config_cls = method_cls.Config
     data = profile.data
-    fm_values = dict(data.get("fm", {}))
     task_data = data.get("tasks", {}).get(task, {})
-    run_values = {**data.get("run", {}), **task_data.get("run", {})}
-    method_values = {
-        **_agent_values(data.get("agent", {}), config_cls),
-        **data.get("methods", {}).get(method, {}),
-        **_agent_values(task_data.get("agent", {}), config_cls),
-        **task_data.get("methods", {}).get(method, {}),
+    values: dict[str, dict[str, Any]] = {
+        "run": {**data.get("run", {}), **task_data.get("run", {})},
+        "fm": dict(data.get("fm", {})),
+        "method": _merge(_method_layers(data, method, config_cls),
+                         _method_layers(task_data, method, config_cls)),
     }
     for text in overrides:
-        section, key, value = parse_override(text)
-        shown = f"{section}.{key}"
-        if section == "run":
-            build_config(RunConfig, {key: value}, "[run]", "--set", shown)
-            run_values[key] = value
-        elif section == "fm":
-            build_config(FMConfig, {key: value}, "[fm]", "--set", shown)
-            fm_values[key] = value
-        elif section in ("method", method):
-            build_config(config_cls, {key: value}, f"[methods.{method}]", "--set", shown)
-            method_values[key] = value
-        elif section in METHODS:
-            build_config(METHODS.get(section).Config, {key: value}, f"[methods.{section}]",
-                         "--set", shown)
-        else:
-            raise ConfigError(
-                f"override '{text}': "
-                + unknown_name_message("section", section, ["run", "fm", "method", *METHODS])
-            )
-    run_cfg = build_config(RunConfig, run_values, "[run]", profile.path)
-    method_cfg = build_config(config_cls, method_values, f"[methods.{method}]", profile.path)
-    fm_cfg = with_model_overrides(build_config(FMConfig, fm_values, "[fm]", profile.path),
+        section, more = _apply_override(text, method, config_cls)
+        values[section] = _merge(values[section], more)
+    run_cfg = build_config(RunConfig, values["run"], "[run]", profile.path)
+    method_cfg = build_config(config_cls, values["method"], f"[methods.{method}]",
+                              profile.path)
+    fm_cfg = with_model_overrides(build_config(FMConfig, values["fm"], "[fm]", profile.path),
                                   fm_models or {})
     return ResolvedConfig(run_cfg, method_cfg, fm_cfg, tuple(method_cls.fm_roles))
+
+
+def flat_config(cls: type, **values: Any) -> Any:
+    """Builds the config dataclass ``cls`` from flat field values, each going to ``cls``'s
+    own field or to the part that has it (``flat_config(VGRSConfig, hidden=16, k=5)``)."""
+    return build_config(cls, nest_flat(cls, values), f"[{cls.__name__}]", "flat_config")
+
+
+def describe_config(method: str, profile: str = "quick", task: str = "maze") -> str:
+    """Returns the fully resolved config of ``method`` on ``task`` under ``profile``, part by
+    part, one line a field with its value and docstring (``rsbench list --config``)."""
+    resolved = resolve(load_profile(profile), task, method)
+    lines = [f"{method} on {task}, profile {profile} "
+             f"(run id schema {IDENTITY_SCHEMA}; defaults < profile < --set):"]
+
+    def block(title: str, config: Any) -> None:
+        cls = type(config)
+        lines.append(f"\n[{title}]  {cls.__name__}")
+        for f in dataclasses.fields(cls):
+            if f.name in parts_of(cls):
+                continue
+            lines.append(f"  {f.name} = {getattr(config, f.name)!r}")
+            doc = field_doc(cls, f.name)
+            lines.extend(f"      {line}" for line in textwrap.wrap(doc, 88))
+
+    block("run", resolved.run)
+    for part in parts_of(type(resolved.method)):
+        block(part, getattr(resolved.method, part))
+    block(f"methods.{method}", resolved.method)
+    if resolved.fm_roles:
+        block("fm", resolved.fm)
+    return "\n".join(lines)

@@ -59,7 +59,7 @@ def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
     import torch
 
     from benchmark.floor.context import RunContext
-    from benchmark.harness.config import build_config
+    from benchmark.harness.config import build_config, nest_flat
     from envs import get_task
     from methods import get_method
 
@@ -75,8 +75,10 @@ def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
                        f"run {manifest['run_id']}")
     task = get_task(manifest["task"])
     method_cls = get_method(manifest["method"])
-    cfg = build_config(method_cls.Config, manifest["config"]["method"], "[methods]",
-                       run_dir / MANIFEST)
+    values = manifest["config"]["method"]
+    if manifest.get("identity_schema", 1) < 2:  # a flat config, stored before parts
+        values = nest_flat(method_cls.Config, values)
+    cfg = build_config(method_cls.Config, values, "[methods]", run_dir / MANIFEST)
     # Timing only: the method is loaded, never trained, so nothing is logged.
     ctx = RunContext(manifest["seed"], run_dir, log=None)  # type: ignore[arg-type]
     method = method_cls(task, cfg, ctx)
@@ -189,8 +191,9 @@ def measure_run(run_dir: Path, calls: int = 20_000, episodes: int = 5) -> dict[s
         "run": str(run_dir), "task": task.name, "method": manifest["method"],
         "seed": manifest["seed"], "step": (manifest.get("final") or {}).get("step"),
         "eval_success": success, "observations": len(observations),
-        "k": getattr(method.cfg, "k", None), "hidden": getattr(method.cfg, "hidden", None),
-        "layers": getattr(method.cfg, "layers", None),
+        "k": getattr(getattr(method.cfg, "two_level", None), "k", None),
+        "hidden": getattr(getattr(method.cfg, "agent", None), "hidden", None),
+        "layers": getattr(getattr(method.cfg, "agent", None), "layers", None),
         "fm_models": manifest.get("fm_models", {}), "machine": provenance.machine(),
     }
     # Alternate the forms in rounds so a slow spell of the machine hits both alike.
@@ -260,14 +263,3 @@ def cmd_latency(args: argparse.Namespace) -> int:
         print(line)
     return 0
 
-
-def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("latency", help="time deployed policies at batch 1 on one core",
-                       description=__doc__.split("\n\n")[0])
-    p.add_argument("--run", nargs="+", required=True, metavar="DIR",
-                   help="run folders, or folders to search for runs with a checkpoint "
-                        "(or a model in the loop)")
-    p.add_argument("--calls", type=int, default=20_000, help="timed calls per form")
-    p.add_argument("--episodes", type=int, default=5,
-                   help="evaluation episodes whose observations are timed")
-    p.set_defaults(func=cmd_latency)

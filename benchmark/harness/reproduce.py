@@ -55,18 +55,21 @@ def replan(run_dir: Path, work: Path) -> tuple[PlannedRun, str | None]:
 
 def _why_not_replayable(planned: PlannedRun, manifest: dict[str, Any]) -> str:
     """Says why a stored run's id differs from the id its spec gets in this tree."""
-    from benchmark.harness.runner import run_id
-    from methods.core.sac import LEARNER_VERSION
+    from benchmark.harness.config import IDENTITY_SCHEMA
 
-    identity = planned.config.identity()
-    spec = planned.spec
-    if identity.pop("learner", None) is not None and manifest["run_id"] == run_id(
-            planned.profile.name, spec.task, spec.method, spec.seed, planned.config, identity):
-        commit = manifest.get("git", {}).get("commit", "?")
-        return (f"it was trained by learner version 1, and this tree's is {LEARNER_VERSION} "
-                "(methods/core/sac.py LEARNER_VERSION), whose numbers differ by float "
-                f"rounding; replay it at the commit that made it: git worktree add "
-                f"../rsbench-{commit[:7]} {commit}, then run make reproduce there")
+    commit = manifest.get("git", {}).get("commit", "?")
+    at_commit = (f"replay it at the commit that made it: git worktree add "
+                 f"../rsbench-{commit[:7]} {commit}, then run make reproduce there")
+    schema = manifest.get("identity_schema", 1)
+    if schema != IDENTITY_SCHEMA:
+        return (f"it is an older run: its id was made under run-id schema {schema} (flat "
+                f"method configs), this tree's is {IDENTITY_SCHEMA} (configs built from "
+                f"parts, benchmark/harness/config.py IDENTITY_SCHEMA); {at_commit}")
+    learner = manifest.get("learner_version")
+    if learner is not None and planned.config.identity().get("learner") != learner:
+        return (f"it was trained by learner version {learner}, and this tree's is "
+                f"{planned.config.identity().get('learner')} (methods/core/sac.py "
+                f"LEARNER_VERSION), whose numbers differ by float rounding; {at_commit}")
     return (f"its configuration resolves differently now (run id {planned.run_id}, stored "
             f"{manifest['run_id']}): the profile or a method's defaults changed")
 
@@ -154,26 +157,3 @@ def _tidy(work: Path, scratch: bool, keep: bool, keep_reason: str | None) -> str
     shutil.rmtree(work, ignore_errors=True)
     return f"removed the scratch folder {work} (--keep keeps it)"
 
-
-def add_parsers(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("reproduce", help="re-run a task's stored runs from the cassettes and "
-                                         "compare their evaluations",
-                       description=__doc__.split("\n\n")[0].replace("``", "`"))
-    p.add_argument("--task", required=True, help="task whose stored runs are re-run")
-    p.add_argument("--results", type=Path, default=Path("results/runs"),
-                   help="results root holding the stored runs (default: results/runs)")
-    p.add_argument("--methods", default=None,
-                   help="comma list: only these methods' runs (default: all of the task's)")
-    p.add_argument("--seeds", default=None,
-                   help="only these seeds, as a range 0-2 or a list 0,2 (default: all)")
-    p.add_argument("--profile", default=None,
-                   help="only runs of this profile (default: every profile's)")
-    p.add_argument("--workers", type=int, default=2, help="runs at a time (default: 2)")
-    p.add_argument("--work", default=None,
-                   help="folder for the replays, kept (default: a new temporary folder, removed "
-                        "at the end unless a run differs or --keep is given)")
-    p.add_argument("--keep", action="store_true",
-                   help="keep the temporary folder of the replays and print its path")
-    p.add_argument("--cassettes", type=Path, default=None,
-                   help="cassette folder (default: results/cassettes)")
-    p.set_defaults(func=cmd_reproduce)

@@ -29,7 +29,13 @@ from benchmark.floor.fm.config import fm_mode as resolve_mode
 from benchmark.floor.fm.gateway import FMGateway
 from benchmark.floor.runlog import LATENCY_AWARE_SUCCESS, RunLog
 from benchmark.harness import provenance
-from benchmark.harness.config import Profile, ResolvedConfig, load_profile, resolve
+from benchmark.harness.config import (
+    IDENTITY_SCHEMA,
+    Profile,
+    ResolvedConfig,
+    load_profile,
+    resolve,
+)
 from benchmark.harness.evaluation import evaluate, evaluate_latency_aware
 from benchmark.harness.run_folder import (
     CHECKPOINT,
@@ -122,8 +128,9 @@ def run_status(planned: PlannedRun) -> str:
     return str(manifest.get("status", "running"))
 
 
-def _seed_everything(seed: int, threads: int, device: str) -> None:
-    # DESIGN.md section 5: seed Python, NumPy and torch; deterministic kernels; fixed threads.
+def seed_everything(seed: int, threads: int, device: str) -> None:
+    """Seeds Python, NumPy and torch, and makes torch's kernels deterministic on ``threads``
+    threads, as every run does before it builds its method (DESIGN.md section 5)."""
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
@@ -148,6 +155,8 @@ def _new_manifest(planned: PlannedRun, old: dict[str, Any] | None) -> dict[str, 
     spec = planned.spec
     return {
         "run_id": planned.run_id,
+        "identity_schema": IDENTITY_SCHEMA,
+        "learner_version": planned.config.identity().get("learner"),
         "profile": planned.profile.name,
         "profile_file": str(planned.profile.path),
         "task": spec.task,
@@ -240,7 +249,7 @@ def _skip(planned: PlannedRun, progress: Progress | None) -> dict[str, Any]:
 def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | None) -> dict:
     run_cfg = planned.config.run
     task = get_task(planned.spec.task)
-    _seed_everything(planned.spec.seed, run_cfg.torch_threads, run_cfg.device)
+    seed_everything(planned.spec.seed, run_cfg.torch_threads, run_cfg.device)
     ckpt_path = planned.run_dir / CHECKPOINT
     ckpt = torch.load(ckpt_path, weights_only=False) if ckpt_path.exists() else None
     if ckpt is not None and ckpt.get("run_id") != planned.run_id:

@@ -43,12 +43,13 @@ def _task(env_id: str):
 
 def _config(task: Any, steps: int) -> Any:
     """The SACConfig both learners are set from (SHARED, one update per step, HER k=4)."""
+    from methods.core.sac import AgentConfig
     from methods.sac import SACConfig
 
-    return SACConfig(hidden=SHARED["hidden"], layers=SHARED["layers"],
-                     batch_size=SHARED["batch"], lr=SHARED["lr"], gamma=SHARED["gamma"],
-                     tau=SHARED["tau"], alpha=SHARED["alpha"], update_ratio=1.0,
-                     buffer_episodes=max(steps // task.episode_steps + 1, 10))
+    return SACConfig(agent=AgentConfig(
+        hidden=SHARED["hidden"], layers=SHARED["layers"], batch_size=SHARED["batch"],
+        lr=SHARED["lr"], gamma=SHARED["gamma"], tau=SHARED["tau"], alpha=SHARED["alpha"],
+        update_ratio=1.0, buffer_episodes=max(steps // task.episode_steps + 1, 10)))
 
 
 def run_suite(env_id: str, steps: int, seed: int, episodes: int) -> dict[str, float]:

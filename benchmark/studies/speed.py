@@ -16,12 +16,19 @@ FM gateway. Every measurement runs in a fresh process pinned to one CPU with one
 thread, one after the other; FM answers go to a temporary cache, so nothing is written to
 the checkout's ``.rsbench`` or ``results``. The ratio of a row is its rate over the task's
 env-only rate.
+
+What imports NumPy or torch is imported in the function that uses it: a measuring process is
+spawned fresh and imports this module before it pins itself to one core and one thread
+(``_child``), and NumPy's BLAS starts its threads as it loads.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import itertools
 import json
+import multiprocessing
 import os
 import pickle
 import socket
@@ -33,6 +40,9 @@ from pathlib import Path
 from typing import Any
 
 from benchmark.floor.errors import ConfigError, FolderError, RsbenchError, RunError, path_problem
+from benchmark.floor.runlog import RunLog
+from benchmark.harness import provenance
+from benchmark.harness.run_folder import atomic_write, check_folder_path
 
 ENV_ONLY = "env-only"
 """The row of the scripted demo policy stepping the env (no learning)."""
@@ -102,8 +112,6 @@ def _play(env: Any, choose: Any, reset: Any, seeds: Any, steps: int) -> int:
 
 def _timed_play(task: Any, choose: Any, reset: Any, job: Job, seed_of: Any) -> dict[str, Any]:
     """Plays ``job.warmup_episodes`` episodes untimed, then times ``job.steps`` steps."""
-    import itertools
-
     env = task.make_env()
     seeds = (seed_of(i) for i in itertools.count())
     try:
@@ -120,7 +128,7 @@ def _measure_method(task: Any, job: Job) -> dict[str, Any]:
     folder, warms it up, then times ``learn`` (or acting, for a policy-model method)."""
     from benchmark.floor.context import RunContext
     from benchmark.floor.fm.gateway import FMGateway
-    from benchmark.floor.runlog import RunLog
+    from benchmark.harness.config import is_learner
     from methods import get_method
 
     cfg = job.config
@@ -140,7 +148,7 @@ def _measure_method(task: Any, job: Job) -> dict[str, Any]:
             method = method_cls(task, cfg.method, ctx)
             if ACTING_ROLE in method_cls.fm_roles:
                 return _timed_play(task, method.act, method.reset_episode, job, ctx.episode_seed)
-            own = getattr(cfg.method, "warmup_episodes", 0)
+            own = cfg.method.agent.warmup_episodes if is_learner(cfg.method) else 0
             method.learn((own + job.warmup_episodes) * task.episode_steps)
             warm = ctx.env_steps
             start = time.perf_counter()
@@ -206,7 +214,7 @@ def sb3_sac_her(task: Any, agent: Any, seed: int, buffer_size: int, device: str 
 
 
 def _measure_sb3(task: Any, job: Job) -> dict[str, Any]:
-    agent = job.config.method
+    agent = job.config.method.agent
     warm = (agent.warmup_episodes + job.warmup_episodes) * task.episode_steps
     model = sb3_sac_her(task, agent, job.seed, warm + job.steps + 2 * task.episode_steps)
     model.learn(total_timesteps=warm)
@@ -219,11 +227,11 @@ def _measure_sb3(task: Any, job: Job) -> dict[str, Any]:
 
 def measure(job: Job) -> dict[str, Any]:
     """Runs one measurement in this process; returns steps, seconds and warm-up steps."""
-    from benchmark.harness.runner import _seed_everything  # what a run does, exactly
+    from benchmark.harness.runner import seed_everything  # what a run does, exactly
     from envs import get_task
 
     task = get_task(job.task)
-    _seed_everything(job.seed, 1, "cpu")
+    seed_everything(job.seed, 1, "cpu")
     if job.subject == ENV_ONLY:
         return _timed_play(task, task.demo_policy, lambda: None, job, lambda i: i)
     if job.subject == SB3:
@@ -257,8 +265,6 @@ def _child(job: bytes, core: int, conn: Any) -> None:
 
 def run_in_child(job: Job, core: int) -> dict[str, Any]:
     """Runs ``measure(job)`` in a fresh process pinned to ``core`` and returns its result."""
-    import multiprocessing
-
     mp = multiprocessing.get_context("spawn")  # fresh: no thread pools inherited
     recv, send = mp.Pipe(duplex=False)
     proc = mp.Process(target=_child, args=(pickle.dumps(job), core, send), daemon=True)
@@ -285,8 +291,6 @@ def plan_jobs(tasks: list[str], methods: list[str], profile_name: str, steps: in
     """Returns, per task, the env-only job, one per method, then SB3's; a (task, method)
     pair the method does not run on, or SB3 where it is missing or cannot be set alike,
     becomes a Row saying why. ``overrides`` are ``--set`` strings, resolved as a run's."""
-    import importlib.util
-
     from benchmark.floor.fm.config import FMConfig
     from benchmark.floor.fm.request import ROLES
     from benchmark.harness.config import load_profile, resolve
@@ -305,7 +309,7 @@ def plan_jobs(tasks: list[str], methods: list[str], profile_name: str, steps: in
                 out.append(Row(task, name, note=f"not run: {why_not}"))
                 continue
             config = resolve(profile, task, method, overrides, standins)
-            why_not = (sb3_refusal(config.method, get_task(task).episode_steps) if name == SB3
+            why_not = (sb3_refusal(config.method.agent, get_task(task).episode_steps) if name == SB3
                        else None)
             if why_not is not None:
                 out.append(Row(task, name, note=f"not run: {why_not}"))
@@ -371,9 +375,6 @@ def _with_ratios(rows: list[Row]) -> None:
 
 def _write_json(path: Path, args: argparse.Namespace, rows: list[Row], core: int,
                 started: str, load: dict[str, float]) -> None:
-    from benchmark.harness import provenance
-    from benchmark.harness.run_folder import atomic_write
-
     data = {
         "started": started, "load_average_1min": load,
         "profile": args.profile, "overrides": list(args.set or ()),
@@ -411,8 +412,6 @@ def _check(args: argparse.Namespace) -> int:
 
 def _check_out(out: Path) -> None:
     """Refuses an --out that could not be written, before minutes of measuring."""
-    from benchmark.harness.run_folder import check_folder_path
-
     if out.is_dir():
         raise FolderError(f"cannot write --out {out}: it is a folder; give a .json file path")
     check_folder_path(out.parent, "the folder of --out")
@@ -489,7 +488,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="a config override, as for rsbench run (repeatable); a method's name "
                         "as the section sets it for that method only, e.g. "
-                        "hier.high_update_ratio=0.1")
+                        "hier.two_level.high_update_ratio=0.1")
     p.add_argument("--no-sb3", action="store_true",
                    help="leave out the stable-baselines3 rows")
     p.add_argument("--out", type=Path, default=None,

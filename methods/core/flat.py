@@ -18,7 +18,7 @@ from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer, play_episode
 from methods.core.deploy import FlatPolicy
 from methods.core.normalizer import Normalizer
-from methods.core.sac import AgentConfig, SACAgent, config_part, explore
+from methods.core.sac import AgentConfig, SACAgent, explore
 from methods.core.schedule import due_updates
 
 # (next_achieved (N, D), goal (N, D)) -> rewards (N,)
@@ -30,18 +30,18 @@ class FlatGoalLearner:
 
     Args:
         task: the task.
-        cfg: the method's config; the learner reads its ``AgentConfig`` fields.
+        cfg: the ``agent`` part of the method's config.
         ctx: the run context (episode seeds, step counting, logging, device).
         reward: rewards of a sampled batch; None: the task's own sparse reward.
         target_clip: bounds of the critic's targets (None: unclipped).
         learn_alpha: learn the temperature toward entropy -|A|.
     """
 
-    def __init__(self, task: TaskSpec, cfg: object, ctx: RunContext,
+    def __init__(self, task: TaskSpec, cfg: AgentConfig, ctx: RunContext,
                  reward: FlatReward | None = None,
                  target_clip: tuple[float, float] | None = None,
                  learn_alpha: bool = False) -> None:
-        self.cfg = part = config_part(AgentConfig, cfg)
+        self.cfg = part = cfg
         self.ctx = ctx
         self.env: Any = cast(Any, task.make_env())  # a GoalEnv: compute_reward via unwrapped
         env_reward = self.env.unwrapped.compute_reward

@@ -20,112 +20,16 @@ from typing import Annotated, Any, NamedTuple, cast
 import numpy as np
 
 from benchmark.floor.context import RunContext
-from benchmark.floor.ranges import AddedLater, Range
+from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
-from methods.core.buffers import EpisodeBuffer
+from methods.core.buffers import EpisodeBuffer, HighBatch, HighBuffer
 from methods.core.deploy import SubgoalMap, TwoLevelPolicy
 from methods.core.normalizer import Normalizer
-from methods.core.sac import ActorTerm, AgentConfig, SACAgent, config_part, explore
+from methods.core.sac import ActorTerm, AgentConfig, SACAgent, explore
 from methods.core.schedule import due_updates
 
 # (next_achieved (N, D), subgoal (N, D), goal (N, D), env_return (N,)) -> rewards (N,)
 HighReward = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-
-
-class HighBatch(NamedTuple):
-    """A batch of high-level transitions; rewards are computed by the caller."""
-
-    obs: np.ndarray
-    goal: np.ndarray
-    action: np.ndarray
-    next_obs: np.ndarray
-    next_achieved: np.ndarray
-    start_achieved: np.ndarray
-    """Achieved goal when the window starts (the origin of relative subgoals)."""
-    window_achieved: np.ndarray
-    """Achieved goals after each step of the window, (B, k, goal_dim)."""
-    window_valid: np.ndarray
-    """Which of those steps exist (the last window of an episode may be shorter), (B, k)."""
-    missed_test: np.ndarray
-    """Whether the window was a subgoal test whose subgoal was not reached, (B,); tests are
-    chosen by a method's ``TwoLevelHooks.test_window``."""
-
-
-class HighBuffer:
-    """Episodes of high-level windows. Nothing reward-like is stored: the window's return
-    and the program's reward are computed for each sampled goal, so a relabelled goal or a
-    new reward version applies to every stored window (DESIGN.md section 1, step 3).
-
-    Args:
-        episodes: capacity in episodes.
-        horizon: most steps an episode has; k: steps per window.
-        obs_dim, goal_dim, act_dim: sizes of observations, goals and high-level actions.
-    """
-
-    def __init__(self, episodes: int, horizon: int, k: int, obs_dim: int, goal_dim: int,
-                 act_dim: int) -> None:
-        windows = -(-horizon // k)
-        self.capacity, self.k = episodes, k
-        self.obs = np.zeros((episodes, windows + 1, obs_dim), np.float32)
-        self.goal = np.zeros((episodes, windows, goal_dim), np.float32)
-        self.action = np.zeros((episodes, windows, act_dim), np.float32)
-        self.achieved = np.zeros((episodes, horizon + 1, goal_dim), np.float32)
-        self.length = np.zeros(episodes, np.int64)
-        self.missed_test = np.zeros((episodes, windows), bool)
-        self.size, self.next_slot = 0, 0
-
-    def add_episode(self, obs: np.ndarray, goal: np.ndarray, action: np.ndarray,
-                    achieved: np.ndarray, missed_test: np.ndarray | None = None) -> None:
-        """Stores an episode: obs at each window start plus the last (W+1), each window's
-        goal and action (W), the achieved goal at every step (T+1), and which windows were
-        subgoal tests that missed their subgoal (W; none when not given)."""
-        i, w, steps = self.next_slot, len(action), len(achieved) - 1
-        if w != -(-steps // self.k) or len(obs) != w + 1:
-            raise ValueError(f"{steps} steps make {-(-steps // self.k)} windows of {self.k}; "
-                             f"got {w} actions and {len(obs)} observations")
-        self.obs[i, : w + 1], self.goal[i, :w], self.action[i, :w] = obs, goal, action
-        self.achieved[i, : steps + 1] = achieved
-        self.length[i] = steps
-        self.missed_test[i] = False
-        if missed_test is not None:
-            self.missed_test[i, :w] = missed_test
-        self.next_slot = (i + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
-
-    def sample(self, batch: int, rng: np.random.Generator, future_p: float) -> HighBatch:
-        """Samples windows; a ``future_p`` fraction gets, as its goal, the state achieved at
-        the end of the same or a later window (hindsight goal transitions)."""
-        ep = rng.integers(0, self.size, batch)
-        length = self.length[ep]
-        windows = -(-length // self.k)
-        w = (rng.random(batch) * windows).astype(np.int64)
-        end = np.minimum((w + 1) * self.k, length)
-        goal = self.goal[ep, w].copy()
-        relabel = rng.random(batch) < future_p
-        later = w + (rng.random(batch) * (windows - w)).astype(np.int64)
-        later_end = np.minimum((later + 1) * self.k, length)
-        goal[relabel] = self.achieved[ep[relabel], later_end[relabel]]
-        steps = w[:, None] * self.k + 1 + np.arange(self.k)
-        valid = steps <= length[:, None]
-        window = self.achieved[ep[:, None], np.minimum(steps, length[:, None])]
-        return HighBatch(self.obs[ep, w], goal, self.action[ep, w], self.obs[ep, w + 1],
-                         self.achieved[ep, end], self.achieved[ep, w * self.k], window, valid,
-                         self.missed_test[ep, w])
-
-    def state_dict(self) -> dict[str, Any]:
-        n = self.size
-        return {"obs": self.obs[:n].copy(), "goal": self.goal[:n].copy(),
-                "action": self.action[:n].copy(), "achieved": self.achieved[:n].copy(),
-                "length": self.length[:n].copy(), "missed_test": self.missed_test[:n].copy(),
-                "size": n, "next_slot": self.next_slot}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        n = int(state["size"])
-        for name in ("obs", "goal", "action", "achieved", "length"):
-            getattr(self, name)[:n] = state[name]
-        # Checkpoints written before subgoal testing existed have no flags: none missed.
-        self.missed_test[:n] = state.get("missed_test", False)
-        self.size, self.next_slot = n, int(state["next_slot"])
 
 
 @dataclass
@@ -144,10 +48,9 @@ class EpisodeLog:
 
 
 @dataclass(frozen=True)
-class TwoLevelConfig(AgentConfig):
-    """What the two-level learner reads from a method's config: the SAC fields (applied to
-    both levels) and these. A method's Config spells all of them out; the learner gets its
-    part with ``config_part``, which checks the declared ranges (``AgentConfig``'s too)."""
+class TwoLevelConfig:
+    """The ``two_level`` part of a hierarchical method's config: what the two-level learner
+    adds to the ``agent`` part (which configures both of its SAC agents)."""
 
     k: Annotated[int, Range(ge=1)] = 10
     """Low-level steps per subgoal."""
@@ -166,16 +69,16 @@ class TwoLevelConfig(AgentConfig):
     """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
     the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
     the window's return and the program's reward are computed for that goal."""
-    high_update_ratio: Annotated[float, Range(ge=0), AddedLater("issue 17")] = 0.0
-    """Gradient steps of the high level per environment step; 0: as ``update_ratio`` (one
-    high-level step per low-level step, the schedule before issue 17). One per high-level
-    transition is update_ratio / k."""
-    n_batches: Annotated[int, Range(ge=0), AddedLater("issue 17")] = 0
+    high_update_ratio: Annotated[float, Range(ge=0)] = 0.0
+    """Gradient steps of the high level per environment step; 0: as ``agent.update_ratio``
+    (one high-level step per low-level step). One per high-level transition is
+    update_ratio / k."""
+    n_batches: Annotated[int, Range(ge=0)] = 0
     """0: the per-step ratios above; n > 0: n gradient steps at each level after every
     training episode, whatever its length (the paper's n_batches, with n_cycles 1)."""
 
     def __post_init__(self) -> None:
-        super().__post_init__()
+        check_ranges(self)
         if self.n_batches and self.high_update_ratio:
             raise ValueError("high_update_ratio applies to the per-step schedule; with "
                              f"n_batches = {self.n_batches} leave it 0")
@@ -234,8 +137,8 @@ class TwoLevelLearner:
 
     Args:
         task: the task.
-        method_cfg: the method's config; the learner reads its ``TwoLevelConfig`` fields, and plays
-            its ``demo_episodes`` demonstrations here.
+        agent: the ``agent`` part of the method's config (both SAC agents).
+        cfg: the ``two_level`` part; the learner plays its ``demo_episodes`` demonstrations.
         ctx: the run context (episode seeds, step counting, logging, device).
         high_reward: computes high-level rewards of a sampled batch (see ``HighReward``).
         hooks: the method's mechanisms (see ``TwoLevelHooks``).
@@ -246,10 +149,10 @@ class TwoLevelLearner:
             run context's stream 0; ``two_level_state`` saves it.
     """
 
-    def __init__(self, task: TaskSpec, method_cfg: object, ctx: RunContext,
-                 high_reward: HighReward, hooks: TwoLevelHooks | None = None,
+    def __init__(self, task: TaskSpec, agent: AgentConfig, cfg: TwoLevelConfig,
+                 ctx: RunContext, high_reward: HighReward, hooks: TwoLevelHooks | None = None,
                  env: Any = None) -> None:
-        self.cfg = cfg = config_part(TwoLevelConfig, method_cfg)
+        self.agent, self.cfg = agent, cfg
         self.task, self.ctx, self.high_reward = task, ctx, high_reward
         self.hooks = hooks if hooks is not None else TwoLevelHooks()
         self.rng = ctx.child_rng(0)
@@ -263,15 +166,15 @@ class TwoLevelLearner:
         self.obs_norm, self.goal_norm = Normalizer(self.obs_dim), Normalizer(self.goal_dim)
         self.sub_norm = Normalizer(self.sub.dim)
         # The low level's rewards are -1/0, so its targets are clipped to [-1/(1-gamma), 0].
-        low_clip = (-1.0 / (1.0 - cfg.gamma), 0.0)
+        low_clip = (-1.0 / (1.0 - agent.gamma), 0.0)
         self.low = SACAgent(self.obs_dim + self.sub.dim, self.act_dim,
-                            cfg.sac_params(target_clip=low_clip), ctx.device)
-        self.high = SACAgent(self.obs_dim + self.goal_dim, self.sub.dim, cfg.sac_params(),
+                            agent.sac_params(target_clip=low_clip), ctx.device)
+        self.high = SACAgent(self.obs_dim + self.goal_dim, self.sub.dim, agent.sac_params(),
                              ctx.device)
         horizon = task.episode_steps
-        self.low_buffer = EpisodeBuffer(cfg.buffer_episodes, horizon, self.obs_dim, self.sub.dim,
+        self.low_buffer = EpisodeBuffer(agent.buffer_episodes, horizon, self.obs_dim, self.sub.dim,
                                         self.act_dim)
-        self.high_buffer = HighBuffer(cfg.buffer_episodes, horizon, cfg.k, self.obs_dim,
+        self.high_buffer = HighBuffer(agent.buffer_episodes, horizon, cfg.k, self.obs_dim,
                                       self.goal_dim, self.sub.dim)
         self.demo_buffer: EpisodeBuffer | None = None
         self.episodes, self.update_debt, self.high_update_debt = 0, 0.0, 0.0
@@ -295,7 +198,7 @@ class TwoLevelLearner:
 
     def rollout(self) -> EpisodeLog:
         """Plays one training episode with exploration at both levels and stores it."""
-        cfg, warm = self.cfg, self.episodes < self.cfg.warmup_episodes
+        cfg, warm = self.cfg, self.episodes < self.agent.warmup_episodes
         seed = self.ctx.episode_seed(self.episodes)
         obs, _ = self.env.reset(seed=seed)
         o, ag, subs, acts, info = [obs["observation"]], [obs["achieved_goal"]], [], [], {}
@@ -313,7 +216,7 @@ class TwoLevelLearner:
             if testing:  # a subgoal test: the low level acts without exploration
                 action = self.low.act(x, True)
             else:
-                action = explore(self.low, x, self.rng, cfg.random_eps, cfg.noise_eps,
+                action = explore(self.low, x, self.rng, self.agent.random_eps, self.agent.noise_eps,
                                  self.act_dim, warm)
             obs, _, terminated, truncated, info = self.env.step(action)
             self.ctx.count_steps()
@@ -346,7 +249,8 @@ class TwoLevelLearner:
             subgoal = np.clip(self.hooks.propose(obs), self.sub.low, self.sub.high)
             return subgoal, self.sub.to_action(subgoal, origin).astype(np.float32)
         action = explore(self.high, self.high_input(obs["observation"], obs["desired_goal"]),
-                         self.rng, self.cfg.random_eps, self.cfg.noise_eps, self.sub.dim, warm)
+                         self.rng, self.agent.random_eps, self.agent.noise_eps, self.sub.dim,
+                         warm)
         return self.sub.from_action(action, origin), action
 
     def add_demonstrations(self, episodes: int) -> None:
@@ -389,10 +293,11 @@ class TwoLevelLearner:
 
     def _due(self, steps: int) -> tuple[int, int]:
         """Returns the (low, high) gradient steps owed after ``steps`` env steps."""
-        cfg, ready = self.cfg, self.episodes >= self.cfg.warmup_episodes
+        cfg, ready = self.cfg, self.episodes >= self.agent.warmup_episodes
         if cfg.n_batches:
             return (cfg.n_batches, cfg.n_batches) if ready else (0, 0)
-        due, self.update_debt = due_updates(self.update_debt, steps, cfg.update_ratio, ready)
+        due, self.update_debt = due_updates(self.update_debt, steps, self.agent.update_ratio,
+                                                ready)
         if not cfg.high_update_ratio:  # today's schedule: one high step per low step
             return due, due
         high_due, self.high_update_debt = due_updates(self.high_update_debt, steps,
@@ -401,11 +306,11 @@ class TwoLevelLearner:
 
     def _low_update(self) -> dict[str, float]:
         """One low-level step on a HER batch, with the demonstrations' imitation term."""
-        cfg = self.cfg
-        b = self.low_buffer.sample(cfg.batch_size, self.rng, cfg.future_p)
+        cfg, agent = self.cfg, self.agent
+        b = self.low_buffer.sample(agent.batch_size, self.rng, agent.future_p)
         bc = None
         if self.demo_buffer is not None:
-            d = self.demo_buffer.sample(cfg.batch_size // 4, self.rng, 0.0)
+            d = self.demo_buffer.sample(agent.batch_size // 4, self.rng, 0.0)
             bc = (self.low_input(d.obs, d.goal), d.action)
         # DESIGN.md section 1: the low level is rewarded -1[||s' - g|| > eps].
         reached = np.linalg.norm(b.next_achieved - b.goal, axis=-1) <= cfg.subgoal_eps
@@ -428,7 +333,7 @@ class TwoLevelLearner:
 
     def _high_update(self) -> tuple[dict[str, float], np.ndarray]:
         """One high-level step on a sampled batch; returns the losses and the rewards."""
-        h = self.high_buffer.sample(self.cfg.batch_size, self.rng, self.cfg.high_future_p)
+        h = self.high_buffer.sample(self.agent.batch_size, self.rng, self.cfg.high_future_p)
         targets = self.hooks.high_targets or stored_targets
         action, reward, done = targets(h, lambda a: self.high_rewards(h, a))
         x, next_x = self._update_inputs(h.obs, h.next_obs, h.goal, self.goal_norm)

@@ -7,7 +7,11 @@ or not, is stored with the run:
 - ``save_dir/v{version}_attempt{k}.py``: the extracted code (or, when nothing could be
   extracted, the answer as comments) under a header comment with the outcome;
 - ``save_dir/attempts.jsonl``: one JSON line per attempt (version, attempt, category,
-  message, accepted, file, answer text, probe timings), appended in order.
+  message, accepted, file, answer text), appended in order.
+
+Neither holds a measured time, since a replay must reproduce both byte for byte: the probe's
+timings of an accepted attempt depend on the machine's load and go to the run's events as a
+``probe_timing`` event.
 
 An answer that was cut off at the length limit (``FMResponse.cut_off``) is never compiled,
 though a cut can leave code that parses (``return -d * 1`` of ``return -d * 10.0 + ...``): it
@@ -23,7 +27,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TypeAlias
 
@@ -31,12 +35,21 @@ import numpy as np
 
 from benchmark.floor.fm.gateway import FMGateway, FMResponse
 from benchmark.floor.fm.prompts import ask_stage, cut_off_phrase, declare_stage
+from benchmark.floor.fm.stages import Example, ExampleInputs
+from benchmark.floor.fm.standins import rewrite_program
 from benchmark.floor.reward_code.extract import RewardCodeError, extract_code
 from benchmark.floor.reward_code.probe import Limits
 from benchmark.floor.reward_code.program import RewardProgram, compile_reward
 from envs.base import TaskSpec
 
-REPAIR = declare_stage("repair", "coder")
+
+def example_refusal(inputs: ExampleInputs) -> Example:
+    """The refusal ``rsbench fm ask`` sends back: a category and a message, as examples."""
+    return Example({"category": "forbidden", "error": "(example) the checker's message"})
+
+
+REPAIR = declare_stage("repair", "coder", rewrite_program, code=True, program=True,
+                       values=("category", "error"), example=example_refusal)
 """A refused program sent back with the sandbox's message (DESIGN.md section 4)."""
 
 CoderAnswer: TypeAlias = str | FMResponse
@@ -60,8 +73,6 @@ class Attempt:
     """The failure message sent back to the model, or a summary of the accepted program."""
     accepted: bool
     """Whether this attempt produced the program in use."""
-    timings: dict[str, float] = field(default_factory=dict)
-    """Probe timings of an accepted attempt (``probe_s``, ``median_ms``)."""
 
 
 @dataclass(frozen=True)
@@ -129,9 +140,7 @@ def _attempt(index: int, answer: CoderAnswer, task: TaskSpec,
     except RewardCodeError as exc:
         return Attempt(index, text, exc.code, exc.category, exc.message, False), None, exc
     mode = "batched" if program.batched else "per-sample"
-    timings = {"probe_s": program.probe.probe_s, "median_ms": program.probe.median_ms}
-    summary = f"accepted ({mode}); {program.probe.median_ms:.3f} ms per batch"
-    return Attempt(index, text, program.source, None, summary, True, timings), program, None
+    return Attempt(index, text, program.source, None, f"accepted ({mode})", True), program, None
 
 
 def synthesize(
@@ -160,8 +169,9 @@ def synthesize(
         previous: the program in use so far, kept when every attempt fails.
         version: the reward version being synthesized (names the saved files).
         save_dir: where attempts are stored (module docstring); None stores nothing.
-        log_event: called as ``log_event("reward_attempt", **fields)`` for each attempt
-            (e.g. ``RunContext.event``).
+        log_event: called as ``log_event("reward_attempt", **fields)`` for each attempt,
+            and as ``log_event("probe_timing", **fields)`` after the accepted one (e.g.
+            ``RunContext.event``).
         states: recorded probe states (see ``compile_reward``).
         limits: probe and guard limits.
         max_tokens: the answers' length limit, named in the message on a cut-off answer.
@@ -176,6 +186,9 @@ def synthesize(
             log_event("reward_attempt", version=version, attempt=index,
                       category=attempt.category, message=attempt.message,
                       accepted=attempt.accepted, file=saved.name if saved else None)
+            if program is not None:  # measured, so an event kind that run comparisons leave out
+                log_event("probe_timing", version=version, attempt=index,
+                          probe_s=program.probe.probe_s, median_ms=program.probe.median_ms)
         if program is not None:
             return SynthesisResult(program, attempts)
         if index == max_repairs:

@@ -25,29 +25,39 @@ from benchmark.floor.fm.prompts import (
     PromptStage,
     all_cut_off_message,
     ask_stage,
-    cut_off_phrase,
     declare_stage,
 )
+from benchmark.floor.fm.stages import Example, ExampleInputs
+from benchmark.floor.fm.standins import describe_frames, refine_program, write_first_program
 from benchmark.floor.ranges import Range, check_ranges
 from benchmark.floor.reward_code import RewardCodeError, compile_reward, extract_code
 from envs.base import TaskSpec, record_episode
 from methods.core.hierarchy import EpisodeLog
 from methods.core.reward_repair import CoderAnswer, SynthesisResult, gateway_repairer, synthesize
-from methods.core.sac import config_part
 from methods.core.stagnation import StagnationDetector
 
-INITIAL = declare_stage("initial", "coder")
+
+def example_diagnosis(inputs: ExampleInputs) -> Example:
+    """The diagnosis ``rsbench fm ask`` sends for a refinement: the user's, else the critic's
+    answer about the frames."""
+    diagnosis = inputs.diagnosis or inputs.answer(
+        CRITIC, "the critic's diagnosis the refine prompt needs")
+    return Example({"diagnosis": diagnosis}, {"diagnosis": diagnosis})
+
+
+INITIAL = declare_stage("initial", "coder", write_first_program, code=True, version_one=True)
 """Version 1 of the program, from the instruction and the reward API (DESIGN.md step 1)."""
-REFINE = declare_stage("refine", "coder")
+REFINE = declare_stage("refine", "coder", refine_program, code=True, program=True,
+                       values=("diagnosis",), example=example_diagnosis)
 """Version m+1, from the current program and the critic's diagnosis (step 4)."""
-CRITIC = declare_stage("critic", "critic")
+CRITIC = declare_stage("critic", "critic", describe_frames, frames=True)
 """The critic's diagnosis of a failed episode's frames (step 4)."""
 
 
 @dataclass(frozen=True)
 class FeedbackConfig:
-    """The settings of the event trigger and refinement (``FeedbackLoop``), as a method's
-    Config spells them out; the loop reads them with ``config_part``."""
+    """The ``feedback`` part of a refining method's config: the event trigger and refinement
+    (``FeedbackLoop``)."""
 
     window: Annotated[int, Range(ge=2, note="a slope needs two averages")] = 20
     """Episodes in the moving average eta_w of training success."""
@@ -200,59 +210,53 @@ def critic_diagnosis(task: TaskSpec, ctx: RunContext,
     return None if answer.cut_off else answer.text.strip()
 
 
+@dataclass(frozen=True)
+class Refinement:
+    """What a method's refinement did at one trigger; the ``stagnation`` event records it."""
+
+    accepted: bool
+    """Whether a new reward version was accepted."""
+    diagnosis: str | None = None
+    """The critic's diagnosis the program answered (None: no separate diagnosis)."""
+    skipped: str | None = None
+    """Why no refinement was asked for (None: one was)."""
+
+
+Refine = Callable[[EpisodeLog], Refinement]
+"""A method's refinement: the latest failed episode -> what came of it (vgrs: a critic's
+diagnosis of its frames, then the coder; vlm_only: one VLM; eureka: reward reflection)."""
+
+
 class FeedbackLoop:
-    """The event trigger and refinement of DESIGN.md section 1, step 4.
+    """The event trigger of DESIGN.md section 1, step 4.
 
     It remembers the latest failed training episode; when the moving average of training
-    success stagnates below the level, that episode is replayed with rendering and its frames
-    go to the models, and the program is rewritten (version m -> m+1).
+    success stagnates below the level, the method's own refinement is called with that
+    episode (it may rewrite the program, version m -> m+1), and a ``stagnation`` event
+    records what came of it.
 
     Args:
-        task, ctx: the task and the run context.
-        cfg: the method's config; the loop reads its ``FeedbackConfig`` fields.
-        reward: the program being refined.
-        single_vlm_stage: None: the critic (a VLM) diagnoses the frames and the coder rewrites
-            the program from the diagnosis (the paper's method); a stage: one VLM reads the
-            frames and writes the program in one answer, asked with that stage.
-        refinement: None: the above; a callable: the method's own refinement from no frames
-            (eureka's reward reflection), called at each trigger instead; it returns whether
-            a new version was accepted.
+        cfg: the ``feedback`` part of the method's config.
+        ctx: the run context.
+        reward: the program being refined (its version caps the refinements).
+        refine: the method's refinement (see ``Refine``).
     """
 
-    def __init__(self, task: TaskSpec, ctx: RunContext, cfg: object,
-                 reward: RewardSynthesizer, single_vlm_stage: PromptStage | None = None,
-                 refinement: Callable[[], bool] | None = None) -> None:
-        self.task, self.ctx, self.reward = task, ctx, reward
-        self.cfg = cfg = config_part(FeedbackConfig, cfg)
-        self.single_vlm_stage = single_vlm_stage
-        self.refinement = refinement
+    def __init__(self, cfg: FeedbackConfig, ctx: RunContext, reward: RewardSynthesizer,
+                 refine: Refine) -> None:
+        self.cfg, self.ctx, self.reward, self.refine = cfg, ctx, reward, refine
         self.stagnation = StagnationDetector(cfg.window, cfg.slope_eps, cfg.level)
         self.last_failure: EpisodeLog | None = None
 
     def _refine(self) -> None:
-        """Diagnosis of the latest failure and a rewritten program."""
+        """The method's refinement of the latest failure, and its event."""
         assert self.last_failure is not None
-        if self.refinement is not None:  # no frames: the method's own evidence
-            accepted = self.refinement()
-            self.ctx.event("stagnation", eta=self.stagnation.fired_eta, diagnosis=None,
-                           accepted=accepted, reward_version=self.reward.version,
-                           failed_episode_seed=self.last_failure.seed)
-            return
-        frames = failure_frames(self.task, self.last_failure, self.cfg.critic_frames)
-        why: dict[str, str] = {}  # only for a skipped refinement, so other events keep their bytes
-        if self.single_vlm_stage is not None:
-            diagnosis = None  # in the program's answer, saved under reward_versions/
-            accepted = self.reward.refine("", frames, stage=self.single_vlm_stage)
-        else:
-            diagnosis = critic_diagnosis(self.task, self.ctx, frames)
-            if diagnosis is None:
-                accepted = False
-                why["skipped"] = (f"the critic's answer was "
-                                  f"{cut_off_phrase(self.ctx.fm.cfg.max_tokens)}; no refinement")
-            else:
-                accepted = self.reward.refine(diagnosis)
-        self.ctx.event("stagnation", eta=self.stagnation.fired_eta, diagnosis=diagnosis,
-                       accepted=accepted, reward_version=self.reward.version,
+        outcome = self.refine(self.last_failure)
+        # ``skipped`` only for a skipped refinement, so other events keep their bytes.
+        why = {} if outcome.skipped is None else {"skipped": outcome.skipped}
+        self.ctx.event("stagnation", eta=self.stagnation.fired_eta,
+                       diagnosis=outcome.diagnosis, accepted=outcome.accepted,
+                       reward_version=self.reward.version,
                        failed_episode_seed=self.last_failure.seed, **why)
 
     def after_episode(self, episode: EpisodeLog) -> None:

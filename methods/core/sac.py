@@ -5,10 +5,9 @@ or learned temperature. The update reads top to bottom: critic, actor, temperatu
 from __future__ import annotations
 
 import copy
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any
 
 import numpy as np
 import torch
@@ -40,9 +39,8 @@ Bump it when a change alters a learner's numbers for an unchanged config.
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """The fields of a goal-conditioned SAC+HER learner, as every learning method's Config has
-    them (a Config spells them out, or extends this class; tests check that copies agree).
-    A copy takes the range declared here (``benchmark/harness/config.py``)."""
+    """The ``agent`` part of a learning method's config: a goal-conditioned SAC+HER learner's
+    networks, optimisation, exploration and replay (at both levels of a two-level method)."""
 
     hidden: Annotated[int, Range(ge=1)] = 256
     """Units per hidden layer (paper: 512)."""
@@ -97,21 +95,8 @@ class SACParams:
     """Bounds of the critic's targets (None: unclipped)."""
 
 
-ConfigPart = TypeVar("ConfigPart")
-
 ActorTerm = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 """An extra actor loss: (normalised inputs, sampled actions) -> scalar tensor."""
-
-
-def config_part(cls: type[ConfigPart], cfg: object) -> ConfigPart:
-    """Returns the config dataclass ``cls`` filled from the same-named fields of ``cfg``.
-
-    A method's Config spells out every field it has, so one class in the method's file shows
-    the whole config; a shared learner reads its part of it through this, and building the
-    part runs that part's checks (a ValueError names the bad field).
-    """
-    names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
-    return cls(**{name: getattr(cfg, name) for name in names})
 
 
 def explore(agent: SACAgent, x: np.ndarray, rng: np.random.Generator, random_eps: float,

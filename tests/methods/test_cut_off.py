@@ -21,6 +21,7 @@ from benchmark.floor.fm.gateway import FMResponse
 from benchmark.floor.fm.prompts import ask_stage
 from benchmark.floor.reward_code import RewardCodeError, compile_reward
 from benchmark.floor.runlog import RunLog
+from benchmark.harness.config import flat_config
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs import get_task
 from methods import get_method
@@ -36,7 +37,7 @@ GOOD_ANSWER = f"Here it is:\n```python\n{GOOD}```\n"
 CUT = ("Here is the reward.\n```python\nimport numpy as np\n\n"
        "def compute_reward(achieved, subgoal, goal, api):\n"
        "    d = api.goal_distance(api.gripper_position(achieved), goal)\n    return -d * 1")
-TRIGGER = ("method.window=2", "method.level=1.0", "method.slope_eps=1.0",
+TRIGGER = ("feedback.window=2", "feedback.level=1.0", "feedback.slope_eps=1.0",
            "run.total_steps=300", "run.eval_every=100", "run.eval_episodes=1")
 
 
@@ -255,7 +256,7 @@ def _method(name, task, tmp_path, live, role, **cfg):
     ctx = RunContext(0, tmp_path, log, fm_factory=lambda on_call: FMGateway(
         fm_cfg, "auto", store=tmp_path / "cache", cassettes=tmp_path / "none", on_call=on_call))
     cls = get_method(name)
-    return cls(get_task(task), cls.Config(**cfg), ctx), log
+    return cls(get_task(task), flat_config(cls.Config, **cfg), ctx), log
 
 
 def test_cap_holds_still_on_a_cut_off_action(tmp_path, server):

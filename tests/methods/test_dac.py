@@ -6,6 +6,7 @@ import torch
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.runlog import RunLog
+from benchmark.harness.config import flat_config
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs.base import get_task
 from methods.dac import DAC, AbsorbingBuffer, DACConfig
@@ -88,7 +89,7 @@ def test_add_episode_rejects_inconsistent_lengths():
 
 
 def _dac(tmp_path, task="reach", **kw):
-    cfg = DACConfig(hidden=32, layers=2, batch_size=64, warmup_episodes=1, **kw)
+    cfg = flat_config(DACConfig, hidden=32, layers=2, batch_size=64, warmup_episodes=1, **kw)
     log = RunLog(tmp_path)
     log.open(None)
     return DAC(get_task(task), cfg, RunContext(0, tmp_path, log))

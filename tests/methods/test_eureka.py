@@ -1,4 +1,4 @@
-"""eureka: reward reflection from training statistics (methods/eureka.py, reward_stats.py)."""
+"""eureka: reward reflection from training statistics (methods/eureka/)."""
 
 import json
 
@@ -12,11 +12,12 @@ from benchmark.floor.fm.prompts import render
 from benchmark.floor.fm.standins import STANDIN_TASKS, answer, compose_program
 from benchmark.floor.reward_code import RewardCodeError, compile_reward
 from benchmark.floor.runlog import RunLog
-from benchmark.harness.config import load_profile, resolve
+from benchmark.harness.config import flat_config, load_profile, resolve
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs import get_task
 from methods import get_method
-from methods.core.reward_stats import (
+from methods.eureka import standin_reflection
+from methods.eureka.reward_stats import (
     Reflection,
     TermStats,
     compile_terms,
@@ -26,10 +27,9 @@ from methods.core.reward_stats import (
     term_names,
     term_statistics,
 )
-from methods.eureka import standin_reflection
 
 # The trigger fires after every second episode (eta_w is always under level 1.0).
-TRIGGER = ("method.window=2", "method.level=1.0", "method.slope_eps=1.0")
+TRIGGER = ("feedback.window=2", "feedback.level=1.0", "feedback.slope_eps=1.0")
 
 pytestmark = pytest.mark.usefixtures("isolated_fm_cache")
 
@@ -65,7 +65,8 @@ def _eureka(task, tmp_path, fm, **cfg):
     log.open(None)
     ctx = RunContext(0, tmp_path, log, fm_factory=lambda on_call: fm)
     cls = get_method("eureka")
-    return cls(get_task(task), cls.Config(hidden=16, layers=1, batch_size=16, **cfg), ctx)
+    config = flat_config(cls.Config, hidden=16, layers=1, batch_size=16, **cfg)
+    return cls(get_task(task), config, ctx)
 
 
 @pytest.mark.parametrize("task", ["reach", "maze", "maze_wall", "pick_place", "bin", "kitchen",
@@ -73,7 +74,7 @@ def _eureka(task, tmp_path, fm, **cfg):
 def test_eureka_reflects_on_every_task(task, tmp_path):
     steps = 2 * get_task(task).episode_steps  # the trigger fires after the second episode
     # Few gradient steps and one evaluation episode keep the 500-step Meta-World run short.
-    cheap = ("run.eval_episodes=1", "method.update_ratio=0.02")
+    cheap = ("run.eval_episodes=1", "method.agent.update_ratio=0.02")
     planned = plan(RunSpec("smoke", task, "eureka", 0, (*TRIGGER, *cheap, f"run.total_steps="
                                                         f"{steps}", f"run.eval_every={steps}")),
                    tmp_path)
@@ -263,7 +264,5 @@ def test_a_checkpoint_holds_the_reflection_state_and_resumes_it(tmp_path):
     assert b.reflection() == a.reflection()  # same episodes, same stream: the same table
 
 
-def test_hindsight_actions_are_refused_and_quick_turns_high_level_goals_off():
-    with pytest.raises(ValueError, match="hindsight_actions must be false"):
-        get_method("eureka").Config(hindsight_actions=True)
-    assert resolve(load_profile("quick"), "maze", "eureka").method.high_future_p == 0.0
+def test_quick_turns_high_level_goals_off():
+    assert resolve(load_profile("quick"), "maze", "eureka").method.two_level.high_future_p == 0.0

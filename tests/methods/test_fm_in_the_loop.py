@@ -8,12 +8,13 @@ import pytest
 from benchmark.floor.context import RunContext
 from benchmark.floor.fm.gateway import FMResponse
 from benchmark.floor.runlog import RunLog
+from benchmark.harness.config import flat_config
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs import get_task
 from methods import get_method
 from methods.core.model_in_loop import ModelAnswerError, parse_vector
 
-TRIGGER = ("method.window=2", "method.level=1.0", "method.slope_eps=1.0",
+TRIGGER = ("feedback.window=2", "feedback.level=1.0", "feedback.slope_eps=1.0",
            "run.total_steps=300", "run.eval_every=100")
 
 
@@ -45,8 +46,8 @@ def _method(name, task, tmp_path, fm, **cfg):
     log.open(None)
     ctx = RunContext(0, tmp_path, log, fm_factory=lambda on_call: fm)
     cls = get_method(name)
-    return cls(get_task(task), cls.Config(hidden=16, layers=1, batch_size=16, **cfg)
-               if name == "direct_vlm" else cls.Config(**cfg), ctx), ctx
+    return cls(get_task(task), flat_config(cls.Config, hidden=16, layers=1, batch_size=16, **cfg)
+               if name == "direct_vlm" else flat_config(cls.Config, **cfg), ctx), ctx
 
 
 def test_vectors_are_read_from_the_last_fenced_block_and_refused_clearly():

@@ -6,17 +6,22 @@ import json
 import numpy as np
 import pytest
 import torch
+from run_files import reproducible_events
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.errors import RunError
+from benchmark.harness.config import flat_config
+from benchmark.harness.run_folder import CHECKPOINT, EVENTS, LOCK, MANIFEST
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs.base import get_task
 from methods import METHODS
+from methods.core.buffers import HighBuffer
 from methods.core.deploy import SubgoalMap
-from methods.core.hierarchy import HighBuffer, TwoLevelConfig, TwoLevelHooks, TwoLevelLearner
+from methods.core.hierarchy import TwoLevelConfig, TwoLevelHooks, TwoLevelLearner
+from methods.core.sac import AgentConfig
 from methods.core.stagnation import StagnationDetector
 
-TRIGGER = ("method.window=2", "method.level=1.0", "method.slope_eps=1.0",
+TRIGGER = ("feedback.window=2", "feedback.level=1.0", "feedback.slope_eps=1.0",
            "run.total_steps=300", "run.eval_every=100")
 
 
@@ -32,6 +37,19 @@ def _files(run_dir):
     out = {n: (run_dir / n).read_bytes() for n in ("evals.csv", "train.csv")}
     for path in sorted((run_dir / "reward_versions").glob("*.py")):
         out[path.name] = path.read_bytes()
+    return out
+
+
+def _reproducible(run_dir):
+    """Every file of a run folder, byte for byte, but those a replay writes anew by design:
+    the manifest (when the run was made, and with which --fm-mode), the checkpoint (git-ignored)
+    and the lock. The events are compared whole, less the measured-time kinds
+    (MEASURED_EVENTS) and the FM calls' ``cached`` flag (asked live, then replayed)."""
+    skip = {MANIFEST, CHECKPOINT, LOCK, EVENTS}
+    out = {p.relative_to(run_dir).as_posix(): p.read_bytes() for p in sorted(run_dir.rglob("*"))
+           if p.is_file() and p.name not in skip}
+    out[EVENTS] = [{k: v for k, v in e.items() if k != "cached"}
+                   for e in reproducible_events(run_dir)]
     return out
 
 
@@ -106,9 +124,10 @@ def test_old_high_level_windows_are_rewarded_by_the_current_program(tmp_path):
         return np.full(len(goal), program.value)
 
     program.value = -1.0
-    cfg = TwoLevelConfig(hidden=16, layers=1, batch_size=32, warmup_episodes=1,
-                         high_future_p=0.5)
-    learner = TwoLevelLearner(get_task("reach"), cfg, RunContext(0, tmp_path, log=None), program)
+    agent = AgentConfig(hidden=16, layers=1, batch_size=32, warmup_episodes=1)
+    cfg = TwoLevelConfig(high_future_p=0.5)
+    learner = TwoLevelLearner(get_task("reach"), agent, cfg, RunContext(0, tmp_path, log=None),
+                              program)
     learner.rollout()
     assert learner._high_update()[1].tolist() == [-1.0] * 32
     program.value = 0.25  # a new version: the same stored windows, the new reward
@@ -116,6 +135,7 @@ def test_old_high_level_windows_are_rewarded_by_the_current_program(tmp_path):
     assert ((seen["env_return"] <= 0) & (seen["env_return"] >= -cfg.k)).all()
 
 
+@pytest.mark.slow
 def test_vgrs_refines_on_stagnation_and_replays_identically(tmp_path):
     # maze_wall: a task whose frames the critic stand-in can read (reach has no palette).
     spec = RunSpec("smoke", "maze_wall", "vgrs", 0,
@@ -129,12 +149,15 @@ def test_vgrs_refines_on_stagnation_and_replays_identically(tmp_path):
     assert stagnations and all(s["diagnosis"].startswith("The gripper") for s in stagnations)
     replay = plan(spec, tmp_path / "b")
     execute(replay, fm_mode="replay")
-    assert _files(replay.run_dir) == _files(first.run_dir)
+    assert _reproducible(replay.run_dir) == _reproducible(first.run_dir)
+    assert "reward_versions/attempts.jsonl" in _reproducible(first.run_dir)
+    assert not any(e["cached"] for e in _events(first.run_dir, "fm_call"))
     assert all(e["cached"] for e in _events(replay.run_dir, "fm_call"))
     keys = lambda d: [e["key"] for e in _events(d, "fm_call")]  # noqa: E731
     assert keys(replay.run_dir) == keys(first.run_dir)
 
 
+@pytest.mark.slow
 def test_vgrs_resumes_exactly_after_an_interruption(tmp_path):
     spec = RunSpec("smoke", "reach", "vgrs", 1, TRIGGER)
     whole = plan(spec, tmp_path / "whole")
@@ -179,7 +202,7 @@ def test_the_low_levels_own_success_is_logged_with_the_distance_it_ends_at(tmp_p
     eps none does, while the logged gap is the same in both runs."""
     runs = {}
     for eps in ("10.0", "1e-9"):
-        planned = plan(RunSpec("smoke", "reach", "hier", 0, (f"method.subgoal_eps={eps}",)),
+        planned = plan(RunSpec("smoke", "reach", "hier", 0, (f"two_level.subgoal_eps={eps}",)),
                        tmp_path / eps)
         execute(planned)
         runs[eps] = planned.run_dir
@@ -208,7 +231,8 @@ def test_a_method_without_an_accepted_first_program_fails_clearly(tmp_path, monk
 def _hac_learner(tmp_path, test_rate):
     from methods.hac import HAC, HACConfig
 
-    cfg = HACConfig(hidden=16, layers=1, batch_size=512, warmup_episodes=0, test_rate=test_rate)
+    cfg = flat_config(HACConfig, hidden=16, layers=1, batch_size=512, warmup_episodes=0,
+                      test_rate=test_rate)
     method = HAC(get_task("reach"), cfg, RunContext(0, tmp_path, log=None))
     for _ in range(3):
         method.learner.rollout()
@@ -229,7 +253,7 @@ def test_hac_penalises_missed_subgoal_tests_with_minus_k(tmp_path):
     missed = method.learner.high_buffer.missed_test[:3]
     assert missed.mean() > 0.5
     rewards = method.learner._high_update()[1]
-    k = method.cfg.k
+    k = method.cfg.two_level.k
     assert (rewards == -k).any() and set(np.unique(rewards).tolist()) <= {-k, -1.0, 0.0}
 
 
@@ -247,9 +271,9 @@ def test_a_propose_hook_replaces_the_high_level(tmp_path):
     # deployment; the high level is never trained and there is no two-MLP deployed form.
     task = get_task("maze")
     point = np.array([9.0, 0.6])  # outside the subgoal space: clipped to its bounds
-    cfg = TwoLevelConfig(hidden=16, layers=1, batch_size=32, warmup_episodes=0)
-    learner = TwoLevelLearner(task, cfg, RunContext(0, tmp_path, log=None), lambda *b: b[3],
-                              TwoLevelHooks(propose=lambda obs: point))
+    agent = AgentConfig(hidden=16, layers=1, batch_size=32, warmup_episodes=0)
+    learner = TwoLevelLearner(task, agent, TwoLevelConfig(), RunContext(0, tmp_path, log=None),
+                              lambda *b: b[3], TwoLevelHooks(propose=lambda obs: point))
     high = [p.detach().clone() for p in learner.high.actor.parameters()]
     episode = learner.rollout()
     losses = learner.train(episode.steps)

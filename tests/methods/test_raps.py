@@ -8,10 +8,11 @@ import pytest
 from conftest import contract_tasks
 
 from benchmark.floor.context import RunContext
+from benchmark.harness.config import flat_config
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs import TASKS, get_task
-from methods.core.primitives import PrimitiveExecutor, PrimitiveLibrary
 from methods.raps import RAPS, PrimitiveBuffer, RAPSConfig
+from methods.raps.primitives import PrimitiveExecutor, PrimitiveLibrary
 
 FETCH_PRIMITIVES = ("move_delta", "lift", "drop", "grasp", "open")
 
@@ -198,7 +199,7 @@ def test_a_robot_control_is_checked_against_the_env_and_the_library():
 def test_raps_refuses_a_task_without_a_robot(tmp_path):
     task = dataclasses.replace(get_task("reach"), robot=None)
     with pytest.raises(ValueError, match="'reach' has no TaskSpec.robot"):
-        RAPS(task, RAPSConfig(hidden=16, layers=1), RunContext(0, tmp_path, log=None))
+        RAPS(task, flat_config(RAPSConfig, hidden=16, layers=1), RunContext(0, tmp_path, log=None))
 
 
 def test_relabelled_calls_are_rewarded_over_every_step_of_the_primitive():
@@ -230,7 +231,7 @@ def test_relabelled_calls_are_rewarded_over_every_step_of_the_primitive():
 
 def test_act_keeps_the_primitive_and_asks_the_policy_only_when_it_ends(tmp_path):
     task = get_task("pick_place")
-    cfg = RAPSConfig(hidden=16, layers=1, batch_size=16)
+    cfg = flat_config(RAPSConfig, hidden=16, layers=1, batch_size=16)
     method = RAPS(task, cfg, RunContext(0, tmp_path, log=None))
     queries = []
     policy = method.agent.act

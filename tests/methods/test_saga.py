@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from benchmark.floor.context import RunContext
+from benchmark.harness.config import flat_config
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs.base import get_task
 from methods.saga import SAGA, SAGAConfig
@@ -36,7 +37,8 @@ def _saga(tmp_path, task="maze", episodes=2, seed=0, log=None, **fields):
     """A SAGA method with small nets whose high buffer holds ``episodes`` random episodes."""
     torch.manual_seed(0)  # the same initial networks for every call
     values = dict(hidden=64, layers=2, batch_size=128, warmup_episodes=10) | fields
-    method = SAGA(get_task(task), SAGAConfig(**values), RunContext(seed, tmp_path, log=log))
+    config = flat_config(SAGAConfig, **values)
+    method = SAGA(get_task(task), config, RunContext(seed, tmp_path, log=log))
     for _ in range(episodes):  # inside warm-up: uniform actions at both levels
         method.learner.rollout()
     return method

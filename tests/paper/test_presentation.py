@@ -17,8 +17,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 RUNS = {
     # maze_wall: the critic stand-in reads its frames, so the coder refines (versions 1, 2, ...).
-    "vgrs": ("maze_wall", "vgrs", ("method.window=2", "method.level=1.0",
-                                   "method.slope_eps=1.0", "run.total_steps=480",
+    "vgrs": ("maze_wall", "vgrs", ("feedback.window=2", "feedback.level=1.0",
+                                   "feedback.slope_eps=1.0", "run.total_steps=480",
                                    "run.eval_every=240")),
     "cap": ("maze", "cap", ("run.total_steps=0",)),
     # Every episode at the time limit: evaluations that never change, and no reward programs.

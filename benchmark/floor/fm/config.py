@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 from benchmark.floor.errors import ConfigError
 from benchmark.floor.fm.request import ROLES
-from benchmark.floor.ranges import AddedLater, Range, check_ranges
+from benchmark.floor.ranges import Range, check_ranges
 
 MODES = ("auto", "replay", "record", "off")
 
@@ -49,13 +49,13 @@ class FMConfig:
     """Live (uncached, non-stand-in) calls a run may make before it stops."""
     max_tokens_total: Annotated[int, Range(ge=0)] = 2_000_000
     """Tokens (prompt + completion) of live calls a run may spend before it stops."""
-    standin_latency_s: Annotated[float, Range(ge=0), AddedLater("issue 16")] = 1.0
+    standin_latency_s: Annotated[float, Range(ge=0)] = 1.0
     """Seconds an offline stand-in's call in the control loop is taken to last in
     latency-aware evaluation (``run.latency_aware``); its recorded latency is a Python
     function's. Default: the VGRS paper (IROS 2026) reports code-as-policies with a 70B model
     at about 1 Hz, i.e. about 1 s a call. A live model's own recorded latency is used instead."""
 
-    standin_error_rate: Annotated[float, Range(ge=0, le=1), AddedLater("issue 16")] = 0.0
+    standin_error_rate: Annotated[float, Range(ge=0, le=1)] = 0.0
     """Fraction of the coder stand-in's program answers (version 1, refinements, repairs)
     into which it writes one failure of the kinds the VGRS paper reports for generated reward
     code: a syntax error, an API name that does not exist, a wrong output shape, or an
@@ -80,7 +80,7 @@ class FMConfig:
             return {}
         out: dict[str, Any] = {"models": {r: self.model_for(r) for r in roles},
                                "temperature": self.temperature, "max_tokens": self.max_tokens}
-        # AddedLater: counts once changed, and only for a model in the control loop.
+        # Each stand-in setting counts only for the roles it acts on.
         default = FMConfig.__dataclass_fields__["standin_latency_s"].default
         if self.standin_latency_s != default and {"policy", "planner"} & set(roles):
             out["standin_latency_s"] = self.standin_latency_s

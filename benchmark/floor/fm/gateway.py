@@ -23,7 +23,8 @@ from benchmark.floor.fm.config import FMConfig
 from benchmark.floor.fm.diff import describe_nearest
 from benchmark.floor.fm.errors import FMBudgetExceeded, FMDamagedEntry, FMReplayMiss
 from benchmark.floor.fm.request import attach_images, cache_key, key_request, sha256_hex, to_png
-from benchmark.floor.fm.standins import CODE_STAGES, standin_version
+from benchmark.floor.fm.stages import answers_code
+from benchmark.floor.fm.standins import standin_version
 from benchmark.floor.fm.store import (
     CassetteLayer,
     Store,
@@ -129,7 +130,7 @@ class FMGateway:
                                   "max_tokens": self.cfg.max_tokens}
         if is_standin(model) and isinstance(context, dict) and "task" in context:
             params["standin_version"] = standin_version(context["task"])
-            if self.cfg.standin_error_rate and context.get("stage") in CODE_STAGES:
+            if self.cfg.standin_error_rate and answers_code(context.get("stage")):
                 params["standin_error_rate"] = self.cfg.standin_error_rate
         request = key_request(model, messages, params, sample, context,
                               [sha256_hex(p) for p in pngs])

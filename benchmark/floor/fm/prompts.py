@@ -10,50 +10,19 @@ from __future__ import annotations
 import inspect
 import re
 import string
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from benchmark.floor.errors import RsbenchError, UnknownNameError, unknown_name_message
+from benchmark.floor.fm.gateway import FMGateway, FMResponse
 from benchmark.floor.fm.observations import describe
-from benchmark.floor.registry import Registry
-
-if TYPE_CHECKING:
-    from benchmark.floor.fm.gateway import FMGateway, FMResponse
+from benchmark.floor.fm.stages import STAGES, PromptStage
+from benchmark.floor.fm.stages import declare_stage as declare_stage  # the methods declare here
 
 PROMPT_DIR = Path(__file__).resolve().parents[3] / "prompts"
-
-
-@dataclass(frozen=True)
-class PromptStage:
-    """One kind of request a method makes: its template ``prompts/<task>/<name>.md`` and the
-    role whose model answers it. Declared by the file that asks it (``declare_stage``)."""
-
-    name: str
-    """The template's file stem and the ``stage`` of every request's context."""
-    role: str
-    """The FM role that answers (``coder``, ``critic``, ``policy``, ``planner``)."""
-    standin: Callable[[Any, dict[str, Any], list[dict[str, Any]]], str] | None = None
-    """How the offline stand-in answers this stage, (task, context, messages) -> answer text,
-    for a stage the stand-ins' own roles do not cover (benchmark/floor/fm/standins.py). It reads
-    what the model would read: the messages (their text and attached PNG frames); context
-    holds only the task and stage names and values the prompt states."""
-
-
-STAGES: Registry[PromptStage] = Registry("prompt stage")
-"""Every declared stage; filled when the modules that ask them are imported."""
-
-
-def declare_stage(name: str, role: str,
-                  standin: Callable[[Any, dict[str, Any], list[dict[str, Any]]], str] | None = None,
-                  ) -> PromptStage:
-    """Declares (registers) a prompt stage and returns it."""
-    stage = PromptStage(name, role, standin)
-    STAGES.add(name, stage)
-    return stage
 
 
 def describe_api(api: Any) -> str:

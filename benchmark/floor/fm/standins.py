@@ -13,8 +13,9 @@ around a fenced block), so one extraction path serves both:
   program, the diagnosis). It also plays L2R's two stages.
 - ``surrogate/policy`` and ``surrogate/planner`` are the task's scripted controller and route
   planner: scripted stand-ins, labelled so wherever their results appear.
-Their per-task knowledge is the ``StandInKnowledge`` next to each task. They are stand-ins,
-not foundation models, and every result made with them says so.
+Their per-task knowledge is the ``StandInKnowledge`` next to each task. Which of them answers
+a request is the request's stage's choice (``declare_stage(name, role, standin)``), whatever
+role asks. They are stand-ins, not foundation models, and every result made with them says so.
 """
 
 from __future__ import annotations
@@ -29,8 +30,8 @@ from typing import Any
 
 from benchmark.floor.fm.errors import FMError
 from benchmark.floor.fm.observations import diagnose, observe
-from benchmark.floor.fm.prompts import STAGES
 from benchmark.floor.fm.request import images_in
+from benchmark.floor.fm.stages import STAGES
 from benchmark.floor.registry import Registry
 
 STANDIN_VERSION = 2
@@ -198,9 +199,6 @@ def frame_diagnosis(task: Any, messages: list[dict]) -> str:
         return f"The frames could not be read: {exc}."
 
 
-CODE_STAGES = ("initial", "refine", "repair", "vlm_only", "eureka")
-"""The stages whose stand-in answers are reward programs (``fm.standin_error_rate``)."""
-
 FAILURE_KINDS = ("syntax", "unknown_api", "shape", "unstable")
 """The failure kinds of generated reward code the VGRS paper reports, as the stand-in coder
 writes them into an answer (``inject_failure``)."""
@@ -241,45 +239,66 @@ def inject_failure(text: str, key: str, rate: float) -> str:
     return f"{head}```python\n" + "\n".join(lines) + "\n```" + tail
 
 
-def _declared_standin(stage: str) -> Any:
-    """Returns the stand-in answer a method declared with its stage, or None."""
-    return STAGES.get(stage).standin if stage in STAGES else None
+def write_first_program(task: Any, context: dict[str, Any], messages: list[dict]) -> str:
+    """The stand-in coder's version 1: the success signal and every term the instruction
+    asks for."""
+    terms = initial_terms(task)
+    lead = ("a first reward from the instruction: the success signal" +
+            (f" and {', '.join(terms)}" if terms else " only (the instruction asks for "
+             "no progress a dense term would pay for)"))
+    return _code_answer(f"Stand-in coder: {lead}.",
+                        compose_program(task, terms, int(context.get("version", 1))))
 
 
-def _coder(model: str, context: dict) -> str:
-    task, _ = _knowledge(model, context)
-    stage, version = context["stage"], int(context.get("version", 1))
-    if stage == "initial":
-        terms = initial_terms(task)
-        lead = ("a first reward from the instruction: the success signal" +
-                (f" and {', '.join(terms)}" if terms else " only (the instruction asks for "
-                 "no progress a dense term would pay for)"))
-        return _code_answer(f"Stand-in coder: {lead}.", compose_program(task, terms, version))
-    if stage == "repair":
-        used = TERM_MARK.findall(str(context.get("program", context.get("code", ""))))
-        return _code_answer("Stand-in coder: the program rewritten from its terms.",
-                            compose_program(task, used, version))
-    if stage == "refine":
-        return refine_answer(task, context, str(context.get("diagnosis", "")))
-    raise FMError(f"stand-in coder: unknown stage '{stage}'")
+def refine_program(task: Any, context: dict[str, Any], messages: list[dict]) -> str:
+    """The stand-in coder's version m+1 for the diagnosis its prompt states
+    (``refine_answer``)."""
+    return refine_answer(task, context, str(context.get("diagnosis", "")))
+
+
+def rewrite_program(task: Any, context: dict[str, Any], messages: list[dict]) -> str:
+    """The stand-in coder's repair: the refused program written again from its terms."""
+    used = TERM_MARK.findall(str(context.get("program", context.get("code", ""))))
+    return _code_answer("Stand-in coder: the program rewritten from its terms.",
+                        compose_program(task, used, int(context.get("version", 1))))
+
+
+def describe_frames(task: Any, context: dict[str, Any], messages: list[dict]) -> str:
+    """The stand-in critic: what the attached frames show (``frame_diagnosis``)."""
+    return frame_diagnosis(task, messages)
+
+
+def _scripted(task: Any, context: dict[str, Any],
+              act: Callable[[dict[str, Any]], list[float]] | None) -> str:
+    """The answer of a scripted stand-in for the state its prompt states, in the words of
+    the stage's role."""
+    role = STAGES.get(context["stage"]).role
+    if act is None:
+        raise FMError(f"task '{task.name}' has no stand-in {role}")
+    values = [round(float(v), 4) for v in act(context["state"])]
+    return f"Stand-in {role}:\n\n```json\n{json.dumps(values)}\n```\n"
+
+
+def scripted_policy(task: Any, context: dict[str, Any], messages: list[dict]) -> str:
+    """The code-as-policies stand-in: the task's scripted controller's next action."""
+    return _scripted(task, context, task.standin.policy_action)
+
+
+def scripted_planner(task: Any, context: dict[str, Any], messages: list[dict]) -> str:
+    """The planner stand-in: the task's scripted route planner's next waypoint."""
+    return _scripted(task, context, task.standin.next_waypoint)
 
 
 def answer(model: str, role: str, messages: list[dict], context: Any) -> str:
-    """Returns the stand-in's answer text for ``role``."""
-    task, knowledge = _knowledge(model, context)
-    # A stage a method declared with its own stand-in answer is answered by it; a single VLM
-    # (a critic-role model writing programs) answers the code-writing stages as the coder would.
-    declared = _declared_standin(str(context.get("stage")))
-    if declared is not None:
-        return declared(task, context, messages)
-    if role == "coder" or context.get("stage") in ("initial", "refine", "repair"):
-        return _coder(model, context)
-    if role == "critic":
-        return frame_diagnosis(task, messages)
-    if role in ("policy", "planner"):
-        fn = knowledge.policy_action if role == "policy" else knowledge.next_waypoint
-        if fn is None:
-            raise FMError(f"task '{task.name}' has no stand-in {role}")
-        values = [round(float(v), 4) for v in fn(context["state"])]
-        return f"Stand-in {role}:\n\n```json\n{json.dumps(values)}\n```\n"
-    raise FMError(f"stand-in: unknown role '{role}'")
+    """Returns the stand-in's answer text: the stand-in the request's stage declares answers,
+    whichever role asked (a single VLM, a critic-role model, writes programs as the coder)."""
+    task, _ = _knowledge(model, context)
+    name = str(context["stage"])
+    if name not in STAGES:
+        raise FMError(f"the offline stand-in '{model}' ({role}) knows no prompt stage "
+                      f"'{name}' (stages are declared when the methods that ask them are "
+                      f"imported; known: {', '.join(STAGES.names()) or 'none'})")
+    standin = STAGES.get(name).standin
+    if standin is None:
+        raise FMError(f"prompt stage '{name}' declares no offline stand-in; ask a live model")
+    return standin(task, context, messages)

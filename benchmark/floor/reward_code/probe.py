@@ -220,10 +220,12 @@ def probe_body(code_obj: types.CodeType, code: str, signature: RewardSignature, 
         how = ("It is called once per sample because it does not handle batches; make it work "
                "on whole (N, D) arrays" if not batched else "Vectorise it: no Python loops over "
                "rows; operate on whole arrays and reduce with axis=-1")
+        # The message names the budget, not the measured time: it is saved with the run and
+        # sent back to the coder, so a replay must write and ask it again word for word.
         raise RewardCodeError(
             "too_slow",
-            f"one call on a batch of {limits.timing_batch} takes {median_ms:.1f} ms of CPU "
-            f"(median); the budget is {limits.time_budget_ms:g} ms. {how}.",
+            f"one call on a batch of {limits.timing_batch} takes more than the budget of "
+            f"{limits.time_budget_ms:g} ms of CPU (median). {how}.",
             code=code,
         )
     return {"batched": batched, "fallback": float(out.min()), "first_call_ms": first_ms,

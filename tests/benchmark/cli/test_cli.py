@@ -1,10 +1,11 @@
+import argparse
 import dataclasses
 import subprocess
 import sys
 
 import pytest
 
-from benchmark.cli.main import build_parser, main
+from benchmark.cli.main import COMMANDS, build_parser, command_function, main
 from benchmark.harness.runner import RunSpec, plan
 
 RSBENCH = [sys.executable, "-m", "benchmark.cli.main"]
@@ -37,8 +38,6 @@ def test_list_aligns_each_section_on_its_longest_name(capsys):
 
 def _parsers(parser, path=("rsbench",)):
     """Yields (command path, parser) for the parser and every subcommand under it."""
-    import argparse
-
     yield " ".join(path), parser
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
@@ -46,6 +45,42 @@ def _parsers(parser, path=("rsbench",)):
                 yield " ".join((*path, choice.dest)), choice
             for name, sub in action.choices.items():
                 yield from _parsers(sub, (*path, name))
+
+
+def test_every_subcommand_runs_the_function_the_table_names():
+    """COMMANDS names one function for each subcommand the parser has, and no other."""
+    leaves = {path.removeprefix("rsbench ") for path, item in _parsers(build_parser())
+              if hasattr(item, "_actions") and path != "rsbench"
+              and not any(isinstance(a, argparse._SubParsersAction) for a in item._actions)}
+    assert leaves == set(COMMANDS)
+    assert all(callable(command_function(name)) for name in COMMANDS)
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["list", "--help"], ["fm", "ask", "--help"],
+                                  ["cache", "stats", "--cache", "CACHE", "--cassettes", "NONE"]])
+def test_the_parser_and_the_cache_commands_import_no_torch(argv, tmp_path):
+    """Building the parser imports no command; a subcommand imports only its own module."""
+    argv = [str(tmp_path / a) if a.isupper() else a for a in argv]
+    done = subprocess.run([sys.executable, "-X", "importtime", *RSBENCH[1:], *argv],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    imported = {line.rsplit("|", 1)[-1].strip() for line in done.stderr.splitlines()
+                if line.startswith("import time:")}
+    assert "benchmark.cli.parsers" in imported
+    assert not {"torch", "methods", "envs"} & imported
+
+
+def test_list_config_prints_the_resolved_config_of_a_method(capsys):
+    from benchmark.harness.config import describe_config
+
+    assert main(["list", "--config", "vgrs", "--profile", "smoke", "--task", "reach"]) == 0
+    assert capsys.readouterr().out == describe_config("vgrs", "smoke", "reach") + "\n"
+    assert main(["list", "--config", "vgrs"]) == 0
+    assert capsys.readouterr().out == describe_config("vgrs", "quick", "maze") + "\n"
+    assert main(["list", "--config", "vgr"]) == 2
+    assert "did you mean 'vgrs'" in capsys.readouterr().err
+    assert main(["list", "--profile", "smoke"]) == 2
+    assert "--profile choose what --config METHOD resolves" in capsys.readouterr().err
 
 
 def test_help_texts_carry_no_docstring_markup():

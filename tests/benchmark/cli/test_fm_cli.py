@@ -8,6 +8,9 @@ import time
 import pytest
 from fm_server import FakeOpenAI
 
+import methods  # noqa: F401  (declares the prompt stages)
+from benchmark.floor.fm.stages import STAGES
+
 RSBENCH = [sys.executable, "-m", "benchmark.cli.main"]
 
 
@@ -208,3 +211,20 @@ def test_ask_the_critic_about_frames_of_your_own(env, tmp_path):
                        "--images", str(bad))
     assert refused.returncode == 2 and "not a PNG file" in refused.stderr
     assert "Traceback" not in refused.stderr
+
+
+@pytest.mark.parametrize("stage", STAGES.names())
+def test_ask_asks_every_declared_stage(ask, stage):
+    """fm ask knows no stage: each one's declaration builds its example request (and asks
+    the stages it reads first), and the stand-in its declaration names answers."""
+    code, out, err = ask("fm", "ask", "--task", "reach", "--stage", stage)
+    assert code == 0, err
+    role = STAGES.get(stage).role
+    assert f"----- answer ({role}) -----" in out
+    assert f"model: surrogate/{role} (offline stand-in); cached: False" in out
+    assert ("frames attached" in out) == STAGES.get(stage).frames
+
+
+def test_ask_names_the_stages_it_knows(ask):
+    code, _, err = ask("fm", "ask", "--task", "reach", "--stage", "refin")
+    assert code == 2 and "unknown prompt stage 'refin'; did you mean 'refine'?" in err

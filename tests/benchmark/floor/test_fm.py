@@ -6,12 +6,12 @@ import json
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fm_server import FakeOpenAI
+from waiting import finish, wait_for
 
 from benchmark.floor.fm import (
     FMBudgetExceeded,
@@ -29,7 +29,7 @@ MSG = [{"role": "user", "content": "Write a reward for reaching the goal."}]
 
 def _gateway(tmp_path: Path, server: FakeOpenAI, mode: str = "auto", **cfg) -> FMGateway:
     config = FMConfig(coder_model="openai/tiny", critic_model="openai/tiny-vision",
-                      api_base=server.base_url, backoff_s=0.01, timeout_s=5, **cfg)
+                      api_base=server.base_url, backoff_s=0.01, timeout_s=60, **cfg)
     return FMGateway(config, mode, store=tmp_path / "cache", cassettes=tmp_path / "cassettes")
 
 
@@ -161,9 +161,12 @@ def test_cassette_round_trip_is_byte_identical_and_serves_replay(tmp_path, serve
 HAMMER = textwrap.dedent("""
     import json, os, sys, time
     from benchmark.floor.fm import FMConfig, FMGateway
+    from benchmark.floor.fm.backends import _litellm
+    _litellm()  # seconds, many more on a loaded machine: before the barrier, not under a lock
+    open(sys.argv[4], "w").close()  # ready
     while not os.path.exists(sys.argv[3]):  # start together, so the callers collide
         time.sleep(0.01)
-    cfg = FMConfig(coder_model="openai/tiny", api_base=sys.argv[2], timeout_s=10)
+    cfg = FMConfig(coder_model="openai/tiny", api_base=sys.argv[2], timeout_s=60)
     gw = FMGateway(cfg, "auto", store=sys.argv[1], cassettes=sys.argv[1] + "-none")
     texts = [gw.complete("coder", [{"role": "user", "content": f"p{i}"}]).key
              for i in range(12)]
@@ -171,17 +174,33 @@ HAMMER = textwrap.dedent("""
 """)
 
 
-def test_many_processes_share_one_cache_with_one_live_call_per_key(tmp_path, server):
-    cache, go = str(tmp_path / "shared"), tmp_path / "go"
-    server.delay_s = 0.05
-    procs = [subprocess.Popen([sys.executable, "-c", HAMMER, cache, server.base_url, str(go)],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(4)]
-    time.sleep(4.0)  # let every process import litellm and wait at the barrier
-    go.touch()
-    outs = [p.communicate(timeout=120) for p in procs]
+def run_hammers(store: str, server: FakeOpenAI, folder: Path, n: int = 4) -> list[str]:
+    """Runs ``n`` HAMMER processes on ``store`` and returns what each printed. Each marks
+    itself ready (litellm imported: seconds apiece, more on a loaded machine); only when all
+    are ready are they let go, at once, so that their calls collide."""
+    go, ready = folder / "go", [folder / f"ready{i}" for i in range(n)]
+    procs = [subprocess.Popen([sys.executable, "-c", HAMMER, store, server.base_url, str(go),
+                               str(mark)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for mark in ready]
+    try:
+        wait_for(lambda: all(mark.exists() for mark in ready),
+                 f"{n} hammer processes to import litellm", alive=procs)
+        go.touch()
+        outs = [finish(proc, f"hammer process {i} (12 calls)") for i, proc in enumerate(procs)]
+    finally:  # a failed wait leaves none of them waiting at the barrier
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     assert all(p.returncode == 0 for p in procs), [o[1][-500:] for o in outs]
-    keys = [json.loads(o[0]) for o in outs]
+    return [o[0] for o in outs]
+
+
+@pytest.mark.slow
+def test_many_processes_share_one_cache_with_one_live_call_per_key(tmp_path, server):
+    cache = str(tmp_path / "shared")
+    server.delay_s = 0.05
+    keys = [json.loads(out) for out in run_hammers(cache, server, tmp_path)]
     assert all(k == keys[0] for k in keys)
     assert len(server.requests) == 12  # single flight: each new key called once in all
     checked, problems = verify(DiskStore(cache), None)

@@ -5,14 +5,13 @@ from __future__ import annotations
 import importlib.util
 import json
 import shutil
-import subprocess
-import sys
 import threading
 import time
 
 import pytest
 from services import free_port, redis_server, require
-from test_fm import HAMMER, MSG
+from test_fm import MSG, run_hammers
+from waiting import HANG_GUARD_S
 
 from benchmark.floor.errors import RsbenchError
 from benchmark.floor.fm import FMConfig, FMDamagedEntry, FMGateway
@@ -102,16 +101,10 @@ def test_gateway_on_redis_hits_replays_and_rejects_a_damaged_entry(tmp_path, red
     assert store.counter("hits") == 2 and store.counter("misses") == 1
 
 
+@pytest.mark.slow
 def test_processes_share_redis_with_one_live_call_per_key(redis_url, server, tmp_path):
-    go = tmp_path / "go"
     server.delay_s = 0.05
-    procs = [subprocess.Popen([sys.executable, "-c", HAMMER, redis_url, server.base_url, str(go)],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(4)]
-    time.sleep(4.0)  # let every process import litellm and wait at the barrier
-    go.touch()
-    outs = [p.communicate(timeout=120) for p in procs]
-    assert all(p.returncode == 0 for p in procs), [o[1][-500:] for o in outs]
+    run_hammers(redis_url, server, tmp_path)
     assert len(server.requests) == 12  # single flight through Redis: each key called once
     checked, problems = verify(RedisStore(redis_url), None)
     assert checked == 12 and problems == []
@@ -130,15 +123,17 @@ def test_single_flight_excludes_frees_on_error_and_outlives_a_dead_holder(redis_
     with store.single_flight("k"):
         other = threading.Thread(target=second)
         other.start()
-        time.sleep(0.3)
+        time.sleep(0.3)  # a chance to take the lock, if it could; late is as good
         order.append("first")  # the other holder is still waiting
-    other.join(5)
+    other.join(HANG_GUARD_S)
+    assert not other.is_alive(), f"the second holder still waits after {HANG_GUARD_S} s: a hang"
     assert order == ["first", "second"]
     with pytest.raises(ValueError), store.single_flight("k"):
         raise ValueError("the live call failed")
     assert not client.exists(lock)
+    start = time.monotonic()  # before the lock is set, so a slow step cannot shorten the wait
     client.set(lock, "a worker that died", px=300)  # its lock expires; nobody waits forever
-    start = time.monotonic()
     with store.single_flight("k"):
         assert client.get(lock) != b"a worker that died"
-    assert 0.1 < time.monotonic() - start < 5
+        waited = time.monotonic() - start
+    assert waited >= 0.25, waited  # the dead holder's lock was kept until it expired (300 ms)

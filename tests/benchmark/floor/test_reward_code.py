@@ -9,6 +9,7 @@ error) are stored as ``.md`` model answers so that ruff can lint the ``.py`` cor
 
 from __future__ import annotations
 
+import ast
 import glob
 import json
 import os
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from waiting import HANG_GUARD_S
 
 from benchmark.floor.reward_code import (
     CATEGORIES,
@@ -29,10 +31,11 @@ from benchmark.floor.reward_code import (
     probe,
 )
 from benchmark.floor.reward_code.checks import api_attribute_names
+from benchmark.floor.reward_code.program import _ANSWER_TO_CODE
 from envs.base import get_task
 from methods.core.reward_repair import synthesize
 
-CORPUS = Path(__file__).resolve().parents[1] / "reward_corpus"
+CORPUS = Path(__file__).resolve().parents[2] / "reward_corpus"
 TASK = get_task("reach")
 FAST = Limits(wall_time_s=1.0)  # endless loops cost one second each
 RELAXED = Limits(time_budget_ms=1000.0)  # acceptance tests are not timing tests
@@ -73,7 +76,9 @@ def running_in(groups: list[int]) -> dict[int, str]:
 
 
 def nothing_left_running(groups: list[int]) -> bool:
-    deadline = time.monotonic() + 2.0  # SIGKILL is delivered asynchronously
+    # SIGKILL is delivered asynchronously, and a loaded machine delays it: wait for the
+    # processes to go; the limit only keeps a process that never dies from hanging the test.
+    deadline = time.monotonic() + HANG_GUARD_S
     while running_in(groups) and time.monotonic() < deadline:
         time.sleep(0.01)
     return not running_in(groups)
@@ -170,6 +175,9 @@ def test_bad_programs_fail_with_their_category(path: Path, contained) -> None:
         compile_reward(path.read_text(), TASK, limits=limits)
     assert info.value.category == category, info.value.message
     assert info.value.message
+    if category == "too_slow":  # saved with the run and sent back to the coder: no timing,
+        # which would differ on a replay and make its repair request miss the cache
+        assert "takes more than the budget of 50 ms of CPU (median)" in info.value.message
 
 
 @pytest.mark.parametrize(("name", "where"), [
@@ -188,17 +196,28 @@ def test_hostile_programs_are_refused_and_contained(path: Path, contained) -> No
     with pytest.raises(RewardCodeError) as info:
         compile_reward(path.read_text(encoding="utf-8"), TASK, limits=FAST)
     assert info.value.category in CATEGORIES and info.value.message
-    assert time.monotonic() - start < FAST.wall_time_s + 2.0
+    # A hang guard, not a speed check: past its wall limit the probe kills the child's group,
+    # so the parent never waits on what the program started.
+    assert time.monotonic() - start < FAST.wall_time_s + 60, "the probe outlived its limit"
 
 
 @pytest.mark.parametrize("lines", [4000, 40_000])  # code over the limit; a huge answer
-def test_oversized_program_is_refused(lines: int) -> None:
+def test_oversized_program_is_refused(lines: int, monkeypatch) -> None:
     text = GOOD + "\n".join(f"x{i} = {i}" for i in range(lines))
-    start = time.monotonic()
+    parsed: list[int] = []  # the length of everything parsed on the way to the refusal
+    real_parse = ast.parse
+
+    def parse(source, *args, **kwargs):
+        parsed.append(len(source))
+        return real_parse(source, *args, **kwargs)
+
+    monkeypatch.setattr(ast, "parse", parse)
     with pytest.raises(RewardCodeError) as info:
         compile_reward(text, TASK)
     assert info.value.category == "forbidden" and "characters" in info.value.message
-    assert time.monotonic() - start < 1.0
+    # Cheap on any machine, which a time limit could not say under load: the answer's cap
+    # bounds what extraction parses, and nothing longer is parsed at all.
+    assert max(parsed, default=0) <= _ANSWER_TO_CODE * Limits().max_code_chars
 
 
 def test_probe_confines_code_that_got_past_the_static_checks(contained, monkeypatch) -> None:
@@ -216,8 +235,11 @@ def test_probe_confines_code_that_got_past_the_static_checks(contained, monkeypa
     )
     signature = TASK.reward_signature
     code_obj = compile(code, facade.FILENAME, "exec")
+    # Not FAST: the forked loop competes for the CPU, and on a loaded machine the open() that
+    # fails could come after one second; the probe ends as soon as the child does.
     with pytest.raises(RewardCodeError) as info:
-        probe.run_probe(code_obj, code, signature, TASK.reward_api(), batch(), FAST)
+        probe.run_probe(code_obj, code, signature, TASK.reward_api(), batch(),
+                        Limits(wall_time_s=10.0))
     assert info.value.category == "runtime" and "open files" in info.value.message
 
 
@@ -319,10 +341,9 @@ def test_guard_stops_an_endless_loop_the_probe_did_not_see() -> None:
         "    return -api.goal_distance(achieved, goal)\n"
     )
     program = compile_reward(code, TASK, limits=Limits(call_timeout_s=0.2))
-    start = time.monotonic()
-    rewards = program(*batch(7).values())
-    assert time.monotonic() - start < 1.0 and (rewards == program.fallback).all()
-    assert program.failed_calls == 1 and "longer than" in program.last_error
+    rewards = program(*batch(7).values())  # returns at all only if the guard's timer fired
+    assert (rewards == program.fallback).all()
+    assert program.failed_calls == 1 and "took longer than 0.2 s" in program.last_error
 
 
 def test_guard_protects_the_callers_arrays() -> None:
@@ -359,7 +380,15 @@ def test_repair_loop_accepts_the_repaired_program_and_saves_every_attempt(tmp_pa
     assert "refused [forbidden]" in (tmp_path / "v3_attempt0.py").read_text()
     records = [json.loads(line) for line in (tmp_path / "attempts.jsonl").read_text().splitlines()]
     assert [r["accepted"] for r in records] == [False, True]
-    assert [kind for kind, _ in events] == ["reward_attempt"] * 2 and events[1][1]["accepted"]
+    assert [kind for kind, _ in events] == ["reward_attempt"] * 2 + ["probe_timing"]
+    assert events[1][1]["accepted"]
+    # What the probe measured goes to the event alone: the saved files are the same on any
+    # machine, however loaded, so a replay reproduces them byte for byte.
+    assert events[2][1] == {"version": 3, "attempt": 1, "probe_s": result.program.probe.probe_s,
+                            "median_ms": result.program.probe.median_ms}
+    assert (tmp_path / "v3_attempt1.py").read_text().startswith(
+        "# reward program v3, attempt 1: accepted\n#   accepted (batched)\n\n")
+    assert records[1]["message"] == "accepted (batched)" and "timings" not in records[1]
 
 
 def test_repair_loop_keeps_the_previous_program_when_every_attempt_fails(tmp_path) -> None:

@@ -72,3 +72,21 @@ def test_a_run_config_with_errors_keys_and_labels_its_answers(tmp_path):
 def test_the_rate_is_range_checked():
     with pytest.raises(ValueError, match="standin_error_rate"):
         FMConfig(standin_error_rate=1.5)
+
+
+def test_failures_go_into_the_answers_of_stages_declared_as_code(tmp_path, monkeypatch):
+    """The gateway asks the stage registry whether an answer is a program, so a stage
+    declared as code gets failures written in and one that is not keeps its answer."""
+    from benchmark.floor.fm.stages import STAGES, PromptStage
+    from benchmark.floor.fm.standins import write_first_program
+
+    gw = FMGateway(FMConfig(standin_error_rate=1.0), "off")
+    texts = {}
+    for code in (True, False):
+        name = f"program_{code}"
+        monkeypatch.setitem(STAGES._items, name,
+                            PromptStage(name, "coder", write_first_program, code=code))
+        texts[code] = gw.complete("coder", [{"role": "user", "content": "write"}],
+                                  context={"task": "maze", "stage": name}).text
+    clean = write_first_program(get_task("maze"), {}, [])
+    assert texts[False] == clean and texts[True] != clean

@@ -194,3 +194,84 @@ def test_a_repair_that_writes_the_current_program_again_makes_no_new_version(tmp
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert [e["reason"] for e in events if e["kind"] == "reward_kept"] == [
         "the repaired answer repeats version 1"]
+
+
+# ----- the stages describe themselves -----------------------------------------------------
+
+def _placeholders(path) -> set[str]:
+    import re
+
+    return set(re.findall(r"\$(\w+)", path.read_text(encoding="utf-8")))
+
+
+def test_every_stage_declares_what_its_template_needs():
+    """A stage's needs (frames, program, state, other values) are the placeholders of its
+    template in every task's prompt folder, beyond the ones every template may use."""
+    from benchmark.floor.fm.prompts import PROMPT_DIR, base_vars
+    from benchmark.floor.fm.stages import PROGRAM_VALUES, STAGES
+
+    base = set(base_vars(get_task("maze")))
+    folders = [d for d in sorted(PROMPT_DIR.iterdir()) if d.is_dir() and (d / "critic.md")
+               .is_file()]
+    assert len(folders) >= 7
+    for name in STAGES:
+        stage = STAGES.get(name)
+        for folder in folders:
+            used = _placeholders(folder / f"{name}.md") - base
+            where = f"{folder.name}/{name}.md"
+            assert ("n_frames" in used) == stage.frames, where
+            assert bool(used & {"program", "code"}) == stage.program, where
+            assert ("state" in used) == stage.state, where
+            rest = used - set(PROGRAM_VALUES) - {"n_frames", "state"}
+            assert rest == set(stage.values), where
+
+
+def test_every_stage_has_a_standin_and_one_writes_version_one():
+    from benchmark.floor.fm.stages import STAGES, version_one_stage
+
+    assert len(STAGES) >= 10
+    assert all(STAGES.get(name).standin is not None for name in STAGES)
+    first = version_one_stage()
+    assert first.code and not (first.program or first.frames or first.state or first.values)
+
+
+def test_the_standins_answer_what_the_stage_declares_and_refuse_an_undeclared_one(
+        monkeypatch):
+    """Which stand-in answers is the stage's declaration, not the role that asks."""
+    from benchmark.floor.fm.errors import FMError
+    from benchmark.floor.fm.stages import STAGES, PromptStage
+    from benchmark.floor.fm.standins import answer
+
+    monkeypatch.setitem(STAGES._items, "echo_stage",
+                        PromptStage("echo_stage", "critic", lambda task, ctx, msgs: task.name))
+    context = {"task": "reach", "stage": "echo_stage"}
+    assert answer("surrogate/coder", "coder", [], context) == "reach"
+    with pytest.raises(FMError, match="knows no prompt stage 'no_such_stage'"):
+        answer("surrogate/coder", "coder", [], {**context, "stage": "no_such_stage"})
+    monkeypatch.setitem(STAGES._items, "live_only", PromptStage("live_only", "coder"))
+    with pytest.raises(FMError, match="'live_only' declares no offline stand-in"):
+        answer("surrogate/coder", "coder", [], {**context, "stage": "live_only"})
+
+
+def test_no_stage_name_is_written_outside_the_file_that_declares_it():
+    """One fact, one place (STYLE.md rule 12): code names a stage through its declaration.
+    Names that are also a role's or a method's are left out: the word is theirs too."""
+    import re
+    from pathlib import Path
+
+    from benchmark.floor.fm.request import ROLES
+    from benchmark.floor.fm.stages import STAGES
+    from methods import METHODS
+
+    root = Path(__file__).resolve().parents[3]
+    files = [p for d in ("benchmark", "methods") for p in sorted((root / d).rglob("*.py"))]
+    texts = {p: p.read_text(encoding="utf-8") for p in files}
+    names = [n for n in STAGES if n not in ROLES and n not in METHODS]
+    assert names
+    for name in names:
+        declaring = [p for p, t in texts.items() if f'declare_stage("{name}"' in t]
+        assert len(declaring) == 1, name
+        quoted = re.compile(rf"""["']{re.escape(name)}["']""")
+        elsewhere = [str(p.relative_to(root)) for p, t in texts.items()
+                     if p not in declaring and quoted.search(t)]
+        assert not elsewhere, f"stage '{name}' is named in {elsewhere}"

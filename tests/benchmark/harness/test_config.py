@@ -3,7 +3,17 @@ from pathlib import Path
 import pytest
 
 from benchmark.floor.errors import ConfigError, UnknownNameError
-from benchmark.harness.config import PROFILE_DIR, RunConfig, build_config, load_profile, resolve
+from benchmark.harness.config import (
+    PROFILE_DIR,
+    RunConfig,
+    build_config,
+    describe_config,
+    flat_config,
+    load_profile,
+    nest_flat,
+    resolve,
+)
+from methods import METHODS
 
 
 @pytest.mark.parametrize("name", sorted(p.stem for p in PROFILE_DIR.glob("*.toml")))
@@ -31,21 +41,57 @@ def _write(tmp_path: Path, text: str) -> Path:
     return path
 
 
-def test_agent_section_reaches_every_method_that_has_the_field(tmp_path):
+def test_part_tables_reach_every_method_that_has_the_part(tmp_path):
     profile = load_profile(str(_write(tmp_path, (
-        "[agent]\nhidden = 32\ndemo_episodes = 3\n"
-        "[methods.vgrs]\nhidden = 48\n"
+        "[agent]\nhidden = 32\n[two_level]\ndemo_episodes = 3\n"
+        "[methods.vgrs.agent]\nhidden = 48\n"
         "[tasks.maze.agent]\nlayers = 1\n"))))
-    assert resolve(profile, "reach", "sac").method.hidden == 32
-    assert resolve(profile, "reach", "hier").method.demo_episodes == 3  # sac has no such field
-    assert resolve(profile, "reach", "vgrs").method.hidden == 48  # [methods.M] wins
-    assert resolve(profile, "maze", "vgrs").method.layers == 1
-    assert resolve(profile, "reach", "vgrs").method.layers != 1
-    resolve(profile, "reach", "random")  # a Config without these fields takes none of them
+    assert resolve(profile, "reach", "sac").method.agent.hidden == 32
+    assert resolve(profile, "reach", "hier").method.two_level.demo_episodes == 3
+    assert resolve(profile, "reach", "vgrs").method.agent.hidden == 48  # [methods.M] wins
+    assert resolve(profile, "maze", "vgrs").method.agent.layers == 1
+    assert resolve(profile, "reach", "vgrs").method.agent.layers != 1
+    resolve(profile, "reach", "random")  # a Config without these parts takes none of them
     with pytest.raises(ConfigError, match="did you mean 'hidden'"):
         load_profile(str(_write(tmp_path, "[agent]\nhiden = 3\n")))
     with pytest.raises(ConfigError, match="must be int"):
         load_profile(str(_write(tmp_path, '[tasks.maze.agent]\nlayers = "2"\n')))
+
+
+def test_a_part_field_given_flat_names_its_part(tmp_path):
+    with pytest.raises(ConfigError, match="did you mean 'feedback.window'"):
+        load_profile(str(_write(tmp_path, "[methods.vgrs]\nwindow = 3\n")))
+    with pytest.raises(ConfigError, match="did you mean 'two_level.k'"):
+        resolve(load_profile("smoke"), "maze", "vgrs", ("method.k=3",))
+    with pytest.raises(ConfigError, match="is a part of the config"):
+        load_profile(str(_write(tmp_path, "[methods.vgrs]\nagent = 3\n")))
+
+
+def test_overrides_reach_parts_by_name_and_by_method():
+    profile = load_profile("smoke")
+    assert resolve(profile, "maze", "vgrs", ("agent.hidden=24",)).method.agent.hidden == 24
+    assert resolve(profile, "maze", "vgrs", ("method.agent.hidden=24",)).method.agent.hidden == 24
+    assert resolve(profile, "maze", "vgrs", ("vgrs.two_level.k=4",)).method.two_level.k == 4
+    assert resolve(profile, "maze", "sac", ("two_level.k=4",)).method.agent.hidden == 64
+    assert resolve(profile, "maze", "hier", ("vgrs.two_level.k=4",)).method.two_level.k == 10
+    with pytest.raises(ConfigError, match="did you mean 'agent'"):
+        resolve(profile, "maze", "vgrs", ("agnet.hidden=3",))
+
+
+def test_describe_config_prints_each_part_with_its_docstrings():
+    text = describe_config("vgrs", "quick", "maze")
+    for title in ("[run]", "[agent]", "[two_level]", "[feedback]", "[methods.vgrs]"):
+        assert title in text
+    assert "hidden = 128" in text and "Units per hidden layer" in text
+    assert "n_batches = 10" in text and "high_future_p = 0.0" in text
+
+
+def test_configs_are_flat_in_schema_1_manifests_and_nest_back():
+    cls = METHODS.get("vgrs").Config
+    nested = nest_flat(cls, {"hidden": 8, "k": 3, "window": 4, "max_repairs": 1})
+    assert nested == {"agent": {"hidden": 8}, "two_level": {"k": 3}, "feedback": {"window": 4},
+                      "max_repairs": 1}
+    assert flat_config(cls, hidden=8, k=3).two_level.k == 3
 
 
 def test_unknown_key_names_the_key_the_file_and_the_closest(tmp_path):

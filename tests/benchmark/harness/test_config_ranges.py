@@ -16,11 +16,11 @@ from benchmark.floor.errors import ConfigError
 from benchmark.floor.fm.config import FMConfig
 from benchmark.floor.ranges import Range, check_ranges, declared_ranges
 from benchmark.harness.config import (
-    SHARED_PARTS,
     RunConfig,
     build_config,
-    field_ranges,
     load_profile,
+    part_tables,
+    parts_of,
     resolve,
 )
 from envs import TASKS
@@ -29,7 +29,8 @@ from methods.core.hierarchy import TwoLevelConfig
 from methods.core.sac import AgentConfig
 
 REPO = Path(__file__).resolve().parents[3]
-CONFIGS = [RunConfig, FMConfig, *SHARED_PARTS, *(METHODS.get(m).Config for m in METHODS)]
+CONFIGS = [RunConfig, FMConfig, *part_tables().values(), *(METHODS.get(m).Config for m in METHODS)]
+field_ranges = declared_ranges
 
 
 def _numeric(hint) -> bool:
@@ -67,29 +68,9 @@ def test_a_numeric_field_without_a_range_is_found():
     assert _without_range(Sloppy) == ["forgotten", "maybe"]
 
 
-def test_a_copy_of_a_shared_field_does_not_restate_its_range_differently():
-    # One fact, one place: a Config spelling out a group's fields takes the group's ranges.
-    for name in METHODS:
-        config = METHODS.get(name).Config
-        own = declared_ranges(config)
-        fields = {f.name for f in dataclasses.fields(config)}
-        for part in SHARED_PARTS:
-            if {f.name for f in dataclasses.fields(part)} <= fields:
-                for field, rng in field_ranges(part).items():
-                    assert own.get(field, rng) == rng, (name, field)
-                    assert field_ranges(config)[field] == rng, (name, field)
-
-
-def test_two_level_configs_agree_on_the_range_of_every_field_they_share():
-    # As they agree on its type, default and docstring (tests/methods/core/test_core.py).
-    two_level = [c for c in (METHODS.get(m).Config for m in METHODS)
-                 if {f.name for f in dataclasses.fields(TwoLevelConfig)}
-                 <= {f.name for f in dataclasses.fields(c)}]
-    seen: dict[str, Range] = {}
-    for config in two_level:
-        for field, rng in field_ranges(config).items():
-            assert seen.setdefault(field, rng) == rng, (config.__name__, field)
-    assert len(two_level) >= 7 and "max_repairs" in seen
+def test_every_part_is_defined_once_and_named_alike_by_every_method():
+    assert set(part_tables()) == {"agent", "two_level", "feedback"}
+    assert sum("agent" in parts_of(METHODS.get(m).Config) for m in METHODS) >= 10
 
 
 def test_range_reads_as_its_bounds():
@@ -128,19 +109,20 @@ def _a_task(method: str) -> str:
 def test_resolve_refuses_every_field_just_outside_its_range(method):
     profile, task = load_profile("smoke"), _a_task(method)
     config = METHODS.get(method).Config
-    hints = typing.get_type_hints(config)
-    for field, rng in field_ranges(config).items():
-        integer = hints[field] is int
-        for value in _outside(rng, integer):
-            text = f"method.{field}={value!r}"
-            with pytest.raises(ConfigError) as err:
-                resolve(profile, task, method, (text,))
-            assert str(err.value).startswith(f"method.{field} = {value!r} is out of range: "
-                                              f"it must be {rng} ("), str(err.value)
-        for value in _edges(rng):  # an inclusive bound is itself valid
-            value = int(value) if integer else float(value)
-            assert getattr(resolve(profile, task, method, (f"method.{field}={value!r}",))
-                           .method, field) == value
+    for part, cls in [("", config), *((f"{p}.", c) for p, c in parts_of(config).items())]:
+        hints = typing.get_type_hints(cls)
+        for field, rng in field_ranges(cls).items():
+            integer, key = hints[field] is int, f"method.{part}{field}"
+            for value in _outside(rng, integer):
+                with pytest.raises(ConfigError) as err:
+                    resolve(profile, task, method, (f"{key}={value!r}",))
+                assert str(err.value).startswith(f"{key} = {value!r} is out of range: "
+                                                  f"it must be {rng} ("), str(err.value)
+            for value in _edges(rng):  # an inclusive bound is itself valid
+                value = int(value) if integer else float(value)
+                resolved = resolve(profile, task, method, (f"{key}={value!r}",)).method
+                holder = getattr(resolved, part[:-1]) if part else resolved
+                assert getattr(holder, field) == value
 
 
 @pytest.mark.parametrize("cls,section", [(RunConfig, "run"), (FMConfig, "fm")])
@@ -154,8 +136,8 @@ def test_resolve_refuses_run_and_fm_values_outside_their_range(cls, section):
 
 def test_the_message_names_the_key_the_value_the_range_and_the_fields_meaning():
     with pytest.raises(ConfigError) as err:
-        resolve(load_profile("smoke"), "reach", "sac", ("method.update_ratio=-1",))
-    assert str(err.value) == ("method.update_ratio = -1 is out of range: it must be > 0 "
+        resolve(load_profile("smoke"), "reach", "sac", ("method.agent.update_ratio=-1",))
+    assert str(err.value) == ("method.agent.update_ratio = -1 is out of range: it must be > 0 "
                               "(Gradient steps per environment step)")
     # An override of another method's section is checked too, though this run ignores it.
     with pytest.raises(ConfigError, match=r"^saga\.disc_updates_per_episode = 0 .*>= 1 .*"
@@ -165,15 +147,14 @@ def test_the_message_names_the_key_the_value_the_range_and_the_fields_meaning():
 
 def test_a_profile_value_out_of_range_names_the_file_and_the_section(tmp_path):
     path = tmp_path / "mine.toml"
-    path.write_text("[agent]\ndemo_episodes = 0\n")  # valid for hier (none), not for DAC
+    path.write_text("[two_level]\nk = 0\n")
     with pytest.raises(ConfigError) as err:
         load_profile(str(path))
     assert str(err.value).startswith(
-        f"demo_episodes = 0 in [agent] (as method dac reads it) of {path} is out of range: "
-        "it must be >= 1")
-    path.write_text("[tasks.reach.methods.vgrs]\nwindow = 1\n")
-    with pytest.raises(ConfigError, match=r"window = 1 in \[tasks.reach.methods.vgrs\] of .* "
-                       r"must be >= 2 \(.*a slope needs two averages\)"):
+        f"k = 0 in [two_level] of {path} is out of range: it must be >= 1")
+    path.write_text("[tasks.reach.methods.vgrs.feedback]\nwindow = 1\n")
+    with pytest.raises(ConfigError, match=r"window = 1 in \[tasks.reach.methods.vgrs.feedback\] "
+                       r"of .* must be >= 2 \(.*a slope needs two averages\)"):
         load_profile(str(path))
 
 
@@ -181,7 +162,7 @@ def test_a_config_built_directly_checks_its_declared_ranges():
     with pytest.raises(ValueError, match=r"^hidden = 0 is out of range: it must be >= 1"):
         AgentConfig(hidden=0)
     with pytest.raises(ValueError, match=r"^k = 0 is out of range"):
-        METHODS.get("hier").Config(k=0)
+        TwoLevelConfig(k=0)
     with pytest.raises(ValueError, match=r"^backoff_s = -1.0 is out of range"):
         FMConfig(backoff_s=-1.0)
     with pytest.raises(ConfigError, match=r"total_steps = -5 in \[run\] of x.toml"):
@@ -190,12 +171,13 @@ def test_a_config_built_directly_checks_its_declared_ranges():
 
 
 PROBES = [
-    ("sac", "method.update_ratio=-1",
-     "method.update_ratio = -1 is out of range: it must be > 0 (Gradient steps per "
+    ("sac", "method.agent.update_ratio=-1",
+     "method.agent.update_ratio = -1 is out of range: it must be > 0 (Gradient steps per "
      "environment step)"),
-    ("sac", "method.hidden=0", "method.hidden = 0 is out of range: it must be >= 1 (Units per "
-     "hidden layer"),
-    ("sac", "method.batch_size=-4", "method.batch_size = -4 is out of range: it must be >= 1"),
+    ("sac", "method.agent.hidden=0", "method.agent.hidden = 0 is out of range: it must be >= 1 "
+     "(Units per hidden layer"),
+    ("sac", "method.agent.batch_size=-4",
+     "method.agent.batch_size = -4 is out of range: it must be >= 1"),
     ("sac", "fm.backoff_s=-1", "fm.backoff_s = -1 is out of range: it must be >= 0 (First "
      "backoff delay"),
 ]
@@ -217,8 +199,8 @@ def test_a_sweep_refuses_before_any_run_and_writes_nothing(tmp_path):
     done = subprocess.run(
         [sys.executable, "-m", "benchmark.cli.main", "sweep", "--tasks", "reach",
          "--methods", "random,sac", "--seeds", "0-1", "--profile", "smoke", "--plain",
-         "--results", str(tmp_path), "--set", "sac.hidden=0"],
+         "--results", str(tmp_path), "--set", "sac.agent.hidden=0"],
         cwd=REPO, capture_output=True, text=True, timeout=300)
     assert done.returncode == 2, done.stderr
-    assert "sac.hidden = 0 is out of range" in done.stderr and "Traceback" not in done.stderr
+    assert "sac.agent.hidden = 0 is out of range" in done.stderr and "Traceback" not in done.stderr
     assert list(tmp_path.iterdir()) == []

@@ -73,11 +73,11 @@ def test_two_level_deployment_keeps_each_subgoal_for_k_steps(tmp_path):
     obs, _ = env.reset(seed=3)
     fast.reset()
     subgoals = []
-    for _ in range(2 * method.cfg.k + 1):
+    for _ in range(2 * method.cfg.two_level.k + 1):
         fast.act(obs)
         subgoals.append(fast.subgoal.copy())
         obs, *_ = env.step(env.action_space.sample())
-    k = method.cfg.k
+    k = method.cfg.two_level.k
     assert all(np.array_equal(subgoals[0], s) for s in subgoals[:k])
     assert not np.array_equal(subgoals[k - 1], subgoals[k])  # a new one after k calls
 

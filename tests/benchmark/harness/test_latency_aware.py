@@ -4,11 +4,11 @@ holds its last answer while a call is in flight."""
 import csv
 import json
 import math
-import subprocess
 import sys
 
 import numpy as np
 import pytest
+from waiting import run_command
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.errors import ConfigError
@@ -176,10 +176,10 @@ def test_a_negative_standin_latency_is_refused(tmp_path):
     with pytest.raises(ValueError, match="standin_latency_s"):
         FMConfig(standin_latency_s=-1.0)
     out = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-m", "benchmark.cli.main", "run", "--task", "maze",
-                           "--method", "cap", "--profile", "smoke", "--set",
-                           "fm.standin_latency_s=-1", "--out", str(out)],
-                          capture_output=True, text=True, timeout=120)
+    done = run_command([sys.executable, "-m", "benchmark.cli.main", "run", "--task", "maze",
+                        "--method", "cap", "--profile", "smoke", "--set",
+                        "fm.standin_latency_s=-1", "--out", str(out)],
+                       "rsbench run refusing a negative latency")
     assert done.returncode == 2 and "fm.standin_latency_s = -1 is out of range" in done.stderr
     assert "Traceback" not in done.stderr and not out.exists()
 

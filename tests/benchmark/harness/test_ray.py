@@ -13,12 +13,11 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-from run_files import program_bytes
 from services import ray_env, ray_head, redis_server, require
+from waiting import finish, wait_for
 
 from benchmark.floor.fm.redis_store import RedisStore
 from benchmark.floor.fm.store import DiskStore
@@ -27,6 +26,8 @@ from benchmark.harness.results import find_runs
 require(importlib.util.find_spec("ray") is not None and importlib.util.find_spec("redis")
         is not None, "the [ray] extra (make setup-ray)")
 require(shutil.which("redis-server") is not None, "redis-server (Debian package redis-server)")
+
+pytestmark = pytest.mark.slow  # every test here runs whole sweeps on a Ray head
 
 RSBENCH = [sys.executable, "-m", "benchmark.cli.main"]
 SMOKE = ["--tasks", "reach", "--seeds", "0-1", "--profile", "smoke", "--plain",
@@ -52,7 +53,7 @@ def _sweep(root: Path, cache: str, *extra: str) -> subprocess.Popen:
 
 
 def _finish(proc: subprocess.Popen) -> tuple[str, str]:
-    out, err = proc.communicate(timeout=300)
+    out, err = finish(proc, "the Ray sweep")
     assert proc.returncode == 0, err[-3000:]
     return out, err
 
@@ -61,8 +62,8 @@ def _contents(root: Path) -> dict[str, object]:
     """What must not depend on where a run ran: logs, reward programs, events in order.
 
     Events keep their kind, step and cache key; an FM call's latency and whether it was a hit
-    depend on which run asked first, and a resume adds its "resumed" event. A program's
-    measured milliseconds per batch depend on the machine's load.
+    depend on which run asked first, and a resume adds its "resumed" event. Reward programs
+    are compared byte for byte: their headers hold no measured time.
     """
     out: dict[str, object] = {}
     for run in find_runs(root):
@@ -70,7 +71,7 @@ def _contents(root: Path) -> dict[str, object]:
         for f in ("evals.csv", "train.csv"):
             out[f"{name}/{f}"] = (run / f).read_bytes()
         for f in sorted(run.glob("reward_versions/*.py")):
-            out[f"{name}/{f.name}"] = program_bytes(f)
+            out[f"{name}/{f.name}"] = f.read_bytes()
         events = [json.loads(line) for line in (run / "events.jsonl").read_text().splitlines()]
         out[f"{name}/events"] = [(e["step"], e["kind"], e.get("key")) for e in events
                                  if e["kind"] != "resumed"]
@@ -146,10 +147,8 @@ def test_a_killed_ray_worker_is_resumed_and_every_run_appears_once(tmp_path, loc
     sweep = _sweep(root, f"{redis_url}/2", "--methods", "llm_static", "--executor", "ray",
                    "--ray-address", ray_address, "--ray-sync-s", "0")
     target = root / "smoke" / "reach" / "llm_static" / "seed0"
-    deadline = time.monotonic() + 120
-    while not (target / "checkpoint.pt").exists():  # the driver holds a mid-run checkpoint
-        assert time.monotonic() < deadline and sweep.poll() is None, "sweep ended too soon"
-        time.sleep(0.02)
+    wait_for((target / "checkpoint.pt").exists, "the driver to hold a mid-run checkpoint",
+             alive=sweep)
     child = _run_child(["--method", "llm_static", "--seed", "0"])
     assert child is not None, "the run finished before its worker could be killed"
     worker = _parent(child)
@@ -172,7 +171,7 @@ def test_a_killed_ray_worker_is_resumed_and_every_run_appears_once(tmp_path, loc
 def test_failed_ray_runs_are_listed_and_the_sweep_exits_nonzero(tmp_path, ray_address):
     proc = _sweep(tmp_path, str(tmp_path / "cache"), "--methods", "random", "--executor", "ray",
                   "--ray-address", ray_address, "--set", "run.device=nosuchdevice")
-    out, err = proc.communicate(timeout=300)
+    out, err = finish(proc, "the Ray sweep of failing runs")
     assert proc.returncode == 1
     assert "2 of 2 runs failed" in err and "(exit 1)" in err and "nosuchdevice" in err
     for run in find_runs(tmp_path):
@@ -184,17 +183,13 @@ def test_ctrl_c_cancels_the_ray_tasks_and_says_how_to_resume(tmp_path, ray_addre
                    "--executor", "ray", "--ray-address", ray_address, "--ray-sync-s", "0",
                    "--set", "run.total_steps=3000")
     target = tmp_path / "smoke" / "reach" / "random" / "seed0"
-    deadline = time.monotonic() + 120
-    while not (target / "checkpoint.pt").exists():  # the driver holds a mid-run checkpoint
-        assert time.monotonic() < deadline and sweep.poll() is None, "sweep ended too soon"
-        time.sleep(0.02)
+    wait_for((target / "checkpoint.pt").exists, "the driver to hold a mid-run checkpoint",
+             alive=sweep)
     sweep.send_signal(signal.SIGINT)
-    out, err = sweep.communicate(timeout=120)
+    out, err = finish(sweep, "the Ray sweep stopping on SIGINT")
     assert sweep.returncode == 130, err[-3000:]
     assert "Traceback" not in err
     assert "kept: 0 finished, 1 interrupted with a checkpoint (they resume from it)" in err
     assert "To resume, run the same command again: rsbench sweep" in err
-    deadline = time.monotonic() + 30
-    while _run_child(["--method", "random", "--seed", "0"]) is not None:  # the worker's run
-        assert time.monotonic() < deadline, "the cancelled run is still running"
-        time.sleep(0.2)
+    wait_for(lambda: _run_child(["--method", "random", "--seed", "0"]) is None,
+             "the cancelled run (the worker's) to stop", poll_s=0.2)

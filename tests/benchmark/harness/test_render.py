@@ -1,12 +1,12 @@
 """``rsbench render --frames``: evenly spaced frames of one demo or random episode."""
 
 import io
-import subprocess
 import sys
 
 import numpy as np
 import pytest
 from PIL import Image
+from waiting import run_command
 
 from benchmark.cli.main import main
 from benchmark.cli.tasks import render_episode, render_initial
@@ -20,9 +20,9 @@ def _pixels(path):
 
 def test_render_writes_n_frames_and_prints_their_paths(tmp_path):
     out = tmp_path / "frames"
-    done = subprocess.run([*RSBENCH, "render", "--task", "maze_wall", "--seed", "3", "--policy",
-                           "random", "--frames", "3", "--size", "32", "--out", str(out)],
-                          capture_output=True, text=True, timeout=120)
+    done = run_command([*RSBENCH, "render", "--task", "maze_wall", "--seed", "3", "--policy",
+                        "random", "--frames", "3", "--size", "32", "--out", str(out)],
+                       "rsbench render")
     assert done.returncode == 0, done.stderr
     paths = done.stdout.split()
     assert paths == [str(out / f"frame_{i:02d}.png") for i in range(3)]

@@ -27,6 +27,7 @@ def _reproduce(root, cassettes, work):
                  "--cassettes", str(cassettes), "--workers", "1", "--work", str(work)])
 
 
+@pytest.mark.slow
 def test_a_stored_run_reproduces_from_its_cassette(stored, capsys):
     root, run_dir, cassettes = stored
     assert _reproduce(root, cassettes, root / "work") == 0
@@ -34,6 +35,7 @@ def test_a_stored_run_reproduces_from_its_cassette(stored, capsys):
     assert f"same     {run_dir}" in out and "1 of 1 runs reproduced" in out
 
 
+@pytest.mark.slow
 def test_a_profile_picks_the_runs_and_a_gzip_cassette_answers_the_replay(stored, capsys):
     root, run_dir, _ = stored
     packed = root / "packed"
@@ -47,6 +49,7 @@ def test_a_profile_picks_the_runs_and_a_gzip_cassette_answers_the_replay(stored,
     assert "no finished runs of task 'reach' at profile 'quick'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_changed_result_or_a_missing_answer_is_reported(stored, capsys):
     root, run_dir, cassettes = stored
     evals = run_dir / "evals.csv"
@@ -58,6 +61,7 @@ def test_a_changed_result_or_a_missing_answer_is_reported(stored, capsys):
     assert "the replay failed" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_each_replay_prints_its_verdict_and_the_scratch_folder_goes(stored, capsys,
                                                                      monkeypatch):
     root, run_dir, cassettes = stored

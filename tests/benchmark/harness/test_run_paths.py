@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from waiting import run_command
 
 from benchmark.harness.run_folder import MANIFEST, remove_leftovers
 from benchmark.harness.runner import RunSpec, execute, plan
@@ -27,8 +28,7 @@ def _rsbench(*args, read_only: Path | None = None):
         script = ('mount --bind "$0" "$0" && mount -o remount,bind,ro "$0" "$0" && '
                   'exec "$@"')
         prefix = ["unshare", "--mount", "--", "sh", "-c", script, str(read_only)]
-    return subprocess.run([*prefix, *RUN, *args], cwd=REPO, capture_output=True, text=True,
-                          timeout=300)
+    return run_command([*prefix, *RUN, *args], f"rsbench {' '.join(map(str, args))}", cwd=REPO)
 
 
 def _tree(root: Path) -> list[str]:

@@ -47,7 +47,9 @@ def test_each_evaluation_records_what_training_and_evaluating_cost(tmp_path):
     assert [e["step"] for e in timing] == [0, 100, 200]
     assert {e["attempt"] for e in timing} == {manifest["attempts"]}
     first, *rest = timing
-    assert first["train_wall_s"] < 0.05  # nothing to learn before the first evaluation
+    # Nothing to learn before the first evaluation. CPU seconds, not wall: waiting for a core
+    # on a loaded machine adds to the wall figure alone.
+    assert first["train_cpu_s"] < min(e["train_cpu_s"] for e in rest)
     for e in rest:
         assert min(e["train_cpu_s"], e["train_wall_s"], e["eval_cpu_s"], e["eval_wall_s"]) > 0
 

@@ -3,10 +3,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from waiting import finish, run_command, wait_for
 
 from benchmark.floor.errors import RsbenchError
 from benchmark.harness.results import find_runs
@@ -61,28 +61,25 @@ def _pids_with_parent(pid: int) -> list[int]:
     return found
 
 
+@pytest.mark.slow
 def test_sigkilled_sweep_resumes_to_the_same_results(tmp_path):
     whole = _sweep(tmp_path / "whole")
-    out, err = whole.communicate(timeout=300)
+    out, err = finish(whole, "the uninterrupted sweep")
     assert whole.returncode == 0, err
 
     cut_root = tmp_path / "cut"
     cut = _sweep(cut_root)
     second = cut_root / "smoke" / "reach" / "random" / "seed1"
-    deadline = time.monotonic() + 120
-    while not (second / "checkpoint.pt").exists():  # part-way: seed0 done, seed1 started
-        assert time.monotonic() < deadline and cut.poll() is None, "sweep ended too soon"
-        time.sleep(0.02)
+    # Part-way: seed0 done, seed1 started.
+    wait_for((second / "checkpoint.pt").exists, "seed1's first checkpoint", alive=cut)
     os.kill(cut.pid, signal.SIGKILL)
     cut.wait()
-    deadline = time.monotonic() + 10
-    while _pids_with_parent(cut.pid):  # workers die with the sweep (PR_SET_PDEATHSIG)
-        assert time.monotonic() < deadline, "a worker outlived the killed sweep"
-        time.sleep(0.05)
+    # Workers die with the sweep (PR_SET_PDEATHSIG), as soon as the kernel delivers it.
+    wait_for(lambda: not _pids_with_parent(cut.pid), "the workers to die with the sweep")
     assert not (cut_root / "smoke" / "reach" / "random" / "seed2" / "manifest.json").exists()
 
     again = _sweep(cut_root)
-    out, err = again.communicate(timeout=300)
+    out, err = finish(again, "the resumed sweep")
     assert again.returncode == 0, err
     assert "1 already finished" in out
     assert _contents(cut_root) == _contents(tmp_path / "whole")
@@ -93,9 +90,10 @@ def test_sigkilled_sweep_resumes_to_the_same_results(tmp_path):
             assert steps == [str(s) for s in range(0, 601, 100)], name  # none lost or doubled
 
 
+@pytest.mark.slow
 def test_failed_runs_are_listed_and_the_sweep_exits_nonzero(tmp_path):
     proc = _sweep(tmp_path, "--set", "run.device=nosuchdevice")
-    out, err = proc.communicate(timeout=300)
+    out, err = finish(proc, "the sweep of failing runs")
     assert proc.returncode == 1
     assert "3 of 3 runs failed" in err and "nosuchdevice" in err
 
@@ -131,18 +129,16 @@ def test_a_sweep_of_too_many_runs_is_refused_before_planning(tmp_path, capsys):
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_workers_says_what_was_kept_and_the_same_command_resumes(tmp_path):
     cmd = [*RSBENCH, "sweep", "--tasks", "reach", "--methods", "random,random", "--seeds", "0",
            "--workers", "1", "--results", str(tmp_path), "--profile", "smoke",
            *SMOKE[2:]]
     first = tmp_path / "smoke" / "reach" / "random" / "seed0"
     sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not (first / "checkpoint.pt").exists():  # the first run has started
-        assert time.monotonic() < deadline and sweep.poll() is None, "sweep ended too soon"
-        time.sleep(0.02)
+    wait_for((first / "checkpoint.pt").exists, "the first run's checkpoint", alive=sweep)
     sweep.send_signal(signal.SIGINT)
-    out, err = sweep.communicate(timeout=60)
+    out, err = finish(sweep, "the sweep stopping on SIGINT")
     assert sweep.returncode == 130, err
     assert "Traceback" not in err
     assert ("interrupted: every worker stopped; kept: 0 finished, 1 interrupted with a "
@@ -152,7 +148,7 @@ def test_ctrl_c_stops_the_workers_says_what_was_kept_and_the_same_command_resume
     assert not _pids_with_parent(sweep.pid)
     assert json.loads((first / "manifest.json").read_text())["status"] != "finished"
 
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    again = run_command(cmd, "the resumed sweep")
     assert again.returncode == 0, again.stderr
     runs = find_runs(tmp_path, status="finished")
     assert len(runs) == 1  # "random,random" planned one run

@@ -9,6 +9,7 @@ import sys
 
 import pytest
 import torch
+from waiting import run_command
 
 from benchmark.cli.main import build_parser, main
 from benchmark.studies.speed import NOT_INSTALLED, Row, plan_jobs, table
@@ -24,6 +25,7 @@ def _table(printed: str) -> dict[str, list[str]]:
     return {line.split()[1]: line.split() for line in body if line.startswith("reach ")}
 
 
+@pytest.mark.slow
 def test_speed_times_each_row_and_the_table_and_json_agree(tmp_path, capsys):
     out = tmp_path / "speed.json"
     assert main(["speed", "--tasks", "reach", "--methods", "random,sac", "--steps", "30",
@@ -68,6 +70,7 @@ def test_sb3_is_not_run_where_its_update_schedule_has_no_equal():
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+@pytest.mark.slow
 def test_a_failed_measurement_is_reported_and_exits_1_after_the_others(tmp_path, capsys):
     profile = tmp_path / "gpu.toml"
     profile.write_text('description = "asks for a GPU"\n[run]\ndevice = "cuda"\n')
@@ -85,8 +88,8 @@ def test_a_failed_measurement_is_reported_and_exits_1_after_the_others(tmp_path,
 
 def test_an_unknown_method_is_refused_with_exit_2_before_anything_runs(tmp_path):
     out = tmp_path / "speed.json"
-    done = subprocess.run([*RSBENCH, "speed", "--tasks", "maze", "--methods", "sac,vgr",
-                           "--out", str(out)], capture_output=True, text=True, timeout=120)
+    done = run_command([*RSBENCH, "speed", "--tasks", "maze", "--methods", "sac,vgr",
+                        "--out", str(out)], "rsbench speed refusing a method")
     assert done.returncode == 2, done.stderr
     assert "unknown method 'vgr'; did you mean 'vgrs'?" in done.stderr
     assert "Traceback" not in done.stderr and not out.exists()
@@ -124,9 +127,9 @@ def test_an_out_that_cannot_be_written_is_refused_before_measuring(tmp_path, cap
     locked = tmp_path / "locked"
     locked.mkdir()
     try:
-        done = subprocess.run([*_read_only(locked), *RSBENCH, "speed", "--methods", "sac",
-                               "--out", str(locked / "a" / "s.json")],
-                              capture_output=True, text=True, timeout=120)
+        done = run_command([*_read_only(locked), *RSBENCH, "speed", "--methods", "sac",
+                            "--out", str(locked / "a" / "s.json")],
+                           "rsbench speed refusing an unwritable --out")
     finally:
         locked.chmod(0o700)
     assert done.returncode == 2, done.stderr
@@ -143,14 +146,14 @@ def test_help_gives_every_option_and_the_expected_duration():
 
 def test_a_set_override_is_timed_for_its_method_only_and_a_bad_one_exits_2(tmp_path, capsys):
     plan = plan_jobs(["maze"], ["sac", "hier"], "quick", 10, 0, False,
-                     ("hier.n_batches=5",))
+                     ("hier.two_level.n_batches=5",))
     configs = {job.subject: job.config for job in plan if not isinstance(job, Row)
                and job.config is not None}
-    assert configs["hier"].method.n_batches == 5
+    assert configs["hier"].method.two_level.n_batches == 5
     assert not hasattr(configs["sac"].method, "n_batches")
     out = tmp_path / "speed.json"
     assert main(["speed", "--tasks", "maze", "--methods", "sac", "--set",
-                 "method.high_update_ratio=0.1", "--out", str(out)]) == 2
+                 "two_level.high_update_ratio=0.1", "--out", str(out)]) == 2
     assert "high_update_ratio" in capsys.readouterr().err and not out.exists()
 
 
@@ -162,7 +165,9 @@ def test_sb3_takes_the_suites_update_ratio_as_whole_steps_per_episode():
     from envs import get_task
 
     task = get_task("reach")  # 50-step episodes
-    half = resolve(load_profile("quick"), "reach", "sac", ("method.update_ratio=0.5",)).method
+    half = resolve(load_profile("quick"), "reach", "sac",
+                   ("method.agent.update_ratio=0.5",)).method.agent
     assert sb3_sac_her(task, half, 0, 1000).gradient_steps == 25
-    one = resolve(load_profile("quick"), "reach", "sac", ("method.update_ratio=1.0",)).method
+    one = resolve(load_profile("quick"), "reach", "sac",
+                  ("method.agent.update_ratio=1.0",)).method.agent
     assert sb3_sac_her(task, one, 0, 1000).gradient_steps == -1  # one per collected step

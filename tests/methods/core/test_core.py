@@ -4,7 +4,6 @@ import ast
 import dataclasses
 import inspect
 import textwrap
-import typing
 
 import numpy as np
 import pytest
@@ -16,7 +15,7 @@ from methods.core.hierarchy import TwoLevelConfig
 from methods.core.nets import SquashedGaussianActor, TwinQ
 from methods.core.normalizer import Normalizer
 from methods.core.reward_synthesis import FeedbackConfig
-from methods.core.sac import AgentConfig, SACAgent, config_part, polyak_update
+from methods.core.sac import AgentConfig, SACAgent, polyak_update
 from methods.core.schedule import due_updates
 
 
@@ -140,10 +139,6 @@ def test_due_updates_repeats_the_learners_old_float_arithmetic():
     assert due_updates(0.0, 10, 0.25, ready=False) == (0, 2.5)  # warming up: it only grows
 
 
-# The field groups the shared learners read; a method's Config spells their fields out.
-SHARED_PARTS = (AgentConfig, TwoLevelConfig, FeedbackConfig)
-
-
 def _field_docs(cls: type) -> dict[str, str]:
     """Returns the docstring under each field declared in ``cls``'s own body."""
     body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
@@ -152,50 +147,19 @@ def _field_docs(cls: type) -> dict[str, str]:
             and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)}
 
 
+@pytest.mark.parametrize("cls", [*(METHODS.get(m).Config for m in METHODS.names()),
+                                 AgentConfig, TwoLevelConfig, FeedbackConfig],
+                         ids=lambda c: c.__name__)
+def test_every_config_documents_every_field_it_declares(cls):
+    assert set(_field_docs(cls)) == {f.name for f in dataclasses.fields(cls)}
+
+
 @pytest.mark.parametrize("method", METHODS.names())
-def test_a_configs_copies_of_the_shared_fields_agree_with_their_definition(method):
-    # One fact, one place: a method's Config that copies a shared group's fields (most of
-    # them: another method may have a field of the same name, e.g. DAC's demo_episodes)
-    # copies all of them, with the group's type, default and docstring.
+def test_a_method_config_names_shared_fields_only_through_its_parts(method):
+    # One fact, one place: no method repeats a field of a part it uses beside the part.
     config = METHODS.get(method).Config
-    fields = {f.name: f for f in dataclasses.fields(config)}
-    hints, docs = typing.get_type_hints(config), _field_docs(config)
-    for part in SHARED_PARTS:
-        own = _field_docs(part)  # the fields the group itself declares (not inherited)
-        present = [name for name in own if name in fields]
-        if 2 * len(present) <= len(own):
-            continue
-        assert present == list(own), f"{method} lacks {set(own) - set(present)}"
-        part_fields, part_hints = {f.name: f for f in dataclasses.fields(part)}, \
-            typing.get_type_hints(part)
-        for name in own:
-            assert hints[name] == part_hints[name], (method, name)
-            assert fields[name].default == part_fields[name].default, (method, name)
-            if name in docs:  # spelled out here, not inherited
-                assert docs[name] == own[name], (method, name)
-        config_part(part, config())  # and the group builds from the method's defaults
-
-
-def test_a_spelled_out_config_documents_every_field():
-    for method in METHODS.names():
-        config = METHODS.get(method).Config
-        if config.__bases__ == (object,):
-            assert set(_field_docs(config)) == {f.name for f in dataclasses.fields(config)}
-
-
-
-def test_two_level_configs_agree_on_every_field_they_share():
-    # Fields outside the groups copied between two-level methods (hindsight_actions,
-    # max_repairs, ...) agree too; only HAC turns hindsight actions on, as its own mechanism.
-    configs = [METHODS.get(m).Config for m in METHODS.names()]
-    configs = [c for c in configs if {f.name for f in dataclasses.fields(c)} >= set(
-        _field_docs(TwoLevelConfig))]
-    seen: dict[str, tuple] = {}
-    for config in configs:
-        hints, docs = typing.get_type_hints(config), _field_docs(config)
-        for f in dataclasses.fields(config):
-            if f.name == "hindsight_actions" and f.default:
-                continue
-            fact = (hints[f.name], f.default, docs[f.name])
-            assert seen.setdefault(f.name, fact) == fact, (config.__name__, f.name)
-    assert len(configs) >= 7 and "max_repairs" in seen and "hindsight_actions" in seen
+    own = {f.name for f in dataclasses.fields(config)}
+    for part in (AgentConfig, TwoLevelConfig, FeedbackConfig):
+        shared = {f.name for f in dataclasses.fields(part)}
+        has_part = any(f.type in (part, part.__name__) for f in dataclasses.fields(config))
+        assert not has_part or not (own & shared), (method, own & shared)

@@ -1,19 +1,17 @@
-"""The two-level update schedule (issue 17): the high level's own ratio, the paper's
-n_batches per episode, and the run-id rule for fields added after results were committed."""
+"""The two-level update schedule: the high level's own ratio, the paper's n_batches per
+episode, and how schedule fields enter the run id."""
 
 import dataclasses
 import json
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
 
 import pytest
 import torch
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.errors import ConfigError
-from benchmark.floor.ranges import AddedLater, Range
-from benchmark.harness.config import config_identity, fields_added_later, load_profile, resolve
+from benchmark.harness.config import IDENTITY_SCHEMA, flat_config, load_profile, resolve
+from benchmark.harness.reproduce import replan
 from benchmark.harness.runner import run_id
 from envs.base import get_task
 from methods import METHODS
@@ -23,18 +21,18 @@ from methods.core.schedule import due_updates
 REPO = Path(__file__).resolve().parents[3]
 MANIFESTS = sorted((REPO / "results" / "runs").rglob("manifest.json"))
 TWO_LEVEL = [m for m in METHODS.names()
-             if {"high_update_ratio", "n_batches"} <= {f.name for f in
-                                                       dataclasses.fields(METHODS.get(m).Config)}]
+             if "two_level" in {f.name for f in dataclasses.fields(METHODS.get(m).Config)}]
 
 
 def _learner(tmp_path, **fields):
     """A small learner on reach (50-step episodes) whose first two episodes are its warm-up
     (their steps' debt is paid after the second)."""
     fields = {"update_ratio": 0.2, **fields}  # few steps: the test stays fast
-    cfg = TwoLevelConfig(hidden=8, layers=1, batch_size=16, warmup_episodes=2, **fields)
+    cfg = flat_config(METHODS.get("hier").Config, hidden=8, layers=1, batch_size=16,
+                      warmup_episodes=2, **fields)
     torch.manual_seed(0)
-    return TwoLevelLearner(get_task("reach"), cfg, RunContext(0, tmp_path, log=None),
-                           lambda *b: b[3])
+    return TwoLevelLearner(get_task("reach"), cfg.agent, cfg.two_level,
+                           RunContext(0, tmp_path, log=None), lambda *b: b[3])
 
 
 def _levels(losses):
@@ -60,7 +58,7 @@ def test_the_default_schedule_is_an_explicit_equal_high_ratio(tmp_path):
     # steps in the same order: the same draws, the same networks, bit for bit.
     a = _learner(tmp_path / "a")
     played = _play(a, 3)  # (the actors draw from torch's generator: one learner at a time)
-    b = _learner(tmp_path / "b", high_update_ratio=a.cfg.update_ratio)
+    b = _learner(tmp_path / "b", high_update_ratio=a.agent.update_ratio)
     assert _play(b, 3) == played == [(0, 0), (20, 20), (10, 10)]
     for x, y in ((a.low, b.low), (a.high, b.high)):
         for p, q in zip([*x.actor.parameters(), *x.critic.parameters()],
@@ -85,46 +83,26 @@ def test_n_batches_and_a_high_ratio_are_refused_together():
     with pytest.raises(ValueError, match="n_batches = 10 leave it 0"):
         TwoLevelConfig(n_batches=10, high_update_ratio=0.1)
     with pytest.raises(ConfigError, match="high_update_ratio"):
-        resolve(load_profile("smoke"), "maze", "hier", ("method.high_update_ratio=-1",))
-
-
-def test_every_two_level_config_has_the_schedule_fields_marked_as_added_later():
-    assert "hier" in TWO_LEVEL and "vgrs" in TWO_LEVEL
-    for method in TWO_LEVEL:
-        assert {"high_update_ratio", "n_batches"} <= fields_added_later(METHODS.get(method).Config)
+        resolve(load_profile("smoke"), "maze", "hier", ("two_level.high_update_ratio=-1",))
 
 
 @pytest.mark.skipif(not MANIFESTS, reason="no committed runs in this checkout")
-def test_committed_runs_keep_their_run_ids():
-    # The fields added after these results were written hold their defaults in them, so each
-    # committed manifest's (profile, task, method, overrides) still resolves to its run id.
-    for path in MANIFESTS:
-        m = json.loads(path.read_text())
-        profile = load_profile(m["profile"])
-        cfg = resolve(profile, m["task"], m["method"], tuple(m.get("overrides", ())),
-                      m.get("fm_models") or None)
-        assert run_id(profile.name, m["task"], m["method"], m["seed"], cfg) == m["run_id"], path
+def test_committed_runs_of_an_older_schema_are_named_as_such(tmp_path):
+    # Runs committed before configs were built from parts carry no identity_schema (1): their
+    # ids differ from this tree's, and reproduce says why instead of replaying them.
+    older = [p for p in MANIFESTS if json.loads(p.read_text()).get("identity_schema", 1) == 1]
+    for path in older[:: max(1, len(older) // 6)]:
+        planned, problem = replan(path.parent, tmp_path)
+        assert problem is not None and "older run" in problem and "schema 1" in problem, path
 
 
-@pytest.mark.parametrize("setting", ["method.high_update_ratio=0.1", "method.n_batches=10"])
+@pytest.mark.parametrize("setting", ["two_level.high_update_ratio=0.1", "two_level.n_batches=10"])
 def test_a_schedule_field_off_its_default_makes_another_run_id(setting):
     profile = load_profile("smoke")  # quick and paper take n_batches = 10 already
     default = resolve(profile, "maze", "hier")
     changed = resolve(profile, "maze", "hier", (setting,))
     name = setting.split(".")[1].split("=")[0]
-    assert name not in default.identity()["method"] and name in changed.identity()["method"]
-    assert name in default.to_dict()["method"]  # the manifest still shows every field
+    assert name in default.identity()["method"]["two_level"]  # every field, defaults too
+    assert default.identity()["schema"] == IDENTITY_SCHEMA
     assert run_id("smoke", "maze", "hier", 0, default) != run_id("smoke", "maze", "hier", 0,
                                                                   changed)
-
-
-def test_only_marked_fields_at_their_default_leave_the_identity():
-    @dataclass(frozen=True)
-    class Config:
-        old: Annotated[int, Range(ge=0)] = 1
-        """A field the committed runs have."""
-        new: Annotated[int, Range(ge=0), AddedLater()] = 0
-        """A field added after them."""
-
-    assert config_identity(Config()) == {"old": 1}
-    assert config_identity(Config(old=0, new=2)) == {"old": 0, "new": 2}

@@ -2,7 +2,7 @@
 
 Reference: Dalal, Pathak and Salakhutdinov, "Accelerating Robotic Reinforcement Learning via
 Parameterized Action Primitives", NeurIPS 2021. The agent acts in the space of primitives run
-by closed-loop controllers (methods/core/primitives.py: ``move_delta``, ``lift``, ``drop``,
+by closed-loop controllers (methods/raps/primitives.py: ``move_delta``, ``lift``, ``drop``,
 ``grasp``, ``open``, ``angled_forward`` and ``rotate``, each where the task's robot supports
 it; ``TaskSpec.robot`` says how its hand is read and driven). Its action vector
 is [one score per primitive, then every primitive's arguments]; the primitive executed is the
@@ -44,31 +44,36 @@ Decisions the paper leaves open:
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any, NamedTuple
 
 import numpy as np
 
 from benchmark.floor.context import RunContext
-from benchmark.floor.ranges import Range
+from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.normalizer import Normalizer
-from methods.core.primitives import PrimitiveExecutor, PrimitiveLibrary
 from methods.core.sac import AgentConfig, SACAgent, explore
 from methods.core.schedule import due_updates
+from methods.raps.primitives import PrimitiveExecutor, PrimitiveLibrary
 
 
 @dataclass(frozen=True)
-class RAPSConfig(AgentConfig):
+class RAPSConfig:
     """Config of RAPS: SAC on the primitive-level MDP."""
 
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """The SAC+HER learner (methods/core/sac.py)."""
     primitive_steps: Annotated[int, Range(ge=1)] = 15
     """Most env steps one primitive's controller runs."""
     position_tol_m: Annotated[float, Range(gt=0)] = 0.01
     """Distance (m) under which a primitive's hand target counts as reached."""
     updates_per_primitive: bool = False
     """Count ``update_ratio`` per primitive call instead of per env step."""
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 class PrimitiveBatch(NamedTuple):
@@ -178,11 +183,11 @@ class RAPS(Method):
         self.runner = PrimitiveExecutor(self.library, cfg.primitive_steps, cfg.position_tol_m)
         self.deploy = PrimitiveExecutor(self.library, cfg.primitive_steps, cfg.position_tol_m)
         self.obs_norm, self.goal_norm = Normalizer(obs_dim), Normalizer(goal_dim)
-        self.buffer = PrimitiveBuffer(cfg.buffer_episodes * task.episode_steps,
+        self.buffer = PrimitiveBuffer(cfg.agent.buffer_episodes * task.episode_steps,
                                       cfg.primitive_steps)
         # A call's reward lies in [-primitive_steps, 0], discounted once per call.
-        clip = (-cfg.primitive_steps / (1.0 - cfg.gamma), 0.0)
-        self.agent = SACAgent(obs_dim + goal_dim, self.act_dim, cfg.sac_params(False, clip),
+        clip = (-cfg.primitive_steps / (1.0 - cfg.agent.gamma), 0.0)
+        self.agent = SACAgent(obs_dim + goal_dim, self.act_dim, cfg.agent.sac_params(False, clip),
                               ctx.device)
         self.rng = ctx.child_rng(0)
         self.episodes = 0
@@ -214,8 +219,8 @@ class RAPS(Method):
         chosen, reached, achieved, steps, done, call = [], [], [], 0, False, {}
         while not done:
             x = self._input(obs["observation"], obs["desired_goal"])
-            action = explore(self.agent, x, self.rng, cfg.random_eps, cfg.noise_eps,
-                             self.act_dim, warmup=self.episodes < cfg.warmup_episodes)
+            action = explore(self.agent, x, self.rng, cfg.agent.random_eps, cfg.agent.noise_eps,
+                             self.act_dim, warmup=self.episodes < cfg.agent.warmup_episodes)
             call = self._call(obs, action)
             window = np.zeros((k, len(obs["achieved_goal"])), np.float32)
             window[: len(call["window"])] = call["window"]
@@ -244,11 +249,11 @@ class RAPS(Method):
 
     def _train(self, units: int) -> list[dict[str, float]]:
         """Takes ``update_ratio`` gradient steps per unit (env step or primitive call)."""
-        due, self.update_debt = due_updates(self.update_debt, units, self.cfg.update_ratio,
-                                            self.episodes >= self.cfg.warmup_episodes)
+        due, self.update_debt = due_updates(self.update_debt, units, self.cfg.agent.update_ratio,
+                                            self.episodes >= self.cfg.agent.warmup_episodes)
         losses = []
         for _ in range(due):
-            b = self.buffer.sample(self.cfg.batch_size, self.rng, self.cfg.future_p,
+            b = self.buffer.sample(self.cfg.agent.batch_size, self.rng, self.cfg.agent.future_p,
                                    self.compute_reward)
             losses.append(self.agent.update(self._input(b.obs, b.goal), b.action, b.reward,
                                             self._input(b.next_obs, b.goal), done=b.done))

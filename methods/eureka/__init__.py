@@ -7,7 +7,7 @@ rate and the values each reward component took in training, and rewrites the pro
 frames. Here everything else is VGRS (methods/vgrs.py): the same two-level learner, the same
 version 1 (the ``initial`` stage), the same trigger (the moving average of training success
 stagnates below ``level``); at the trigger the coder gets the statistics of the current
-program (methods/core/reward_stats.py) in the ``eureka`` prompt. With ``llm_static`` (no
+program (methods/eureka/reward_stats.py) in the ``eureka`` prompt. With ``llm_static`` (no
 refinement) and ``vgrs`` (visual refinement) it separates "refinement" from "visual
 refinement".
 Deviations: one sample per iteration, not Eureka's K = 16 programs per iteration with the
@@ -23,16 +23,17 @@ from __future__ import annotations
 import math
 import re
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 import numpy as np
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.fm.prompts import declare_stage
+from benchmark.floor.fm.stages import Example, ExampleInputs
 from benchmark.floor.fm.standins import TERM_MARK, DenseTerm, compose_program
 from benchmark.floor.ranges import Range, check_ranges
-from benchmark.floor.reward_code import RewardCodeError, extract_code
+from benchmark.floor.reward_code import RewardCodeError, compile_reward, extract_code
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.deploy import TwoLevelPolicy
@@ -43,7 +44,14 @@ from methods.core.hierarchy import (
     load_two_level_state,
     two_level_state,
 )
-from methods.core.reward_stats import (
+from methods.core.reward_synthesis import (
+    FeedbackConfig,
+    FeedbackLoop,
+    Refinement,
+    RewardSynthesizer,
+)
+from methods.core.sac import AgentConfig
+from methods.eureka.reward_stats import (
     TOTAL,
     Reflection,
     TermStats,
@@ -52,8 +60,6 @@ from methods.core.reward_stats import (
     render_table,
     term_statistics,
 )
-from methods.core.reward_synthesis import FeedbackConfig, FeedbackLoop, RewardSynthesizer
-from methods.core.sac import config_part
 
 _FLAT = 1e-4
 """A component whose std is under this times max(1, |mean|) barely varies (the stand-in)."""
@@ -181,7 +187,19 @@ def _answer(why: str, program: str) -> str:
     return f"Stand-in coder (reward reflection): {why}.\n\n```python\n{program}```\n"
 
 
-REFLECTION = declare_stage("eureka", "coder", standin_reflection)
+def example_statistics(inputs: ExampleInputs) -> Example:
+    """The statistics ``rsbench fm ask`` shows: the current program's terms on states the task
+    samples (a run shows those of its recent training windows; without training, success 0)."""
+    task, version = inputs.task, inputs.version
+    compiled = compile_reward(inputs.program().strip(), task)
+    rows = task.sample_reward_inputs(256, np.random.default_rng(0))
+    states = tuple(rows[k] for k in task.reward_signature.array_args)
+    terms = term_statistics(compiled, task, states)
+    return Example({"statistics": render_table(Reflection(version, 0.0, 20, 0, 256, terms))})
+
+
+REFLECTION = declare_stage("eureka", "coder", standin_reflection, code=True, program=True,
+                           values=("statistics",), example=example_statistics)
 """Version m+1 from the current program and its training statistics (reward reflection)."""
 
 
@@ -189,82 +207,15 @@ REFLECTION = declare_stage("eureka", "coder", standin_reflection)
 class EurekaConfig:
     """Config of eureka: VGRS's, with refinement from training statistics, not frames."""
 
-    # SAC, at both levels: the fields of methods/core/sac.py's AgentConfig (a test checks
-    # that every copy agrees with them).
-    hidden: int = 256
-    """Units per hidden layer (paper: 512)."""
-    layers: int = 3
-    """Hidden layers of actors and critics (paper: 3)."""
-    activation: str = "relu"
-    """Hidden activation: relu, tanh or elu (paper: tanh)."""
-    lr: float = 1e-3
-    """Adam learning rate (paper: 1e-3)."""
-    batch_size: int = 256
-    """Transitions per gradient step (paper: 1024)."""
-    gamma: float = 0.98
-    """Discount factor."""
-    tau: float = 0.05
-    """Polyak rate of the target critics."""
-    alpha: float = 0.05
-    """Entropy temperature (initial value when learned; paper: 0.05 fixed)."""
-    future_p: float = 0.8
-    """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
-    random_eps: float = 0.2
-    """Probability of a uniformly random action while training (paper: 0.2)."""
-    noise_eps: float = 0.05
-    """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
-    update_ratio: float = 1.0
-    """Gradient steps per environment step."""
-    buffer_episodes: int = 5_000
-    """Replay capacity in episodes."""
-    warmup_episodes: int = 2
-    """Episodes of random actions before learning starts."""
-
-    # The two-level learner: the fields of methods/core/hierarchy.py's TwoLevelConfig.
-    k: int = 10
-    """Low-level steps per subgoal."""
-    subgoal_eps: float = 0.05
-    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
-    subgoal_reach: float = 0.3
-    """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
-    where the window starts of at most f times each subgoal entry's range (relative subgoals
-    as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
-    demo_episodes: int = 0
-    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
-    and kitchen)."""
-    bc_weight: float = 1.0
-    """Weight of the behaviour-cloning term when demonstrations are used."""
-    high_future_p: float = 0.8
-    """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
-    the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
-    the window's return and the program's reward are computed for that goal."""
-    high_update_ratio: float = 0.0
-    """Gradient steps of the high level per environment step; 0: as ``update_ratio`` (one
-    high-level step per low-level step, the schedule before issue 17). One per high-level
-    transition is update_ratio / k."""
-    n_batches: int = 0
-    """0: the per-step ratios above; n > 0: n gradient steps at each level after every
-    training episode, whatever its length (the paper's n_batches, with n_cycles 1)."""
-    hindsight_actions: bool = False
-    """Must stay false: hindsight action transitions are HAC's (methods/hac.py); the field
-    is kept so that this method's run ids stay as they were."""
-
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """SAC at both levels (methods/core/sac.py)."""
+    two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
+    """The two-level learner (methods/core/hierarchy.py)."""
+    feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
+    """The trigger and refinement (methods/core/reward_synthesis.py)."""
     # The synthesized program.
     max_repairs: Annotated[int, Range(ge=0)] = 2
     """Repairs asked for after a refused program before the previous version stays."""
-
-    # The trigger and refinement: the fields of methods/core/reward_synthesis.py's
-    # FeedbackConfig (critic_frames is kept with them and unused: no frames are shown).
-    window: int = 20
-    """Episodes in the moving average eta_w of training success."""
-    slope_eps: float = 0.002
-    """|slope| of eta_w (per episode) under which training counts as stagnating."""
-    level: float = 0.6
-    """eta_w under which a stagnation triggers a refinement."""
-    max_versions: int = 5
-    """Most reward versions a run may reach (version 1 included)."""
-    critic_frames: int = 4
-    """Frames of the failed episode shown to the critic."""
 
     # Reward reflection.
     reflection_samples: Annotated[int, Range(ge=1)] = 256
@@ -272,12 +223,7 @@ class EurekaConfig:
     computed on (a fixed number, drawn with the method's own seeded stream)."""
 
     def __post_init__(self) -> None:
-        config_part(TwoLevelConfig, self)  # the shared fields' checks
-        config_part(FeedbackConfig, self)
         check_ranges(self)
-        if self.hindsight_actions:
-            raise ValueError("hindsight_actions must be false: hindsight action transitions "
-                             "are HAC's (method 'hac')")
 
 
 @register_method("eureka")
@@ -290,10 +236,10 @@ class Eureka(Method):
     def __init__(self, task: TaskSpec, cfg: EurekaConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs)
-        self.learner = TwoLevelLearner(task, cfg, ctx, self.reward)
-        self.feedback = FeedbackLoop(task, ctx, cfg, self.reward, refinement=self._reflect)
+        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward)
+        self.feedback = FeedbackLoop(cfg.feedback, ctx, self.reward, self._reflect)
         # Success of the latest episodes trained with the version in force, for the table.
-        self.successes: deque[float] = deque(maxlen=cfg.window)
+        self.successes: deque[float] = deque(maxlen=cfg.feedback.window)
         self.version_episodes = 0
         self.stats_rng = ctx.child_rng(3)  # its own stream: the learner's draws stay as they are
 
@@ -310,8 +256,9 @@ class Eureka(Method):
                           len(self.successes), self.version_episodes, n,
                           term_statistics(self.reward.program, self.task, inputs))
 
-    def _reflect(self) -> bool:
-        """Reward reflection: the coder rewrites the program from its statistics."""
+    def _reflect(self, failure: EpisodeLog) -> Refinement:
+        """Reward reflection: the coder rewrites the program from its statistics (no frames:
+        the failed episode is not shown)."""
         stats = self.reflection()
         self.ctx.event("reward_reflection", version=stats.version,
                        success_rate=stats.success_rate, episodes=stats.episodes,
@@ -320,7 +267,7 @@ class Eureka(Method):
         if accepted:  # the next table covers the new version's episodes only
             self.successes.clear()
             self.version_episodes = 0
-        return accepted
+        return Refinement(accepted)
 
     def learn(self, env_steps: int) -> None:
         if self.reward.program is None:
@@ -350,6 +297,6 @@ class Eureka(Method):
         self.reward.load_state_dict(state["reward"])
         self.feedback.load_state_dict(state)
         reflection = state["reflection"]
-        self.successes = deque(reflection["successes"], maxlen=self.cfg.window)
+        self.successes = deque(reflection["successes"], maxlen=self.cfg.feedback.window)
         self.version_episodes = int(reflection["episodes"])
         self.stats_rng.bit_generator.state = reflection["rng"]

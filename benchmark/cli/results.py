@@ -1,0 +1,40 @@
+"""``rsbench results`` and ``rsbench figures``: what stored runs say, as tables and figures."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+
+from benchmark.cli.parsers import REPO_ROOT
+from benchmark.floor.errors import RsbenchError, RunError
+from benchmark.harness.results import final_success, load_manifests, load_results, markdown_table
+from benchmark.harness.run_folder import DEFAULT_RESULTS
+
+
+def cmd_results(args: argparse.Namespace) -> int:
+    roots = args.roots or [DEFAULT_RESULTS]
+    df = load_results(roots)
+    if df.empty:
+        raise RsbenchError(f"no finished runs under {', '.join(map(str, roots))}")
+    if args.csv:
+        df.to_csv(args.csv, index=False)
+        print(f"wrote {len(df)} rows to {args.csv}")
+    print(markdown_table(final_success(df, load_manifests(roots))))
+    return 0
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    paper = REPO_ROOT / "paper"
+    scripts = sorted(paper.glob("fig_*.py")) + sorted(paper.glob("table_*.py"))
+    if not scripts:
+        raise RsbenchError(f"no figure scripts under {paper}")
+    failed = []
+    for script in scripts:
+        print(f"== {script.name}", flush=True)
+        cmd = [sys.executable, str(script), "--results", str(args.results), "--out", str(args.out)]
+        if subprocess.run(cmd).returncode != 0:
+            failed.append(script.name)
+    if failed:
+        raise RunError(f"figure scripts failed: {', '.join(failed)}")
+    return 0
