@@ -112,7 +112,7 @@ def connect(options: RayOptions, cpus_per_run: float) -> Any:
         # warning). `ray start` on this machine enables it too, but a driver given an explicit
         # address never looks for the token, so that a token never leaves for an address the
         # user typed; for a loopback address it stays on this machine. For a remote cluster
-        # the user sets RAY_AUTH_MODE=token and its token (README).
+        # the user sets RAY_AUTH_MODE=token and its token (docs/scaling.md).
         os.environ.setdefault("RAY_AUTH_MODE", "token")
     try:
         import ray

@@ -1,1 +1,2 @@
-"""Standalone measurements quoted in the README that are not runs (the layer above the harness)."""
+"""Standalone measurements that are not runs (speed, the SB3 comparison, the sandbox bench,
+the VLA latency), quoted in docs/; the layer above the harness."""
