@@ -187,8 +187,9 @@ def _fingerprint(run_dir: Path, manifest: dict) -> tuple[bool, str] | None:
 
     Only runs whose every model is an offline stand-in count, and only with something that
     can differ: reward programs, or evaluations that vary. The programs are compared by their
-    code, not their files: a saved file's header and the attempt log carry timings and the
-    model's prose, which differ between identical programs.
+    code, not their files: a saved file's header and the attempt log carry the model's prose
+    (and, in runs made before timings moved to events, the probe's timing), which differ
+    between identical programs.
     """
     models = manifest.get("fm_models") or {}
     if not models or not all(is_standin(m) for m in models.values()):

@@ -1,7 +1,6 @@
 """Helpers for tests that compare run folders written in different places or times."""
 
 import json
-import re
 from pathlib import Path
 
 from benchmark.harness.run_folder import EVENTS
@@ -11,8 +10,6 @@ MEASURED_EVENTS = ("timing", "probe_timing")
 the runner's ``timing`` (benchmark/harness/runner.py) and the reward probe's
 ``probe_timing`` (methods/core/reward_repair.py). No other event or file of a run holds one."""
 
-_TIMING = re.compile(rb"\d+\.\d+ ms per batch")
-
 
 def reproducible_events(run_dir: Path) -> list[dict]:
     """A run's events in order, less those of the MEASURED_EVENTS kinds."""
@@ -20,10 +17,3 @@ def reproducible_events(run_dir: Path) -> list[dict]:
     return [e for e in events if e["kind"] not in MEASURED_EVENTS]
 
 
-def program_bytes(path: Path) -> bytes:
-    """A saved reward program's bytes with its header's measured timing blanked, for runs
-    written before the header stopped recording the probe's milliseconds per batch.
-
-    Deprecated: a new run's header holds no timing (methods/core/reward_repair.py); compare
-    ``path.read_bytes()``. Kept while tests/methods/test_l2r.py still calls it."""
-    return _TIMING.sub(b"<timing> ms per batch", path.read_bytes())

@@ -1,6 +1,7 @@
 """The two-level learner, the stagnation trigger, and VGRS / llm_static / hier runs."""
 
 import copy
+import dataclasses
 import json
 
 import numpy as np
@@ -262,7 +263,7 @@ def test_two_level_methods_train_with_a_demonstration(tmp_path, method):
     # The paper's setting on pick_place and kitchen: one scripted demonstration with an
     # imitation loss at the low level (the quick and paper profiles use it).
     planned = plan(RunSpec("smoke", "pick_place", method, 0,
-                           ("method.demo_episodes=1", "run.total_steps=100")), tmp_path)
+                           ("two_level.demo_episodes=1", "run.total_steps=100")), tmp_path)
     assert execute(planned)["status"] == "finished"
 
 
@@ -290,13 +291,11 @@ TWO_LEVEL_ONLY = ["hier", "saga", "vgrs", "llm_static", "vlm_only", "eureka", "d
 
 
 @pytest.mark.parametrize("method", TWO_LEVEL_ONLY)
-def test_hindsight_actions_are_refused_outside_hac(method):
-    # The field stays in every two-level config (its run ids hash it), but the mechanism is
-    # HAC's alone: turning it on elsewhere would do nothing, so it is an error.
-    config = METHODS.get(method).Config
-    assert config().hindsight_actions is False
-    with pytest.raises(ValueError, match="hindsight_actions must be false"):
-        config(hindsight_actions=True)
+def test_hindsight_actions_are_hacs_own_field(method):
+    # The mechanism is HAC's alone, so only HAC's config has the field.
+    assert "hindsight_actions" not in {f.name for f in
+                                       dataclasses.fields(METHODS.get(method).Config)}
+    assert METHODS.get("hac").Config().hindsight_actions is True
 
 
 # The key names of a two-level learner's checkpoint, as every stored run has them.
@@ -320,7 +319,8 @@ def test_checkpoints_keep_the_key_names_of_stored_runs(tmp_path, method):
     # Resuming a stored run reads its checkpoint's keys by name.
     config = METHODS.get(method).Config
     values = {"frame_size": 0} if method == "direct_vlm" else {}
-    agent = METHODS.get(method)(get_task("reach"), config(hidden=16, layers=1, **values),
+    agent = METHODS.get(method)(get_task("reach"),
+                                flat_config(config, hidden=16, layers=1, **values),
                                 RunContext(0, tmp_path, log=None))
     state = agent.state_dict()
     assert list(state) == METHOD_KEYS[method]

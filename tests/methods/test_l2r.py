@@ -5,7 +5,6 @@ import json
 
 import numpy as np
 import pytest
-from run_files import program_bytes
 
 from benchmark.floor.errors import RunError
 from benchmark.floor.fm.prompts import STAGES
@@ -153,7 +152,7 @@ def test_a_replay_of_a_run_gives_identical_results(tmp_path):
     for name in ("evals.csv", "train.csv"):
         assert (first.run_dir / name).read_bytes() == (second.run_dir / name).read_bytes()
     program = "reward_versions/v1_attempt0.py"  # its header's timing depends on the load
-    assert program_bytes(first.run_dir / program) == program_bytes(second.run_dir / program)
+    assert (first.run_dir / program).read_bytes() == (second.run_dir / program).read_bytes()
 
 
 def test_a_resumed_run_keeps_its_reward_and_asks_nothing_again(tmp_path):

@@ -49,7 +49,7 @@ def test_a_refused_program_is_repaired_through_the_gateway(tmp_path, gateway):
     assert "# term: goal_distance" in result.program.source
     assert sorted(p.name for p in (tmp_path / "rv").iterdir()) == [
         "attempts.jsonl", "v1_attempt0.py", "v1_attempt1.py"]
-    assert [e["accepted"] for e in events] == [False, True]
+    assert [e["accepted"] for e in events if "accepted" in e] == [False, True]
     repair_prompt = render(task, "repair", code=broken, category="forbidden", error="x")
     assert "import os" in repair_prompt[-1]["content"]
 
