@@ -39,7 +39,7 @@ from typing import Annotated, Any
 import numpy as np
 
 from benchmark.floor.context import RunContext
-from benchmark.floor.fm.prompts import declare_stage
+from benchmark.floor.fm.stages import declare_stage
 from benchmark.floor.fm.standins import scripted_policy
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec

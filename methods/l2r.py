@@ -55,10 +55,9 @@ from benchmark.floor.fm.prompts import (
     all_cut_off_message,
     ask_stage,
     cut_off_phrase,
-    declare_stage,
     render,
 )
-from benchmark.floor.fm.stages import Example, ExampleInputs
+from benchmark.floor.fm.stages import Example, ExampleInputs, declare_stage
 from benchmark.floor.fm.standins import mentions
 from benchmark.floor.ranges import Range, check_ranges
 from benchmark.floor.reward_code import compile_reward

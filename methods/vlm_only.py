@@ -20,7 +20,7 @@ from typing import Annotated, Any
 import numpy as np
 
 from benchmark.floor.context import RunContext
-from benchmark.floor.fm.prompts import declare_stage
+from benchmark.floor.fm.stages import declare_stage
 from benchmark.floor.fm.standins import frame_diagnosis, refine_answer
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec

@@ -29,7 +29,8 @@ import numpy as np
 from benchmark.floor.context import RunContext
 from benchmark.floor.errors import RsbenchError
 from benchmark.floor.fm.backends import is_standin
-from benchmark.floor.fm.prompts import PromptStage, ask_stage, cut_off_phrase
+from benchmark.floor.fm.prompts import ask_stage, cut_off_phrase
+from benchmark.floor.fm.stages import PromptStage
 from benchmark.floor.reward_code.extract import fenced_blocks
 from envs.base import TaskSpec
 

@@ -34,8 +34,8 @@ from typing import Any, TypeAlias
 import numpy as np
 
 from benchmark.floor.fm.gateway import FMGateway, FMResponse
-from benchmark.floor.fm.prompts import ask_stage, cut_off_phrase, declare_stage
-from benchmark.floor.fm.stages import Example, ExampleInputs
+from benchmark.floor.fm.prompts import ask_stage, cut_off_phrase
+from benchmark.floor.fm.stages import Example, ExampleInputs, declare_stage
 from benchmark.floor.fm.standins import rewrite_program
 from benchmark.floor.reward_code.extract import RewardCodeError, extract_code
 from benchmark.floor.reward_code.probe import Limits

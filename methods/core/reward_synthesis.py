@@ -21,13 +21,8 @@ import numpy as np
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.errors import RunError
-from benchmark.floor.fm.prompts import (
-    PromptStage,
-    all_cut_off_message,
-    ask_stage,
-    declare_stage,
-)
-from benchmark.floor.fm.stages import Example, ExampleInputs
+from benchmark.floor.fm.prompts import all_cut_off_message, ask_stage
+from benchmark.floor.fm.stages import Example, ExampleInputs, PromptStage, declare_stage
 from benchmark.floor.fm.standins import describe_frames, refine_program, write_first_program
 from benchmark.floor.ranges import Range, check_ranges
 from benchmark.floor.reward_code import RewardCodeError, compile_reward, extract_code

@@ -13,27 +13,18 @@ import numpy as np
 import torch
 
 from benchmark.floor.ranges import Range, check_ranges
-from methods.core.nets import (
-    Dense,
-    SquashedGaussianActor,
-    SquashedSample,
-    Trace,
-    TwinQ,
-    backward,
-    dense_layers,
-    squash,
-    squash_backward,
-    traced,
-)
+from methods.core.nets import SquashedGaussianActor, TwinQ
 
-LEARNER_VERSION = 2
+LEARNER_VERSION = 3
 """The version of the SAC update's numbers, part of every learning run's identity from 2 on
 (``ResolvedConfig.identity``): a run made by another version has another run id, so a
 sweep does not take it for finished and ``rsbench reproduce`` says why it cannot replay it.
 Bump it when a change alters a learner's numbers for an unchanged config.
 
 1. autograd's gradients (runs made before issue 17);
-2. the gradients written out (``nets.backward``): the same losses, equal to float rounding.
+2. the gradients written out by hand: the same losses, equal to float rounding;
+3. autograd's gradients again, the one form kept: the written-out form was no faster end to
+   end at quick's schedule (docs/speed.md).
 """
 
 
@@ -122,25 +113,6 @@ def polyak_update(target: torch.nn.Module | list[torch.Tensor],
         torch._foreach_lerp_(targets, sources, tau)
 
 
-def _step(optimizer: torch.optim.Optimizer, params: list[torch.Tensor],
-          grads: list[torch.Tensor]) -> None:
-    """One optimiser step with the given gradients."""
-    for p, g in zip(params, grads):
-        p.grad = g
-    optimizer.step()
-
-
-def _term_and_gradient(term_of: ActorTerm, x: torch.Tensor,
-                       action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Returns an extra actor loss on (x, action) and its gradient on the action, by autograd
-    (the one place the update uses it: a method's term is any differentiable function)."""
-    with torch.enable_grad():
-        leaf = action.detach().requires_grad_(True)
-        term = term_of(x, leaf)
-        (gradient,) = torch.autograd.grad(term, leaf)
-    return term.detach(), gradient
-
-
 class SACAgent:
     """An actor, twin critics with their targets, and their optimisers.
 
@@ -161,13 +133,9 @@ class SACAgent:
                             net.activation).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.act_dim = act_dim
-        # The parameters and layers, walked once (loading a state copies into these tensors).
+        # The parameters, walked once (loading a state copies into these tensors).
         self._critic_params: list[torch.Tensor] = list(self.critic.parameters())
         self._target_params: list[torch.Tensor] = list(self.critic_target.parameters())
-        self._actor_params: list[torch.Tensor] = list(self.actor.parameters())
-        self._actor_layers = dense_layers(self.actor.body)
-        self._critic_layers = dense_layers(self.critic)
-        self._target_layers = dense_layers(self.critic_target)
         # fused Adam: one kernel per step for all parameters (the per-tensor loop was a
         # fifth of an update's time on a CPU).
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=net.lr, fused=True)
@@ -193,103 +161,66 @@ class SACAgent:
                bc: tuple[np.ndarray, np.ndarray] | None = None,
                bc_weight: float = 0.0,
                actor_term: ActorTerm | None = None) -> dict[str, float]:
-        """One gradient step on a batch; returns the losses.
-
-        The gradients are written out (``nets.traced`` and ``nets.backward``), not taken by
-        autograd: the same losses and gradients to float rounding (a test checks them against
-        autograd's), 1.2x faster at quick's sizes on a CPU (issue 17).
+        """One gradient step on a batch, by autograd; returns the losses.
 
         Args:
             x, action, reward, next_x, done: the batch (inputs already normalised).
             bc: optional demonstration (inputs, actions) for a behaviour-cloning term on the
                 actor (Nair et al. 2018), weighted by ``bc_weight``.
             actor_term: an extra actor loss on the batch's inputs and the actor's sampled
-                actions; its value is returned as ``actor_term`` (autograd differentiates
-                it, with respect to the actions only).
+                actions; its value is returned as ``actor_term``.
         """
         net, clip = self.params.agent, self.params.target_clip
         xt, a, next_xt, r = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
                              for v in (x, action, next_x, reward))
-        n = len(r)
         alpha = self.alpha  # the temperature of this step's targets and actor loss
         with torch.no_grad():
             # Critic: soft Bellman target from the target critics' minimum.
-            _, next_pi = self._policy(next_xt)
-            next_q = self._q(self._target_layers, next_xt, next_pi.action).out
-            soft_q = next_q.squeeze(-1).min(0).values - alpha * next_pi.log_prob
+            next_a, next_logp = self.actor(next_xt)
+            soft_q = (self.critic_target(torch.cat([next_xt, next_a], -1)).min(0).values
+                      - alpha * next_logp)
             if done is not None:
                 not_done = 1.0 - torch.as_tensor(done, dtype=torch.float32, device=self.device)
                 target = r + net.gamma * not_done * soft_q
-            else:  # gamma * 1.0 is gamma exactly: the same numbers, two kernels fewer
+            else:
                 target = r + net.gamma * soft_q
             if clip is not None:  # HER: returns of -1/0 rewards lie in [-1/(1-g), 0]
                 target = target.clamp(*clip)
-            q = self._q(self._critic_layers, xt, a)
-            error = q.out - target.unsqueeze(-1)  # (2, B, 1)
-            critic_loss = error.pow(2).mean(1).sum()  # both critics' mean squared errors
-            grads, _ = backward(self._critic_layers, net.activation, q, error * (2.0 / n))
-            _step(self.critic_opt, self._critic_params, grads)
-            # Actor: maximise the critics' minimum plus entropy, through the stepped critics
-            # (their own gradients are not taken here).
-            pi, sample = self._policy(xt)
-            pi_q = self._q(self._critic_layers, xt, sample.action)
-            both = pi_q.out.squeeze(-1)
-            min_q = both.min(0).values
-            # The minimum's gradient goes to the critic that gave it (the first on a tie, as
-            # torch.min picks); written as a product, not a scatter (a scatter from a tensor
-            # is among the ops deterministic mode refuses on CUDA).
-            first = both[0] <= both[1]
-            d_q = torch.stack([first, ~first]).unsqueeze(-1) * (-1.0 / n)
-            _, d_in = backward(self._critic_layers, net.activation, pi_q, d_q, weights=False,
-                               input_grad=True)
-            assert d_in is not None
-            d_action = d_in[..., -self.act_dim:].sum(0)
-            actor_loss = (alpha * sample.log_prob - min_q).mean()
-            out: dict[str, float] = {}
-            if actor_term is not None:
-                term, d_term = _term_and_gradient(actor_term, xt, sample.action)
-                actor_loss = actor_loss + term
-                d_action = d_action + d_term
-                out["actor_term"] = term.item()
-            d_out = squash_backward(sample, d_action, (alpha / n).expand(n))
-            grads, _ = backward(self._actor_layers, net.activation, pi, d_out)
-            if bc is not None and bc_weight > 0:
-                bc_loss, bc_grads = self._bc_gradients(bc, bc_weight)
-                actor_loss = actor_loss + bc_loss
-                grads = [g + h for g, h in zip(grads, bc_grads)]
-            _step(self.actor_opt, self._actor_params, grads)
-            out.update(critic_loss=critic_loss.item(), actor_loss=actor_loss.item())
-            if self.params.learn_alpha:  # d/dlog_alpha of -(log_alpha * (logp + H)).mean()
-                entropy_gap = (sample.log_prob + self.target_entropy).mean()
-                self.log_alpha.grad = -entropy_gap.reshape(self.log_alpha.shape)
-                self.alpha_opt.step()
-                out["alpha"] = self.alpha.item()
-            polyak_update(self._target_params, self._critic_params, net.tau)
+        q = self.critic(torch.cat([xt, a], -1))  # (2, B)
+        critic_loss = (q - target).pow(2).mean(1).sum()  # both critics' mean squared errors
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        # Actor: maximise the stepped critics' minimum plus entropy; the critics are frozen
+        # while its graph is built, so its backward pass steps the actor only.
+        pi_a, logp = self.actor(xt)
+        self.critic.requires_grad_(False)
+        min_q = self.critic(torch.cat([xt, pi_a], -1)).min(0).values
+        self.critic.requires_grad_(True)
+        actor_loss = (alpha * logp - min_q).mean()
+        out: dict[str, float] = {}
+        if actor_term is not None:
+            term = actor_term(xt, pi_a)
+            actor_loss = actor_loss + term
+            out["actor_term"] = term.item()
+        if bc is not None and bc_weight > 0:
+            demo_x, demo_a = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
+                              for v in bc)
+            mean_a, _ = self.actor(demo_x, deterministic=True)
+            actor_loss = actor_loss + bc_weight * (mean_a - demo_a).pow(2).sum(-1).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+        out.update(critic_loss=critic_loss.item(), actor_loss=actor_loss.item())
+        if self.params.learn_alpha:  # toward the target entropy -|A|
+            assert logp is not None
+            alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+            self.alpha_opt.zero_grad(set_to_none=True)
+            alpha_loss.backward()
+            self.alpha_opt.step()
+            out["alpha"] = self.alpha.item()
+        polyak_update(self._target_params, self._critic_params, net.tau)
         return out
-
-    def _policy(self, x: torch.Tensor) -> tuple[Trace, SquashedSample]:
-        """The actor's pass on inputs x, kept, and the actions it samples."""
-        trace = traced(self._actor_layers, self.params.agent.activation, x)
-        return trace, squash(*trace.out.split(self.act_dim, dim=-1))
-
-    def _q(self, layers: list[Dense], x: torch.Tensor, action: torch.Tensor) -> Trace:
-        """Both critics' pass on [x, action] (``TwinQ.forward``, kept), output (2, B, 1)."""
-        joined = torch.cat([x, action], -1).unsqueeze(0).expand(2, -1, -1)
-        return traced(layers, self.params.agent.activation, joined)
-
-    def _bc_gradients(self, bc: tuple[np.ndarray, np.ndarray],
-                      weight: float) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """The behaviour-cloning term weight * mean ||tanh(mean(demo_x)) - demo_a||^2 and its
-        gradients on the actor's parameters (the log-std half gets none)."""
-        demo_x, demo_a = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
-                          for v in bc)
-        trace = traced(self._actor_layers, self.params.agent.activation, demo_x)
-        mean_a = torch.tanh(trace.out[:, : self.act_dim])
-        gap = mean_a - demo_a
-        loss = weight * gap.pow(2).sum(-1).mean()
-        d_mean = gap * (1 - mean_a * mean_a) * (2.0 * weight / len(gap))
-        d_out = torch.cat([d_mean, torch.zeros_like(d_mean)], -1)
-        return loss, backward(self._actor_layers, self.params.agent.activation, trace, d_out)[0]
 
     def state_dict(self) -> dict[str, Any]:
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),

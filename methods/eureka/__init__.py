@@ -29,8 +29,7 @@ from typing import Annotated, Any
 import numpy as np
 
 from benchmark.floor.context import RunContext
-from benchmark.floor.fm.prompts import declare_stage
-from benchmark.floor.fm.stages import Example, ExampleInputs
+from benchmark.floor.fm.stages import Example, ExampleInputs, declare_stage
 from benchmark.floor.fm.standins import TERM_MARK, DenseTerm, compose_program
 from benchmark.floor.ranges import Range, check_ranges
 from benchmark.floor.reward_code import RewardCodeError, compile_reward, extract_code

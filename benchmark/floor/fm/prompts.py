@@ -20,7 +20,6 @@ from benchmark.floor.errors import RsbenchError, UnknownNameError, unknown_name_
 from benchmark.floor.fm.gateway import FMGateway, FMResponse
 from benchmark.floor.fm.observations import describe
 from benchmark.floor.fm.stages import STAGES, PromptStage
-from benchmark.floor.fm.stages import declare_stage as declare_stage  # the methods declare here
 
 PROMPT_DIR = Path(__file__).resolve().parents[3] / "prompts"
 

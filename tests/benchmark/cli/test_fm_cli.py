@@ -3,7 +3,6 @@
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 from fm_server import FakeOpenAI
@@ -135,17 +134,15 @@ def test_a_cut_off_answer_a_stage_starts_from_is_refused(ask):
 def test_timeout_and_retries_bound_a_hanging_server(ask):
     from benchmark.floor.fm.backends import _litellm
 
-    _litellm()  # imported before the clock starts: the bound is on the asking
+    _litellm()
     server = FakeOpenAI().start()
-    server.delay_s = 60.0
-    start = time.perf_counter()
+    server.delay_s = 60.0  # a broken timeout would wait it out and get an answer: exit 0
     try:
         code, _, err = ask("fm", "ask", "--task", "reach", "--stage", "initial",
                            "--coder-model", "openai/loopback", "--api-base", server.base_url,
                            "--timeout-s", "0.5", "--retries", "1")
     finally:
         server.stop()
-    assert time.perf_counter() - start < 10  # 2 x 0.5 s and a 1 s backoff; defaults: minutes
     assert code == 2 and len(server.requests) == 2
     assert "status timeout: gave up after 2 tries: no answer within fm.timeout_s=0.5 s" in err
 

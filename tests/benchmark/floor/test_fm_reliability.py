@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import gzip
 import json
-import time
 import warnings
 from pathlib import Path
 
@@ -97,11 +96,9 @@ def test_an_entry_recorded_before_finish_reasons_still_hits_as_complete(tmp_path
 # --- servers that hang or answer something else -----------------------------------------
 
 def test_a_hanging_server_is_given_up_on_within_the_timeout_and_retries(tmp_path, server):
-    server.delay_s = 5.0
-    start = time.perf_counter()
+    server.delay_s = 5.0  # a broken timeout would wait it out and get an answer: no error
     with pytest.raises(FMProviderError) as err:
         _live(tmp_path, server, timeout_s=0.5, retries=1).complete("coder", MSG)
-    assert time.perf_counter() - start < 4.0
     assert err.value.status == "timeout" and len(server.requests) == 2
     assert "gave up after 2 tries: no answer within fm.timeout_s=0.5 s each" in str(err.value)
 

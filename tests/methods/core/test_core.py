@@ -117,6 +117,26 @@ def test_sac_update_reduces_the_critic_error_and_polyak_moves_targets():
     assert torch.allclose(target.weight, expected)
 
 
+def test_the_cloning_term_pulls_the_actor_to_the_demonstration_and_terms_reach_the_actor():
+    torch.manual_seed(0)
+    agent = SACAgent(4, 2, AgentConfig(hidden=32, layers=2).sac_params(learn_alpha=True))
+    rng = np.random.default_rng(0)
+    x, a = rng.normal(size=(64, 4)), rng.uniform(-1, 1, (64, 2))
+    demo_x, demo_a = rng.normal(size=(16, 4)), np.full((16, 2), 0.5)
+    gap = lambda: float(np.abs(agent.act(demo_x, True) - demo_a).mean())  # noqa: E731
+    first = gap()
+    critic_before = [p.clone() for p in agent.critic.parameters()]
+    out = {}
+    for _ in range(100):
+        out = agent.update(x, a, np.zeros(64), x, bc=(demo_x, demo_a), bc_weight=10.0,
+                           actor_term=lambda xt, pi_a: 0.1 * pi_a.pow(2).mean())
+    assert gap() < 0.25 * first  # the cloning term dominates at weight 10
+    assert {"critic_loss", "actor_loss", "actor_term", "alpha"} <= set(out)
+    assert out["alpha"] != 0.05  # the temperature was learned
+    assert any(not torch.equal(b, p) for b, p in zip(critic_before, agent.critic.parameters()))
+    assert all(p.requires_grad for p in agent.critic.parameters())  # unfrozen after the actor
+
+
 def test_due_updates_repeats_the_learners_old_float_arithmetic():
     # Stored runs replay only if the debt sees the same float operations as the loops the
     # learners had: add steps * ratio, then subtract 1.0 per step paid, while ready.
