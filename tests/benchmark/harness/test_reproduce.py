@@ -93,20 +93,22 @@ def test_a_differing_replay_keeps_and_names_its_scratch_folder(stored, capsys, m
 
 
 def test_a_run_of_the_older_learner_is_named_as_such(stored, capsys):
-    # A run id computed without the learner version is what learner version 1 wrote.
+    # A run that a previous learner version made: its manifest says so, its id hashed it.
     import json
 
     from benchmark.harness.runner import run_id
+    from methods.core.sac import LEARNER_VERSION
 
     root, run_dir, cassettes = stored
     manifest = json.loads((run_dir / "manifest.json").read_text())
     planned = plan(RunSpec("smoke", "reach", "llm_static", 0), root / "results")
-    identity = planned.config.identity()
-    assert identity.pop("learner") == 2
+    identity = {**planned.config.identity(), "learner": LEARNER_VERSION - 1}
     manifest["run_id"] = run_id("smoke", "reach", "llm_static", 0, planned.config, identity)
+    manifest["learner_version"] = LEARNER_VERSION - 1
     manifest["git"] = {"commit": "c38d6f2aaaa", "dirty": False}
     (run_dir / "manifest.json").write_text(json.dumps(manifest))
     assert _reproduce(root, cassettes, root / "work") == 1
     out = capsys.readouterr().out
-    assert "trained by learner version 1, and this tree's is 2" in out
+    assert (f"trained by learner version {LEARNER_VERSION - 1}, and this tree's is "
+            f"{LEARNER_VERSION}") in out
     assert "git worktree add ../rsbench-c38d6f2 c38d6f2aaaa" in out

@@ -154,7 +154,7 @@ def test_a_set_override_is_timed_for_its_method_only_and_a_bad_one_exits_2(tmp_p
     out = tmp_path / "speed.json"
     assert main(["speed", "--tasks", "maze", "--methods", "sac", "--set",
                  "method.two_level.high_update_ratio=0.1", "--out", str(out)]) == 2
-    assert "high_update_ratio" in capsys.readouterr().err and not out.exists()
+    assert "unknown key 'two_level'" in capsys.readouterr().err and not out.exists()
 
 
 @pytest.mark.skipif(importlib.util.find_spec("stable_baselines3") is None,
