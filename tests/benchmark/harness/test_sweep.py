@@ -131,9 +131,11 @@ def test_a_sweep_of_too_many_runs_is_refused_before_planning(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_the_workers_says_what_was_kept_and_the_same_command_resumes(tmp_path):
+    # 6,000 steps: after the first checkpoint (step 100) the run has far more left than a
+    # loaded machine needs to deliver the signal, so it cannot finish first.
     cmd = [*RSBENCH, "sweep", "--tasks", "reach", "--methods", "random,random", "--seeds", "0",
            "--workers", "1", "--results", str(tmp_path), "--profile", "smoke",
-           *SMOKE[2:]]
+           "--set", "run.total_steps=6000", "--set", "run.eval_every=100"]
     first = tmp_path / "smoke" / "reach" / "random" / "seed0"
     sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     wait_for((first / "checkpoint.pt").exists, "the first run's checkpoint", alive=sweep)
@@ -153,7 +155,7 @@ def test_ctrl_c_stops_the_workers_says_what_was_kept_and_the_same_command_resume
     runs = find_runs(tmp_path, status="finished")
     assert len(runs) == 1  # "random,random" planned one run
     steps = [line.split(",")[0] for line in (first / "evals.csv").read_text().splitlines()[1:]]
-    assert steps == [str(s) for s in range(0, 601, 100)]  # resumed: none lost or doubled
+    assert steps == [str(s) for s in range(0, 6001, 100)]  # resumed: none lost or doubled
 
 
 def test_the_interrupted_summary_counts_what_was_kept(tmp_path):
