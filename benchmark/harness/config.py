@@ -30,6 +30,7 @@ What a run id hashes is ``ResolvedConfig.identity``, versioned by ``IDENTITY_SCH
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 import textwrap
 import types
@@ -64,9 +65,11 @@ reproduce`` names them as such.
 """
 
 
+@functools.cache
 def parts_of(cls: type) -> dict[str, type]:
     """Returns the shared parts of the config dataclass ``cls``: field name -> part class
-    (a field whose type is a dataclass)."""
+    (a field whose type is a dataclass). Cached: a class's fields do not change, and every
+    profile check and override asks again."""
     hints = typing.get_type_hints(cls)
     return {f.name: hints[f.name] for f in dataclasses.fields(cls)
             if dataclasses.is_dataclass(hints[f.name])}
@@ -159,14 +162,19 @@ def load_profile(name_or_path: str) -> Profile:
     return Profile(path.stem, path, str(data.get("description", "")), data)
 
 
+def _unknown(key: str, valid: list[str], where: str, path: Path | str,
+             guess: str | None = None) -> ConfigError:
+    """The refusal of ``key``, naming ``guess`` (default: the closest valid key)."""
+    guess = guess or closest(key, valid)
+    hint = f"; did you mean '{guess}'?" if guess else ""
+    return ConfigError(
+        f"unknown key '{key}' in {where} of {path}{hint} valid keys: {', '.join(valid)}")
+
+
 def _check_keys(given: dict[str, Any], valid: list[str], where: str, path: Path) -> None:
     for key in given:
         if key not in valid:
-            guess = closest(key, valid)
-            hint = f"; did you mean '{guess}'?" if guess else ""
-            raise ConfigError(
-                f"unknown key '{key}' in {where} of {path}{hint} valid keys: {', '.join(valid)}"
-            )
+            raise _unknown(key, valid, where, path)
 
 
 def _section(data: dict[str, Any], key: str, where: str, path: Path) -> dict[str, Any]:
@@ -274,13 +282,10 @@ def coerce(value: Any, hint: Any, key: str, where: str, path: Path | str) -> Any
 def _unknown_key(cls: type, key: str, where: str, path: Path | str) -> ConfigError:
     """The refusal of a key ``cls`` has no field for; a field of one of its parts is named
     as the part's (``window`` -> ``feedback.window``)."""
-    valid = [f.name for f in dataclasses.fields(cls)]
     in_parts = [f"{part}.{key}" for part, pcls in parts_of(cls).items()
                 if key in {f.name for f in dataclasses.fields(pcls)}]
-    guess = in_parts[0] if in_parts else closest(key, valid)
-    hint = f"; did you mean '{guess}'?" if guess else ""
-    return ConfigError(f"unknown key '{key}' in {where} of {path}{hint} "
-                       f"valid keys: {', '.join(valid)}")
+    return _unknown(key, [f.name for f in dataclasses.fields(cls)], where, path,
+                    in_parts[0] if in_parts else None)
 
 
 def build_config(cls: type, values: dict[str, Any], where: str, path: Path | str,
@@ -473,17 +478,19 @@ def describe_config(method: str, profile: str = "quick", task: str = "maze") -> 
              f"(run id schema {IDENTITY_SCHEMA}; defaults < profile < --set):"]
 
     def block(title: str, config: Any) -> None:
-        cls = type(config)
+        cls: type = type(config)
         lines.append(f"\n[{title}]  {cls.__name__}")
+        parts = parts_of(cls)
         for f in dataclasses.fields(cls):
-            if f.name in parts_of(cls):
+            if f.name in parts:
                 continue
             lines.append(f"  {f.name} = {getattr(config, f.name)!r}")
             doc = field_doc(cls, f.name)
             lines.extend(f"      {line}" for line in textwrap.wrap(doc, 88))
 
     block("run", resolved.run)
-    for part in parts_of(type(resolved.method)):
+    method_cls: type = type(resolved.method)
+    for part in parts_of(method_cls):
         block(part, getattr(resolved.method, part))
     block(f"methods.{method}", resolved.method)
     if resolved.fm_roles:

@@ -65,10 +65,10 @@ def _why_not_replayable(planned: PlannedRun, manifest: dict[str, Any]) -> str:
         return (f"it is an older run: its id was made under run-id schema {schema} (flat "
                 f"method configs), this tree's is {IDENTITY_SCHEMA} (configs built from "
                 f"parts, benchmark/harness/config.py IDENTITY_SCHEMA); {at_commit}")
-    learner = manifest.get("learner_version")
-    if learner is not None and planned.config.identity().get("learner") != learner:
+    learner, ours = manifest.get("learner_version"), planned.config.identity().get("learner")
+    if learner is not None and ours != learner:
         return (f"it was trained by learner version {learner}, and this tree's is "
-                f"{planned.config.identity().get('learner')} (methods/core/sac.py "
+                f"{ours} (methods/core/sac.py "
                 f"LEARNER_VERSION), whose numbers differ by float rounding; {at_commit}")
     return (f"its configuration resolves differently now (run id {planned.run_id}, stored "
             f"{manifest['run_id']}): the profile or a method's defaults changed")
