@@ -149,7 +149,7 @@ class RewardSynthesizer:
         current, nxt = self.sources[-1], self.version + 1
         # Only values the prompt states, for the offline stand-ins to read.
         context: dict[str, Any] = {"version": nxt, "program": current, "diagnosis": diagnosis}
-        answer = ask_stage(self.ctx.fm, stage, self.task, frames if stage is not REFINE else (),
+        answer = ask_stage(self.ctx.fm, stage, self.task, frames if stage.frames else (),
                            role=self.role, context=context, program=current.strip(),
                            version=self.version, next_version=nxt, diagnosis=diagnosis,
                            n_frames=len(frames), **values)
