@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -9,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from benchmark.floor.fm.request import Frame, canonical_json
 from benchmark.floor.fm.standins import STANDIN_TASKS, DenseTerm, StandInKnowledge
 from benchmark.floor.fm.vision import Palette
 from benchmark.floor.registry import Registry
@@ -146,6 +148,25 @@ def get_task(name: str) -> TaskSpec:
     return TASKS.get(name)
 
 
+FRAME_SOURCE_VERSION = 1
+"""Part of every frame's source key: raise it when a task's scene changes how it looks, so
+that frames of the new look are new requests to a model."""
+
+
+def frame_source(task: TaskSpec, size: int, **inputs: Any) -> str:
+    """Returns the key of a frame: the SHA-256 of what rendered it (the task, its scene and
+    camera, the frame size, and ``inputs``: the simulator inputs that led to the state, such
+    as the episode's seed and actions), which no rendering difference between CPUs changes."""
+    digest = hashlib.sha256(canonical_json({
+        "version": FRAME_SOURCE_VERSION, "task": task.name, "env": task.env_id,
+        "camera": task.camera, "palette": repr(task.palette), "size": size}).encode())
+    for name in sorted(inputs):
+        value = np.ascontiguousarray(inputs[name])
+        digest.update(f"{name}:{value.dtype.str}:{value.shape}:".encode())
+        digest.update(value.tobytes())
+    return digest.hexdigest()
+
+
 @dataclass
 class EpisodeRecord:
     """One played episode: per-step observations and info, and frames if rendered."""
@@ -153,6 +174,12 @@ class EpisodeRecord:
     records: list[dict[str, Any]]
     frames: list[np.ndarray]
     success: bool
+    frame_sources: list[str] = field(default_factory=list)
+    """Each frame's ``frame_source`` (the seed and the actions up to it)."""
+
+    def keyed_frames(self) -> list[Frame]:
+        """The frames as requests key them: by what rendered them, not by their pixels."""
+        return [Frame(pixels, source) for pixels, source in zip(self.frames, self.frame_sources)]
 
 
 def record_episode(task: TaskSpec,
@@ -172,7 +199,8 @@ def record_episode(task: TaskSpec,
     env = gym.make(task.env_id, max_episode_steps=task.episode_steps, render_mode=render,
                    **kwargs)
     keep = set(np.linspace(0, task.episode_steps - 1, n_frames).round().astype(int).tolist())
-    records, frames, info = [], [], {}
+    records, frames, sources, info = [], [], [], {}
+    actions: list[np.ndarray] = []
     if policy is None:
         rng = np.random.default_rng(seed)
         space = env.action_space
@@ -182,7 +210,11 @@ def record_episode(task: TaskSpec,
         for step in range(task.episode_steps):
             if step in keep:
                 frames.append(np.asarray(env.render()))
-            obs, _, terminated, truncated, info = env.step(policy(obs))
+                sources.append(frame_source(task, size, seed=np.int64(seed), step=np.int64(step),
+                                            actions=np.asarray(actions, dtype=np.float64)))
+            action = policy(obs)
+            actions.append(np.asarray(action, dtype=np.float64))
+            obs, _, terminated, truncated, info = env.step(action)
             record = {k: np.asarray(v).tolist() for k, v in obs.items()}
             record["info"] = {k: np.asarray(v).tolist() for k, v in info.items()
                               if isinstance(v, (bool, int, float, np.ndarray, np.generic))}
@@ -191,4 +223,4 @@ def record_episode(task: TaskSpec,
                 break
     finally:
         env.close()
-    return EpisodeRecord(records, frames, bool(info.get("is_success", False)))
+    return EpisodeRecord(records, frames, bool(info.get("is_success", False)), sources)

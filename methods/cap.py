@@ -84,7 +84,6 @@ class CodeAsPolicies(Method):
         self.act_dim = int(space.shape[0])
         self.calls = 0
         self.bad_answers = 0
-        self.latencies: list[float] = []
         self.held: HeldAnswers | None = None  # latency-aware acting, while the harness asks
 
     def learn(self, env_steps: int) -> None:
@@ -93,7 +92,6 @@ class CodeAsPolicies(Method):
         if self.calls:
             self.ctx.log("train/policy_calls", self.calls)
             self.ctx.log("train/bad_answers", self.bad_answers)
-            self.ctx.log("train/policy_latency_s", float(np.median(self.latencies)))
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Asks the policy model for this step's action (clipped to the action box); in
@@ -113,7 +111,6 @@ class CodeAsPolicies(Method):
             if self.bad_answers <= self.cfg.max_logged_errors:
                 self.ctx.event("bad_answer", role="policy", error=str(exc))
             return ControlAnswer(self._still(obs), exc.latency_s, False, exc.standin)
-        self.latencies.append(answer.latency_s)
         vector = np.clip(answer.vector, self.low, self.high)
         return ControlAnswer(vector, answer.latency_s, answer.cached, answer.standin)
 
@@ -129,9 +126,7 @@ class CodeAsPolicies(Method):
         return self.held
 
     def state_dict(self) -> dict[str, Any]:
-        return {"calls": self.calls, "bad_answers": self.bad_answers,
-                "latencies": list(self.latencies)}
+        return {"calls": self.calls, "bad_answers": self.bad_answers}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.calls, self.bad_answers = int(state["calls"]), int(state["bad_answers"])
-        self.latencies = [float(x) for x in state["latencies"]]

@@ -39,10 +39,11 @@ from typing import Annotated, Any
 import numpy as np
 
 from benchmark.floor.context import RunContext
+from benchmark.floor.fm.request import Frame
 from benchmark.floor.fm.stages import declare_stage
 from benchmark.floor.fm.standins import scripted_planner
 from benchmark.floor.ranges import Range, check_ranges
-from envs.base import TaskSpec
+from envs.base import TaskSpec, frame_source
 from methods.base import Method, register_method
 from methods.core.hierarchy import (
     TwoLevelConfig,
@@ -104,7 +105,6 @@ class DirectVLM(Method):
         self.scene: Any = None  # the env whose frames the planner sees
         self.last_waypoint: np.ndarray | None = None
         self.calls, self.bad_answers = 0, 0
-        self.latencies: list[float] = []
         self.held: HeldAnswers | None = None  # latency-aware acting, while the harness asks
 
     def _waypoint(self, obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -113,7 +113,7 @@ class DirectVLM(Method):
 
     def _ask(self, obs: dict[str, np.ndarray]) -> ControlAnswer:
         """One planner call: its waypoint, or the previous one for an unreadable answer."""
-        frames = [self.scene.render()] if self.cfg.frame_size and self.scene is not None else []
+        frames = [self._frame(obs)] if self.cfg.frame_size and self.scene is not None else []
         self.calls += 1
         fallback = self.last_waypoint if self.last_waypoint is not None else \
             self.sub.project(obs["achieved_goal"])
@@ -125,20 +125,23 @@ class DirectVLM(Method):
             if self.bad_answers <= self.cfg.max_logged_errors:
                 self.ctx.event("bad_answer", role="planner", error=str(exc))
             return ControlAnswer(fallback, exc.latency_s, False, exc.standin)
-        self.latencies.append(answer.latency_s)
         vector = answer.vector
         if len(vector) != self.sub.dim:  # a full achieved-goal vector: its subgoal entries
             vector = self.sub.project(vector)
         self.last_waypoint = vector
         return ControlAnswer(vector, answer.latency_s, answer.cached, answer.standin)
 
+    def _frame(self, obs: dict[str, np.ndarray]) -> Frame:
+        """The scene as the planner sees it, keyed by the observation it shows (not by its
+        pixels, which a renderer on another CPU may draw differently)."""
+        source = frame_source(self.task, self.cfg.frame_size, **obs)
+        return Frame(np.asarray(self.scene.render()), source)
+
     def learn(self, env_steps: int) -> None:
         self.scene = self.learner.env
         self.learner.learn_chunk(env_steps)
         self.ctx.log("train/planner_calls", self.calls)
         self.ctx.log("train/bad_answers", self.bad_answers)
-        if self.latencies:
-            self.ctx.log("train/planner_latency_s", float(np.median(self.latencies)))
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Deployment: the planner's waypoint every k calls, the low level's MLP between; in
@@ -170,9 +173,8 @@ class DirectVLM(Method):
 
     def state_dict(self) -> dict[str, Any]:
         return {**two_level_state(self.learner), "calls": self.calls,
-                "bad_answers": self.bad_answers, "latencies": list(self.latencies)}
+                "bad_answers": self.bad_answers}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         load_two_level_state(self.learner, state)
         self.calls, self.bad_answers = int(state["calls"]), int(state["bad_answers"])
-        self.latencies = [float(x) for x in state["latencies"]]

@@ -6,9 +6,15 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-import pytest
-import torch
+from benchmark.floor import numerics
+
+# Runs in this process compute with portable numerics, as `rsbench run` does; pinned before
+# NumPy and torch load (benchmark/floor/numerics.py).
+numerics.pin_process(True)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 

@@ -13,8 +13,13 @@ import os
 import sys
 from collections.abc import Callable
 
-from benchmark.cli.parsers import build_parser
-from benchmark.floor.errors import RsbenchError, RunError, path_problem
+from benchmark.floor import numerics
+
+# Before anything imports NumPy or torch: their kernel choices are made as they load.
+numerics.pin_process(os.environ.get(numerics.MODE_ENV) != "native")
+
+from benchmark.cli.parsers import build_parser  # noqa: E402
+from benchmark.floor.errors import RsbenchError, RunError, path_problem  # noqa: E402
 
 COMMANDS: dict[str, str] = {
     "list": "benchmark.cli.listing:cmd_list",
@@ -55,8 +60,10 @@ def command_function(name: str) -> Callable[[argparse.Namespace], int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``rsbench`` console script."""
+    """Entry point of the ``rsbench`` console script (``argv``: given by a caller in this
+    process, which a run in the other numerics mode cannot restart)."""
     args = build_parser().parse_args(argv)
+    args.own_process = argv is None
     try:
         return command_function(command_of(args))(args)
     except RunError as exc:

@@ -12,6 +12,7 @@ import sys
 from collections.abc import Callable
 
 from benchmark.cli.parsers import cli_models
+from benchmark.floor import numerics
 from benchmark.floor.errors import RsbenchError
 from benchmark.harness.progress import make_display
 from benchmark.harness.ray_sweep import RayOptions, run_ray
@@ -58,6 +59,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     spec = RunSpec(args.profile, args.task, args.method, args.seed, tuple(args.set or ()),
                    tuple(sorted(cli_models(args).items())))
     planned = plan(spec, args.results, args.out)
+    portable = planned.config.run.portable_numerics
+    if getattr(args, "own_process", False) and numerics.problem(portable):
+        numerics.restart_in(portable)  # the libraries have loaded in the other mode
     manifest = execute(planned, _progress_printer(args.progress), args.fm_mode)
     final = manifest.get("final", {})
     if args.progress != "jsonl":

@@ -120,6 +120,11 @@ class RunConfig:
     runs it: its last action or waypoint held while a call is in flight, for ceil(latency /
     control period) steps (benchmark/harness/evaluation.py); evals.csv then has a
     ``latency_aware_success`` column. Other methods' evaluation is unchanged."""
+    portable_numerics: bool = True
+    """Pin every CPU-dependent kernel choice (torch, MKL, NumPy, OpenBLAS, llvmpipe) to
+    x86-64-v3, so the run computes the same floats on any such CPU (benchmark/floor/
+    numerics.py); false: each library uses what it finds, as fast as this CPU allows but
+    replayable on the same kind of CPU only. The manifest records which."""
 
     def __post_init__(self) -> None:
         check_ranges(self)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from benchmark.floor import numerics
 from benchmark.floor.errors import RunError
 from benchmark.harness.run_folder import (
     CHECKPOINT,
@@ -148,8 +149,9 @@ def run_task(task: RunTask) -> Iterator[dict[str, Any]]:
         sync = FolderSync(planned.run_dir)
         sync.changed(mark_only=True)
         threads = str(planned.config.run.torch_threads)
-        env = {**os.environ, **task.env, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
-               "RSBENCH_PARENT_PID": str(os.getpid())}
+        env = numerics.environment_for(planned.config.run.portable_numerics, {
+            **os.environ, **task.env, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
+            "RSBENCH_PARENT_PID": str(os.getpid())})
         with open(planned.run_dir / RUN_LOG, "ab") as log:
             log.write(f"[ray executor] node {socket.gethostname()}, worker pid {os.getpid()}: "
                       f"{planned.run_dir} here stands for the driver's "

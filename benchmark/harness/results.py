@@ -26,6 +26,9 @@ CONTROL_ROLES = ("policy", "planner")
 """FM roles in the control loop; their offline stand-ins are scripts of the task (the
 controller, the route planner), so a result with them is a "scripted stand-in"'s."""
 SCRIPTED = "scripted stand-in"
+NATIVE = "native numerics"
+"""Said of a cell with a run made with ``run.portable_numerics=false``: its floats are this
+CPU's kind's only (benchmark/floor/numerics.py)."""
 
 
 def _read_csv(path: Path) -> pd.DataFrame:
@@ -128,6 +131,8 @@ def load_manifests(paths: Iterable[Path | str] | Path | str) -> pd.DataFrame:
             "final_success": m.get("final", {}).get("success_rate"),
             "scripted": any(is_standin(model) for role, model in m.get("fm_models", {}).items()
                             if role in CONTROL_ROLES),
+            # Older manifests record no numerics: only a run that says so is native.
+            "native": m.get("numerics", {}).get("portable") is False,
         })
     return pd.DataFrame(rows)
 
@@ -144,8 +149,9 @@ def final_success(df: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
     A run's final success is its ``eval/success_rate`` at its last evaluated step. The std is
     the sample std (ddof=1) and is NaN for a single seed. ``runs`` (from ``load_manifests``)
     adds a ``models`` column naming the models behind each cell, stand-ins marked as such,
-    and a ``scripted`` one (a control-loop role answered by a stand-in, ``CONTROL_ROLES``).
-    Cells with latency-aware evaluations get their final ``eval/latency_aware_success`` in
+    a ``scripted`` one (a control-loop role answered by a stand-in, ``CONTROL_ROLES``) and a
+    ``native`` one (a run made with portable numerics off, ``NATIVE``). Cells with
+    latency-aware evaluations get their final ``eval/latency_aware_success`` in
     ``latency_aware`` (its mean over those seeds; NaN elsewhere).
     """
     evals = df[df["metric"] == SUCCESS]
@@ -165,7 +171,8 @@ def final_success(df: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
     if runs is not None and not runs.empty:
         models = (runs[runs["run_id"].isin(set(last["run_id"]))]
                   .groupby(CELL).agg(models=("models", lambda m: "; ".join(sorted(set(m)))),
-                                     scripted=("scripted", "any")).reset_index())
+                                     scripted=("scripted", "any"), native=("native", "any"))
+                  .reset_index())
         table = table.merge(models, on=CELL, how="left")
     return table
 
@@ -175,7 +182,8 @@ def markdown_table(table: pd.DataFrame) -> str:
 
     Where a cell has latency-aware evaluations a column shows their success next to the
     ordinary one, and a method whose control-loop model was an offline stand-in is named
-    "(scripted stand-in)" in that row.
+    "(scripted stand-in)" in that row; a cell with a run made with portable numerics off
+    says "(native numerics)".
     """
     with_models = "models" in table.columns
     held = "latency_aware" in table.columns
@@ -195,6 +203,8 @@ def markdown_table(table: pd.DataFrame) -> str:
             scripted = row.get("scripted", False)
             if not pd.isna(value) and pd.notna(scripted) and bool(scripted):
                 method += f" ({SCRIPTED})"
+        if pd.notna(row.get("native", False)) and bool(row.get("native", False)):
+            method += f" ({NATIVE})"
         if with_models:
             cells.append(str(row["models"]))
         lines.append(f"| {row['profile']} | {row['task']} | {method} | " + " | ".join(cells)

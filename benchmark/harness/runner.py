@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from benchmark.floor import numerics
 from benchmark.floor.context import RunContext
 from benchmark.floor.errors import ConfigError, FolderError, RunError
 from benchmark.floor.fm.config import fm_mode as resolve_mode
@@ -170,6 +171,7 @@ def _new_manifest(planned: PlannedRun, old: dict[str, Any] | None) -> dict[str, 
         "versions": provenance.package_versions(),
         "git": provenance.git_commit(),
         "machine": provenance.machine(),
+        "numerics": numerics.settings(),
         "status": "running",
         "attempts": (old or {}).get("attempts", 0) + 1,
         "created": (old or {}).get("created", time.strftime("%Y-%m-%dT%H:%M:%S%z")),
@@ -194,6 +196,9 @@ def execute(planned: PlannedRun, progress: Progress | None = None,
     # which works in a read-only tree too.
     if run_status(planned) == "finished":
         return _skip(planned, progress)
+    problem = numerics.problem(planned.config.run.portable_numerics)
+    if problem:  # refused before the folder is touched: the floats would not be the run's
+        raise RunError(problem)
     created = _first_missing(planned.run_dir)
     make_folder(planned.run_dir)
     with FolderLock(planned.run_dir):

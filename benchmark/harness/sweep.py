@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
+from benchmark.floor import numerics
 from benchmark.floor.errors import RsbenchError, UnknownNameError, unknown_name_message
 from benchmark.harness.run_folder import CHECKPOINT, RUN_LOG, read_manifest
 from benchmark.harness.runner import PlannedRun, RunSpec, plan, run_status
@@ -231,8 +232,9 @@ def child_command(planned: PlannedRun, fm_mode: str | None) -> list[str]:
 
 def _start(run: RunState, fm_mode: str | None) -> None:
     threads = str(run.planned.config.run.torch_threads)
-    env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
-           "RSBENCH_PARENT_PID": str(os.getpid())}
+    env = numerics.environment_for(run.planned.config.run.portable_numerics, {
+        **os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads,
+        "RSBENCH_PARENT_PID": str(os.getpid())})
     run.planned.run_dir.mkdir(parents=True, exist_ok=True)
     with open(run.planned.run_dir / RUN_LOG, "ab") as log:
         # A session of its own: a terminal's Ctrl-C reaches the sweep only, which then

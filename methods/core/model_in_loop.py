@@ -30,6 +30,7 @@ from benchmark.floor.context import RunContext
 from benchmark.floor.errors import RsbenchError
 from benchmark.floor.fm.backends import is_standin
 from benchmark.floor.fm.prompts import ask_stage, cut_off_phrase
+from benchmark.floor.fm.request import Image
 from benchmark.floor.fm.stages import PromptStage
 from benchmark.floor.reward_code.extract import fenced_blocks
 from envs.base import TaskSpec
@@ -86,7 +87,7 @@ def parse_vector(text: str, sizes: tuple[int, ...]) -> np.ndarray:
 
 def ask_vector(ctx: RunContext, task: TaskSpec, stage: PromptStage, obs: dict[str, np.ndarray],
                sizes: tuple[int, ...], decimals: int,
-               frames: Sequence[np.ndarray] = ()) -> ControlAnswer:
+               frames: Sequence[Image] = ()) -> ControlAnswer:
     """Asks ``stage`` (a policy or planner stage) for a vector of one of the lengths ``sizes``,
     given the observation and frames.
 

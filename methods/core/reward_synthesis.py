@@ -22,6 +22,7 @@ import numpy as np
 from benchmark.floor.context import RunContext
 from benchmark.floor.errors import RunError
 from benchmark.floor.fm.prompts import all_cut_off_message, ask_stage
+from benchmark.floor.fm.request import Frame, Image
 from benchmark.floor.fm.stages import Example, ExampleInputs, PromptStage, declare_stage
 from benchmark.floor.fm.standins import describe_frames, refine_program, write_first_program
 from benchmark.floor.ranges import Range, check_ranges
@@ -135,7 +136,7 @@ class RewardSynthesizer:
                            f"repairs; see {self.ctx.reward_dir}")
         self._accept(result.program, "initial")
 
-    def refine(self, diagnosis: str, frames: Sequence[np.ndarray] = (),
+    def refine(self, diagnosis: str, frames: Sequence[Image] = (),
                stage: PromptStage | None = None, **values: Any) -> bool:
         """Asks for version m+1 answering ``diagnosis``; returns whether it was accepted.
 
@@ -186,18 +187,19 @@ class RewardSynthesizer:
         self.program = compile_reward(self.sources[-1], self.task) if self.sources else None
 
 
-def failure_frames(task: TaskSpec, episode: EpisodeLog, n_frames: int) -> list[np.ndarray]:
-    """Replays a training episode (same seed, same actions) with rendering, for the critic.
+def failure_frames(task: TaskSpec, episode: EpisodeLog, n_frames: int) -> list[Frame]:
+    """Replays a training episode (same seed, same actions) with rendering, for the critic;
+    the frames are keyed by that seed and those actions, not by their pixels.
 
     Rendering only the episodes the critic sees keeps training free of rendering cost.
     """
     actions = iter(episode.actions)
     return record_episode(task, lambda obs: next(actions), episode.seed,
-                          n_frames=n_frames).frames
+                          n_frames=n_frames).keyed_frames()
 
 
 def critic_diagnosis(task: TaskSpec, ctx: RunContext,
-                     frames: Sequence[np.ndarray]) -> str | None:
+                     frames: Sequence[Image]) -> str | None:
     """Asks the critic (a VLM, or the stand-in) why the episode in the frames failed, from the
     frames and the prompt alone; None when its answer was cut off at the length limit (half
     a diagnosis is not used)."""

@@ -311,7 +311,7 @@ METHOD_KEYS = {"hier": ["learner", "rng"], "hac": ["learner", "rng"],
                "llm_static": ["learner", "rng", "reward"],
                "vgrs": ["learner", "rng", "reward", "stagnation", "last_failure"],
                "vlm_only": ["learner", "rng", "reward", "stagnation", "last_failure"],
-               "direct_vlm": ["learner", "rng", "calls", "bad_answers", "latencies"]}
+               "direct_vlm": ["learner", "rng", "calls", "bad_answers"]}
 
 
 @pytest.mark.parametrize("method", sorted(METHOD_KEYS))

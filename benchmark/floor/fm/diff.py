@@ -14,10 +14,12 @@ def _text(message: dict[str, Any]) -> str:
 
 
 def _images(message: dict[str, Any]) -> list[str]:
+    """The keys of a keyed message's images, as "sha256 <hex>" or "source <hex>"."""
     content = message.get("content", "")
     if isinstance(content, str):
         return []
-    return [p["sha256"] for p in content if p.get("type") == "image"]
+    return [f"source {p['source']}" if "source" in p else f"sha256 {p['sha256']}"
+            for p in content if p.get("type") == "image"]
 
 
 def _similarity(a: dict[str, Any], b: dict[str, Any]) -> float:
@@ -57,7 +59,7 @@ def differences(asked: dict[str, Any], recorded: dict[str, Any], context_lines: 
                        + "\n    ".join(lines))
         for j, (ia, ir) in enumerate(zip(_images(a), _images(r))):
             if ia != ir:
-                out.append(f"message {i} image {j}: recorded sha256 {ir[:12]}, asked {ia[:12]}")
+                out.append(f"message {i} image {j}: recorded {ir[:19]}, asked {ia[:19]}")
         if len(_images(a)) != len(_images(r)):
             out.append(f"message {i}: recorded {len(_images(r))} images, "
                        f"asked {len(_images(a))}")

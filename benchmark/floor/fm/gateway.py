@@ -16,13 +16,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from benchmark.floor.fm.backends import Answer, call_litellm, call_standin, is_standin
 from benchmark.floor.fm.config import FMConfig
 from benchmark.floor.fm.diff import describe_nearest
 from benchmark.floor.fm.errors import FMBudgetExceeded, FMDamagedEntry, FMReplayMiss
-from benchmark.floor.fm.request import attach_images, cache_key, key_request, sha256_hex, to_png
+from benchmark.floor.fm.request import (
+    Image,
+    attach_images,
+    cache_key,
+    image_key,
+    key_request,
+    to_png,
+)
 from benchmark.floor.fm.stages import answers_code
 from benchmark.floor.fm.standins import standin_version
 from benchmark.floor.fm.store import (
@@ -112,38 +117,39 @@ class FMGateway:
         return self._store
 
     def complete(self, role: str, messages: Sequence[dict[str, Any]],
-                 images: Sequence[bytes | np.ndarray] = (), context: Any = None,
+                 images: Sequence[Image] = (), context: Any = None,
                  sample: int = 0, meta: dict[str, Any] | None = None) -> FMResponse:
         """Answers one request for ``role`` (coder, critic, policy, planner).
 
         Args:
             role: which model answers.
             messages: OpenAI-shaped chat messages.
-            images: frames (PNG bytes or uint8 arrays) attached to the last user message.
+            images: frames (PNG bytes, uint8 arrays or ``Frame``s keyed by what rendered them)
+                attached to the last user message.
             context: privileged data only offline stand-ins read (hashed into the key).
             sample: index of the sample, for several answers to one prompt.
             meta: labels stored with the entry (task, stage) for filtering exports.
         """
         model = self.cfg.model_for(role)
         pngs = [to_png(i) for i in images]
+        image_keys = [image_key(i, png) for i, png in zip(images, pngs)]
         params: dict[str, Any] = {"temperature": self.cfg.temperature,
                                   "max_tokens": self.cfg.max_tokens}
         if is_standin(model) and isinstance(context, dict) and "task" in context:
             params["standin_version"] = standin_version(context["task"])
             if self.cfg.standin_error_rate and answers_code(context.get("stage")):
                 params["standin_error_rate"] = self.cfg.standin_error_rate
-        request = key_request(model, messages, params, sample, context,
-                              [sha256_hex(p) for p in pngs])
+        request = key_request(model, messages, params, sample, context, image_keys)
         key = cache_key(request)
         if self.mode == "off":
             full = attach_images(messages, pngs)
-            return self._respond(role, key, self._call(model, role, full, context, key, params),
-                                 False)
+            answer = self._call(model, role, full, context, key, params)
+            return self._respond(role, key, answer, False, image_keys)
         if self.mode in ("auto", "replay"):
             hit = self._lookup(key)
             if hit is not None:
                 self.store.incr("hits")
-                return self._respond(role, key, hit, True)
+                return self._respond(role, key, hit, True, image_keys)
             self.store.incr("misses")
             if self.mode == "replay":
                 unreadable = self.cassettes.unreadable()
@@ -154,11 +160,11 @@ class FMGateway:
             # Another worker may have answered this key while we waited for the lock.
             hit = self._lookup(key) if self.mode == "auto" else None
             if hit is not None:
-                return self._respond(role, key, hit, True)
+                return self._respond(role, key, hit, True, image_keys)
             answer = self._call(model, role, attach_images(messages, pngs), context, key, params)
             response = _response_dict(answer)
             self.store.put(make_entry(key, request, response, {"role": role, **(meta or {})}))
-        return self._respond(role, key, response, False)
+        return self._respond(role, key, response, False, image_keys)
 
     def _lookup(self, key: str) -> dict[str, Any] | None:
         """Returns the stored response of ``key`` (local store, then cassettes), or None."""
@@ -212,7 +218,7 @@ class FMGateway:
         return answer
 
     def _respond(self, role: str, key: str, response: dict[str, Any] | Answer,
-                 cached: bool) -> FMResponse:
+                 cached: bool, image_keys: Sequence[dict[str, str]] = ()) -> FMResponse:
         if isinstance(response, Answer):
             response = _response_dict(response)
         out = FMResponse(response["text"], response["model"], dict(response["usage"]),
@@ -222,6 +228,8 @@ class FMGateway:
             event = {"role": role, "model": out.model, "key": key, "cached": cached,
                      "latency_s": out.latency_s, "tokens": out.usage.get("total_tokens", 0),
                      "cost_usd": out.cost_usd}
+            if image_keys:  # what the frames were keyed by (a replay names one that differs)
+                event["images"] = [next(iter(k.values()))[:16] for k in image_keys]
             if out.cut_off:  # only then, so the events of complete answers keep their bytes
                 event["cut_off"] = True
             self.on_call(event)

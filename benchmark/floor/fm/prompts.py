@@ -14,11 +14,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from benchmark.floor.errors import RsbenchError, UnknownNameError, unknown_name_message
 from benchmark.floor.fm.gateway import FMGateway, FMResponse
 from benchmark.floor.fm.observations import describe
+from benchmark.floor.fm.request import Image
 from benchmark.floor.fm.stages import STAGES, PromptStage
 
 PROMPT_DIR = Path(__file__).resolve().parents[3] / "prompts"
@@ -89,7 +88,7 @@ def render(task, stage: str, **values: Any) -> list[dict[str, str]]:
     return messages
 
 
-def ask_stage(fm: FMGateway, stage: PromptStage, task: Any, images: Sequence[np.ndarray] = (),
+def ask_stage(fm: FMGateway, stage: PromptStage, task: Any, images: Sequence[Image] = (),
               *, messages: list[dict[str, str]] | None = None, role: str | None = None,
               context: dict[str, Any] | None = None, **values: Any) -> FMResponse:
     """Asks one stage: renders its template with ``values`` (unless ``messages`` are given, as

@@ -1,8 +1,13 @@
 """Requests to foundation models and their cache keys (DESIGN.md section 4).
 
-Key = SHA-256 of the canonical JSON of {model, messages with every image replaced by the
-SHA-256 of its PNG bytes, sampling params, sample index, context hash}. Canonical JSON sorts
-keys and uses fixed separators, so the same request always hashes the same.
+Key = SHA-256 of the canonical JSON of {model, messages with every image replaced by its
+key, sampling params, sample index, context hash}. Canonical JSON sorts keys and uses fixed
+separators, so the same request always hashes the same.
+
+An image's key is the SHA-256 of its PNG bytes, unless it comes as a ``Frame`` that names
+what rendered it (the task, the episode's seed and actions, the frame size): then that, so a
+renderer that draws a pixel differently on another CPU asks the same request (the model still
+receives the pixels).
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ import hashlib
 import io
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -35,8 +41,32 @@ def sha256_hex(data: bytes | str) -> str:
     return hashlib.sha256(data.encode() if isinstance(data, str) else data).hexdigest()
 
 
-def to_png(image: bytes | np.ndarray) -> bytes:
-    """Returns PNG bytes for a frame given as PNG bytes or an (H, W, 3) uint8 array."""
+@dataclass(frozen=True)
+class Frame:
+    """A rendered frame keyed by what rendered it rather than by its pixels."""
+
+    pixels: np.ndarray
+    """(H, W, 3) uint8 pixels, as sent to a model."""
+    source: str
+    """SHA-256 of the simulator inputs that rendered it (``envs.base.frame_source``)."""
+
+
+Image = bytes | np.ndarray | Frame
+"""A frame given to a request: PNG bytes, an (H, W, 3) uint8 array, or a ``Frame``."""
+
+
+def image_key(image: Image, png: bytes) -> dict[str, str]:
+    """Returns how an image appears in a keyed request: its source, else its PNG's hash."""
+    if isinstance(image, Frame):
+        return {"source": image.source}
+    return {"sha256": sha256_hex(png)}
+
+
+def to_png(image: Image) -> bytes:
+    """Returns PNG bytes for a frame given as PNG bytes, an (H, W, 3) uint8 array or a
+    ``Frame``."""
+    if isinstance(image, Frame):
+        image = image.pixels
     if isinstance(image, (bytes, bytearray)):
         if not bytes(image[:8]) == b"\x89PNG\r\n\x1a\n":
             raise ValueError("image bytes are not a PNG")
@@ -100,21 +130,20 @@ def _keyed_content(content: Any) -> Any:
 
 def key_request(model: str, messages: Sequence[dict[str, Any]], params: dict[str, Any],
                 sample: int = 0, context: Any = None,
-                image_hashes: Sequence[str] = ()) -> dict[str, Any]:
+                image_keys: Sequence[dict[str, str]] = ()) -> dict[str, Any]:
     """Returns the request as it is hashed: images and context reduced to hashes.
 
-    ``image_hashes`` are the SHA-256 of PNG frames that ``attach_images`` will add to the
-    last user message; keying them directly avoids base64-encoding frames on a cache hit.
+    ``image_keys`` (``image_key``) stand for the frames that ``attach_images`` will add to
+    the last user message; keying them directly avoids base64-encoding frames on a cache hit.
     """
     keyed = [{**m, "content": _keyed_content(m["content"])} for m in messages]
-    if image_hashes:
+    if image_keys:
         last_user = max((i for i, m in enumerate(keyed) if m.get("role") == "user"), default=None)
         if last_user is None:
             raise ValueError("images need a user message to attach to")
         content = keyed[last_user]["content"]
         parts = [{"type": "text", "text": content}] if isinstance(content, str) else content
-        keyed[last_user]["content"] = parts + [{"type": "image", "sha256": h}
-                                               for h in image_hashes]
+        keyed[last_user]["content"] = parts + [{"type": "image", **k} for k in image_keys]
     return {
         "model": model,
         "messages": keyed,

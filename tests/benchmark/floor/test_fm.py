@@ -21,6 +21,7 @@ from benchmark.floor.fm import (
     FMProviderError,
     FMReplayMiss,
 )
+from benchmark.floor.fm.request import Frame
 from benchmark.floor.fm.cassettes import export, import_cassette, verify
 from benchmark.floor.fm.store import DiskStore
 
@@ -67,6 +68,27 @@ def test_image_arrives_as_png_data_url_and_is_keyed_by_hash(tmp_path, server):
     with pytest.raises(FMReplayMiss, match="image 0: recorded sha256"):
         frame[1, 1] = 7
         _gateway(tmp_path, server, "replay").complete("critic", MSG, images=[frame])
+
+
+def test_a_frame_keyed_by_its_source_asks_the_same_request_whatever_its_pixels(tmp_path,
+                                                                              server):
+    calls = []
+    gw = _gateway(tmp_path, server)
+    gw.on_call = calls.append
+    pixels = np.zeros((8, 8, 3), dtype=np.uint8)
+    a = gw.complete("critic", MSG, images=[Frame(pixels, "ab" * 32)])
+    drawn_otherwise = pixels.copy()
+    drawn_otherwise[3, 3] = 1  # a renderer on another CPU rounds one pixel the other way
+    b = _gateway(tmp_path, server, "replay").complete(
+        "critic", MSG, images=[Frame(drawn_otherwise, "ab" * 32)])
+    assert b.cached and b.key == a.key and len(server.requests) == 1
+    assert server.requests[0]["messages"][0]["content"][1]["image_url"]["url"].startswith(
+        "data:image/png;base64,")  # the model still receives the pixels
+    assert calls[0]["images"] == ["ab" * 8]
+    with pytest.raises(FMReplayMiss, match="image 0: recorded source abababababab, asked "
+                                           "source cdcdcdcdcdcd"):
+        _gateway(tmp_path, server, "replay").complete("critic", MSG,
+                                                      images=[Frame(pixels, "cd" * 32)])
 
 
 def test_rate_limit_is_retried(tmp_path, server):
