@@ -171,7 +171,7 @@ def mismatch_cause(recorded: Mapping[str, Any] | None, recorded_cpu: str | None,
     old, new = recorded.get("variables", {}), current.get("variables", {})
     changed = [f"{k}={old.get(k)!r} recorded, {new.get(k)!r} here"
                for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
-    if changed and not reasons:
+    if changed and recorded.get("portable") == current.get("portable"):
         reasons.append("kernel selection differs: " + "; ".join(changed))
     return "; ".join(reasons) or None
 

@@ -53,7 +53,7 @@ else:  # pragma: no cover
 
 PROFILE_DIR = Path(__file__).parent / "profiles"
 
-IDENTITY_SCHEMA = 2
+IDENTITY_SCHEMA = 3
 """The version of what a run id hashes (``ResolvedConfig.identity``): bump it when that
 changes, so that runs made before carry an older schema in their manifest and ``rsbench
 reproduce`` names them as such.
@@ -61,7 +61,9 @@ reproduce`` names them as such.
 1. flat method configs, fields added later left out at their default (the runs committed
    before configs were built from parts);
 2. {schema, run, method (every field, parts nested), learner version for a method with an
-   ``agent`` part, FM settings of the method's roles}.
+   ``agent`` part, FM settings of the method's roles};
+3. as 2, where the run schedule has ``portable_numerics`` (and a frame sent to a model is
+   keyed by what rendered it, so the FM requests of schema-2 runs differ too).
 """
 
 

@@ -21,8 +21,8 @@ from benchmark.floor.fm import (
     FMProviderError,
     FMReplayMiss,
 )
-from benchmark.floor.fm.request import Frame
 from benchmark.floor.fm.cassettes import export, import_cassette, verify
+from benchmark.floor.fm.request import Frame
 from benchmark.floor.fm.store import DiskStore
 
 MSG = [{"role": "user", "content": "Write a reward for reaching the goal."}]

@@ -77,6 +77,10 @@ def test_the_cause_of_a_divergence_names_the_cpus_and_the_mode():
     cause = numerics.mismatch_cause(native, "AMD EPYC", _state(False), "AMD EPYC")
     assert cause == ("kernel selection differs: ATEN_CPU_CAPABILITY='default' recorded, None "
                      "here")
+    native["torch_cpu_capability"] = "DEFAULT"
+    cause = numerics.mismatch_cause(native, "AMD EPYC", _state(False, torch_cpu_capability="AVX2"),
+                                    "AMD EPYC")
+    assert cause.startswith("torch_cpu_capability DEFAULT recorded, AVX2 here; kernel selection")
     assert numerics.mismatch_cause(_state(True, "avx512"), "Intel", _state(True), "AMD") is None
     assert "before runs recorded their numerics" in numerics.mismatch_cause(
         None, "Intel Xeon", _state(True), "AMD EPYC")
