@@ -235,7 +235,8 @@ def add_latency(sub: Subparsers) -> None:
 
 def add_reproduce(sub: Subparsers) -> None:
     p = sub.add_parser("reproduce", help="re-run a task's stored runs from the cassettes and "
-                                         "compare their evaluations",
+                                         "compare them (training, evaluations, reward "
+                                         "programs, FM requests)",
                        description="`rsbench reproduce`: re-run stored runs from the committed "
                                    "cassettes and compare.")
     p.add_argument("--task", required=True, help="task whose stored runs are re-run")
