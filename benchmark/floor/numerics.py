@@ -140,10 +140,12 @@ def settings() -> dict[str, Any]:
 
 def _numpy_simd() -> list[str]:
     """The dispatch targets NumPy uses in this process (its baseline excluded)."""
+    import importlib
+
     try:
-        from numpy._core import _multiarray_umath as umath
+        umath = importlib.import_module("numpy._core._multiarray_umath")
     except ImportError:  # NumPy 1.x
-        from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
+        umath = importlib.import_module("numpy.core._multiarray_umath")
     features = umath.__cpu_features__
     return [name for name in umath.__cpu_dispatch__ if features.get(name)]
 

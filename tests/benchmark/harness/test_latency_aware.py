@@ -14,7 +14,7 @@ from benchmark.floor.context import RunContext
 from benchmark.floor.errors import ConfigError
 from benchmark.floor.fm.config import FMConfig
 from benchmark.floor.fm.gateway import FMGateway
-from benchmark.floor.runlog import RunLog
+from benchmark.floor.runlog import RunLog, read_events
 from benchmark.harness.config import load_profile, resolve
 from benchmark.harness.evaluation import control_period_s
 from benchmark.harness.results import final_success, load_manifests, load_results, markdown_table
@@ -127,7 +127,8 @@ def test_a_live_models_recorded_latency_is_used_not_the_stand_ins(tmp_path, serv
         if len(held.held) == 4:
             break
     log.close()
-    recorded = cap.latencies  # each answer's latency as the cache recorded it
+    # Each answer's latency as the cache recorded it, from the run's fm_call events.
+    recorded = [e["latency_s"] for e in read_events(tmp_path, "fm_call")]
     # Under load a call can take long enough that fewer than four fit in the episode.
     assert len(recorded) == len(held.held) >= 2 and min(recorded) >= 0.05
     assert held.held == [math.ceil(round(x / 0.04, 9)) for x in recorded]
