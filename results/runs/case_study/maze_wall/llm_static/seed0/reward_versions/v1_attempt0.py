@@ -1,5 +1,5 @@
 # reward program v1, attempt 0: accepted
-#   accepted (batched); 0.000 ms per batch
+#   accepted (batched)
 
 import numpy as np
 

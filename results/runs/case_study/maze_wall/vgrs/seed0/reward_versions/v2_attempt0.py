@@ -1,5 +1,5 @@
 # reward program v2, attempt 0: accepted
-#   accepted (batched); 0.000 ms per batch
+#   accepted (batched)
 
 import numpy as np
 
@@ -9,10 +9,9 @@ def compute_reward(achieved, subgoal, goal, api):
 
     Inputs are batches with a leading dimension N; the result has shape (N,).
     """
-    # Refined after: The goal marker is not visible in frame 2. The gripper ended above the
-    # goal marker (far from it, 38% of the frame away). The gripper stayed above the
-    # horizontal wall. The nearest opening in the horizontal wall is left of where the gripper
-    # ended, 73% of the frame along it.
+    # Refined after: The gripper ended above the goal marker (far from it, 37% of the frame
+    # away). The gripper stayed above the horizontal wall. The nearest opening in the
+    # horizontal wall is left of where the gripper ended, 73% of the frame along it.
     # Sparse success signal: 0 once the goal is reached, -1 before.
     term_success = np.where(api.goal_distance(achieved, goal) < api.success_distance, 0.0, -1.0)
     # term: goal_distance -- dense progress toward the goal corner, in cells
