@@ -24,6 +24,9 @@ EVENTS = "events.jsonl"
 """One JSON event a line (reward versions, FM calls, evaluation paths, resumes)."""
 REWARD_VERSIONS = "reward_versions"
 """Folder of every reward-program attempt, accepted or not (``RunContext.reward_dir``)."""
+CRITIC_FRAMES = "critic_frames"
+"""Folder of the frames each refinement showed a model, as small PNGs ``<step>_<i>.png``
+(``methods/core/reward_synthesis.py::keep_frames``), for ``rsbench report``."""
 
 EVALS_HEADER = ("step", "episodes", "success_rate", "return")
 LATENCY_AWARE_SUCCESS = "latency_aware_success"

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Annotated, Any
 
 import numpy as np
+from PIL import Image as PILImage
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.errors import RunError
@@ -27,6 +28,7 @@ from benchmark.floor.fm.stages import Example, ExampleInputs, PromptStage, decla
 from benchmark.floor.fm.standins import describe_frames, refine_program, write_first_program
 from benchmark.floor.ranges import Range, check_ranges
 from benchmark.floor.reward_code import RewardCodeError, compile_reward, extract_code
+from benchmark.floor.runlog import CRITIC_FRAMES
 from envs.base import TaskSpec, record_episode
 from methods.core.hierarchy import EpisodeLog
 from methods.core.reward_repair import CoderAnswer, SynthesisResult, gateway_repairer, synthesize
@@ -150,6 +152,8 @@ class RewardSynthesizer:
         current, nxt = self.sources[-1], self.version + 1
         # Only values the prompt states, for the offline stand-ins to read.
         context: dict[str, Any] = {"version": nxt, "program": current, "diagnosis": diagnosis}
+        if stage.frames:
+            keep_frames(self.ctx, frames)
         answer = ask_stage(self.ctx.fm, stage, self.task, frames if stage.frames else (),
                            role=self.role, context=context, program=current.strip(),
                            version=self.version, next_version=nxt, diagnosis=diagnosis,
@@ -198,11 +202,31 @@ def failure_frames(task: TaskSpec, episode: EpisodeLog, n_frames: int) -> list[F
                           n_frames=n_frames).keyed_frames()
 
 
+KEPT_FRAME_PX = 128
+"""Width and height of the frames a run keeps of each refinement (for its report)."""
+
+
+def keep_frames(ctx: RunContext, frames: Sequence[Image]) -> None:
+    """Writes the frames a model is about to be shown as small PNGs under the run folder's
+    ``critic_frames/`` (``<step>_<i>.png``), so the run's report shows what it saw."""
+    folder = ctx.run_dir / CRITIC_FRAMES
+    folder.mkdir(parents=True, exist_ok=True)
+    for i, frame in enumerate(frames):
+        pixels = frame.pixels if isinstance(frame, Frame) else frame
+        if isinstance(pixels, (bytes, bytearray)):
+            (folder / f"{ctx.env_steps}_{i}.png").write_bytes(bytes(pixels))
+            continue
+        small = PILImage.fromarray(np.asarray(pixels, dtype=np.uint8)).resize(
+            (KEPT_FRAME_PX, KEPT_FRAME_PX), PILImage.Resampling.BILINEAR)
+        small.save(folder / f"{ctx.env_steps}_{i}.png", format="PNG")
+
+
 def critic_diagnosis(task: TaskSpec, ctx: RunContext,
                      frames: Sequence[Image]) -> str | None:
     """Asks the critic (a VLM, or the stand-in) why the episode in the frames failed, from the
     frames and the prompt alone; None when its answer was cut off at the length limit (half
     a diagnosis is not used)."""
+    keep_frames(ctx, frames)
     answer = ask_stage(ctx.fm, CRITIC, task, frames, n_frames=len(frames))
     return None if answer.cut_off else answer.text.strip()
 

@@ -148,6 +148,9 @@ def test_vgrs_refines_on_stagnation_and_replays_identically(tmp_path):
     assert versions[0] == 1 and len(versions) >= 2 and versions == sorted(versions)
     stagnations = _events(first.run_dir, "stagnation")
     assert stagnations and all(s["diagnosis"].startswith("The gripper") for s in stagnations)
+    # The frames the critic saw are kept, small, for the run's report: 4 per diagnosis.
+    kept = sorted(p.name for p in (first.run_dir / "critic_frames").glob("*.png"))
+    assert kept == sorted(f"{s['step']}_{i}.png" for s in stagnations for i in range(4))
     replay = plan(spec, tmp_path / "b")
     execute(replay, fm_mode="replay")
     assert _reproducible(replay.run_dir) == _reproducible(first.run_dir)

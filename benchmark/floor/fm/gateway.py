@@ -144,12 +144,12 @@ class FMGateway:
         if self.mode == "off":
             full = attach_images(messages, pngs)
             answer = self._call(model, role, full, context, key, params)
-            return self._respond(role, key, answer, False, image_keys)
+            return self._respond(role, key, answer, False, image_keys, meta)
         if self.mode in ("auto", "replay"):
             hit = self._lookup(key)
             if hit is not None:
                 self.store.incr("hits")
-                return self._respond(role, key, hit, True, image_keys)
+                return self._respond(role, key, hit, True, image_keys, meta)
             self.store.incr("misses")
             if self.mode == "replay":
                 unreadable = self.cassettes.unreadable()
@@ -160,11 +160,11 @@ class FMGateway:
             # Another worker may have answered this key while we waited for the lock.
             hit = self._lookup(key) if self.mode == "auto" else None
             if hit is not None:
-                return self._respond(role, key, hit, True, image_keys)
+                return self._respond(role, key, hit, True, image_keys, meta)
             answer = self._call(model, role, attach_images(messages, pngs), context, key, params)
             response = _response_dict(answer)
             self.store.put(make_entry(key, request, response, {"role": role, **(meta or {})}))
-        return self._respond(role, key, response, False, image_keys)
+        return self._respond(role, key, response, False, image_keys, meta)
 
     def _lookup(self, key: str) -> dict[str, Any] | None:
         """Returns the stored response of ``key`` (local store, then cassettes), or None."""
@@ -218,7 +218,8 @@ class FMGateway:
         return answer
 
     def _respond(self, role: str, key: str, response: dict[str, Any] | Answer,
-                 cached: bool, image_keys: Sequence[dict[str, str]] = ()) -> FMResponse:
+                 cached: bool, image_keys: Sequence[dict[str, str]] = (),
+                 meta: dict[str, Any] | None = None) -> FMResponse:
         if isinstance(response, Answer):
             response = _response_dict(response)
         out = FMResponse(response["text"], response["model"], dict(response["usage"]),
@@ -228,6 +229,8 @@ class FMGateway:
             event = {"role": role, "model": out.model, "key": key, "cached": cached,
                      "latency_s": out.latency_s, "tokens": out.usage.get("total_tokens", 0),
                      "cost_usd": out.cost_usd}
+            if meta and meta.get("stage"):  # the prompt stage, for the run's report
+                event["stage"] = meta["stage"]
             if image_keys:  # what the frames were keyed by (a replay names one that differs)
                 event["images"] = [next(iter(k.values()))[:16] for k in image_keys]
             if out.cut_off:  # only then, so the events of complete answers keep their bytes
