@@ -1,11 +1,11 @@
 """A real OpenAI-compatible chat-completions server on 127.0.0.1, for tests of the live path.
 
 It answers ``POST /v1/chat/completions`` (and ``/chat/completions``) with canned text, counts
-requests, keeps their bodies, and can be scripted to fail: each entry of ``script`` is
-consumed by one request and is either an HTTP status to return (429, 500), ``"malformed"``
-(a 200 whose body is not JSON), ``"html"`` (a 200 carrying a web page, as a wrong api_base
-gives), or ``"ok"``. ``delay_s`` holds every answer back (a hanging server, with a delay past
-the client's timeout).
+requests, keeps their bodies and Authorization headers, and can be scripted to fail: each
+entry of ``script`` is consumed by one request and is either an HTTP status to return (429,
+500), ``"malformed"`` (a 200 whose body is not JSON), ``"html"`` (a 200 carrying a web page,
+as a wrong api_base gives), or ``"ok"``. ``delay_s`` holds every answer back (a hanging
+server, with a delay past the client's timeout).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ class FakeOpenAI:
     def __init__(self, answer: str = "Here is the reward.\n```python\ndef f():\n    return 1\n```"):
         self.answer = answer
         self.requests: list[dict] = []
+        self.authorizations: list[str | None] = []  # each request's Authorization header
         self.script: list[object] = []
         self.delay_s = 0.0  # per answer, to make concurrent callers overlap
         self.finish_reason = "stop"  # "length": every answer says it was cut off
@@ -36,6 +37,7 @@ class FakeOpenAI:
                 body = json.loads(self.rfile.read(length) or b"{}")
                 with server._lock:
                     server.requests.append(body)
+                    server.authorizations.append(self.headers.get("Authorization"))
                     step = server.script.pop(0) if server.script else "ok"
                 if server.delay_s:
                     import time

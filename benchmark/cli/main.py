@@ -40,6 +40,7 @@ COMMANDS: dict[str, str] = {
     "speed": "benchmark.studies.speed:cmd_speed",
     "results": "benchmark.cli.results:cmd_results",
     "figures": "benchmark.cli.results:cmd_figures",
+    "tensorboard": "benchmark.cli.tensorboard:cmd_tensorboard",
 }
 """Subcommand ("fm ask" for a nested one) -> "module:function" that runs it."""
 

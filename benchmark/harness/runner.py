@@ -29,6 +29,7 @@ from benchmark.floor.errors import ConfigError, FolderError, RunError
 from benchmark.floor.fm.config import fm_mode as resolve_mode
 from benchmark.floor.fm.gateway import FMGateway
 from benchmark.floor.runlog import LATENCY_AWARE_SUCCESS, RunLog
+from benchmark.floor.tensorboard_log import write_tensorboard
 from benchmark.harness import provenance
 from benchmark.harness.config import (
     IDENTITY_SCHEMA,
@@ -343,6 +344,9 @@ def _checkpoint(path: Path, rid: str, method: Any, ctx: RunContext, log: RunLog,
     state = {"run_id": rid, "method": method.state_dict(), "ctx": ctx.state_dict(),
              "rng": _rng_state(), "log_sizes": log.sync(), "next_eval": next_eval,
              "last_eval": last}
+    # The CSVs are flushed by log.sync(); written before the checkpoint, so a kill between
+    # the two is redone on resume.
+    write_tensorboard(log.run_dir)
     tmp = temporary_path(path)
     try:
         torch.save(state, tmp)

@@ -17,6 +17,13 @@ STANDIN_PREFIX = "surrogate/"
 of every cache key, so it changes only with the stand-ins' redesign, which re-records the
 committed cassettes; everywhere else the suite calls them stand-ins."""
 
+PLACEHOLDER_API_KEY = "rsbench-local-no-key"
+"""The key sent to the server at ``fm.api_base`` when the model's provider key variable
+(OPENAI_API_KEY for ``openai/<model>``, ...) is unset. Local OpenAI-compatible servers (vLLM,
+llama.cpp's server, Ollama's /v1) take any key, but litellm refuses to call one without a key.
+Never sent without an api_base, so a hosted provider still says that its key is missing; a
+server that answers 401 to it wants a real key, given in the provider's variable."""
+
 
 @dataclass(frozen=True)
 class Answer:
@@ -51,10 +58,7 @@ def call_litellm(model: str, messages: list[dict], cfg: FMConfig, sleep=time.sle
     """Calls a live model through litellm with bounded retries on 429s and timeouts."""
     litellm = _litellm()
     provider = model.split("/", 1)[0]
-    kwargs: dict[str, Any] = {"temperature": cfg.temperature, "max_tokens": cfg.max_tokens,
-                              "timeout": cfg.timeout_s, "num_retries": 0, "max_retries": 0}
-    if cfg.api_base:
-        kwargs["api_base"] = cfg.api_base
+    kwargs = _request_options(litellm, model, cfg)
     retryable = (litellm.RateLimitError, litellm.Timeout, litellm.APIConnectionError)
     for attempt in range(cfg.retries + 1):
         start = time.perf_counter()
@@ -75,15 +79,7 @@ def call_litellm(model: str, messages: list[dict], cfg: FMConfig, sleep=time.sle
         except FMProviderError:
             raise
         except Exception as exc:  # every other provider failure becomes one error type
-            if _not_json(exc):
-                where = cfg.api_base or f"{provider}'s default endpoint"
-                raise FMProviderError(
-                    provider, model, 200,
-                    f"the server at {where} answered 200 with a body that is not JSON, so it "
-                    "is not an OpenAI-compatible chat-completions endpoint; check api_base (it "
-                    "usually ends in /v1)") from None
-            raise FMProviderError(provider, model, getattr(exc, "status_code", None),
-                                  str(exc).splitlines()[0][:300]) from None
+            raise _failed(provider, model, cfg, exc, kwargs.get("api_key")) from None
     usage = getattr(response, "usage", None)
     tokens = {k: int(getattr(usage, k, 0) or 0)
               for k in ("prompt_tokens", "completion_tokens", "total_tokens")}
@@ -93,6 +89,42 @@ def call_litellm(model: str, messages: list[dict], cfg: FMConfig, sleep=time.sle
         cost = None
     return Answer(text, str(getattr(response, "model", model)), tokens, latency, cost,
                   str(finish) if finish is not None else None)
+
+
+def _request_options(litellm: Any, model: str, cfg: FMConfig) -> dict[str, Any]:
+    """Returns the keyword arguments of ``litellm.completion`` other than model and messages:
+    sampling, timeout, retries left to ``call_litellm``, and with ``fm.api_base`` that base
+    and, when the provider's key variable is unset, PLACEHOLDER_API_KEY."""
+    kwargs: dict[str, Any] = {"temperature": cfg.temperature, "max_tokens": cfg.max_tokens,
+                              "timeout": cfg.timeout_s, "num_retries": 0, "max_retries": 0}
+    if cfg.api_base:
+        kwargs["api_base"] = cfg.api_base
+        # litellm's validate_environment names the key variables the provider reads
+        # (OPENAI_API_KEY for openai/...); providers that need none (ollama/, hosted_vllm/)
+        # miss none, so they get no key, as before.
+        if litellm.validate_environment(model=model, api_base=cfg.api_base)["missing_keys"]:
+            kwargs["api_key"] = PLACEHOLDER_API_KEY
+    return kwargs
+
+
+def _failed(provider: str, model: str, cfg: FMConfig, exc: Exception,
+            api_key: str | None) -> FMProviderError:
+    """Returns the error of a provider failure other than a rate limit or a timeout, saying
+    what to check when it is a known misconfiguration (``api_key``: the key sent, if any)."""
+    if _not_json(exc):
+        where = cfg.api_base or f"{provider}'s default endpoint"
+        return FMProviderError(
+            provider, model, 200,
+            f"the server at {where} answered 200 with a body that is not JSON, so it is not an "
+            "OpenAI-compatible chat-completions endpoint; check api_base (it usually ends in "
+            "/v1)")
+    status = getattr(exc, "status_code", None)
+    detail = str(exc).splitlines()[0][:300]
+    if status == 401 and api_key == PLACEHOLDER_API_KEY:
+        detail = (f"the server at {cfg.api_base} wants an API key, and none is set (it refused "
+                  f"the placeholder {PLACEHOLDER_API_KEY!r}); set the provider's key variable, "
+                  f"e.g. OPENAI_API_KEY for openai/... ({detail})")
+    return FMProviderError(provider, model, status, detail)
 
 
 def _gave_up(provider: str, model: str, cfg: FMConfig, exc: Exception, tries: int,

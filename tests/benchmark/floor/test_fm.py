@@ -266,3 +266,44 @@ def test_every_task_has_every_prompt_stage():
     for name in TASKS:
         for stage in STAGES:
             assert template_path(name, stage).is_file()
+
+
+def _without_provider_keys(monkeypatch) -> None:
+    """Removes every provider key variable (OPENAI_API_KEY, GROQ_API_KEY, ...)."""
+    import os
+
+    for name in list(os.environ):
+        if name.endswith(("_API_KEY", "_KEY_ID", "_ADMIN_KEY")):
+            monkeypatch.delenv(name)
+
+
+def test_a_local_server_without_a_key_is_sent_the_placeholder(tmp_path, server, monkeypatch):
+    from benchmark.floor.fm.backends import PLACEHOLDER_API_KEY
+
+    _without_provider_keys(monkeypatch)
+    answer = _gateway(tmp_path, server).complete("coder", MSG)
+    assert answer.text == server.answer and not answer.cached
+    assert server.authorizations == [f"Bearer {PLACEHOLDER_API_KEY}"]
+
+
+def test_a_set_provider_key_is_sent_to_the_local_server_instead(tmp_path, server):
+    _gateway(tmp_path, server).complete("coder", MSG)
+    assert server.authorizations == ["Bearer test-key"]  # the fixture's OPENAI_API_KEY
+
+
+def test_a_local_server_that_wants_a_key_says_to_set_one(tmp_path, server, monkeypatch):
+    _without_provider_keys(monkeypatch)
+    server.script = [401]
+    with pytest.raises(FMProviderError, match="wants an API key, and none is set") as err:
+        _gateway(tmp_path, server).complete("coder", MSG)
+    assert err.value.status == 401 and "OPENAI_API_KEY" in str(err.value)
+
+
+def test_without_api_base_a_missing_key_is_still_reported(monkeypatch):
+    from benchmark.floor.fm.backends import call_litellm
+
+    _without_provider_keys(monkeypatch)
+    cfg = FMConfig(coder_model="openai/tiny", retries=0, timeout_s=5)
+    # No placeholder: litellm refuses before any request (with one, it would try api.openai.com).
+    with pytest.raises(FMProviderError, match="Missing credentials.*OPENAI_API_KEY"):
+        call_litellm("openai/tiny", MSG, cfg)
