@@ -14,7 +14,7 @@ WORKERS ?= 2
 # start a Ray head or a server stay per file). 2 on the 2-core machine: 8 min, against 15 in one.
 TEST_WORKERS ?= 2
 
-.PHONY: setup setup-ray test test-fast lint bench figures reproduce latency compare-sb3 speed clean-venv
+.PHONY: setup setup-ray browser test test-fast lint bench report figures reproduce latency compare-sb3 speed clean-venv
 
 setup: $(STAMP)
 
@@ -26,6 +26,20 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
+
+# Debian's Chromium, which the report's browser test (tests/benchmark/harness/test_report.py)
+# drives through Playwright (installed with [dev]; `playwright install` is never run: it
+# downloads browsers). CI runs this target; as root it installs the package, otherwise it
+# says what to install.
+browser: $(STAMP)
+	command -v chromium > /dev/null || { apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium > /dev/null; }
+	chromium --version
+
+# A static site over stored runs (rsbench report): make report OUT=site
+OUT ?= site
+report: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/rsbench report results/runs --out $(OUT)
 
 # Ray and the redis client (the [ray] extra), for `rsbench sweep --executor ray`, the Redis FM
 # cache and tests/benchmark/harness/test_ray.py, which also needs the redis-server binary (Debian: redis-server).

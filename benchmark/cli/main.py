@@ -41,6 +41,7 @@ COMMANDS: dict[str, str] = {
     "results": "benchmark.cli.results:cmd_results",
     "figures": "benchmark.cli.results:cmd_figures",
     "tensorboard": "benchmark.cli.tensorboard:cmd_tensorboard",
+    "report": "benchmark.cli.report:cmd_report",
 }
 """Subcommand ("fm ask" for a nested one) -> "module:function" that runs it."""
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from benchmark.cli.report import add_parser as add_report
 from benchmark.cli.tensorboard import add_parser as add_tensorboard
 from benchmark.floor.fm.config import MODES, PAPER_MODELS, FMConfig
 from benchmark.floor.fm.request import ROLES
@@ -280,6 +281,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     # In the order `rsbench --help` lists them.
     for add in (add_list, add_run, add_sweep, add_fm, add_cache, add_reward, add_tasks,
-                add_latency, add_reproduce, add_speed_parsers, add_results, add_tensorboard):
+                add_latency, add_reproduce, add_speed_parsers, add_results, add_report,
+                add_tensorboard):
         add(sub)
     return parser
