@@ -33,3 +33,18 @@ def test_unfinished_runs_are_left_out_unless_asked(tmp_path):
     manifest.write_text(manifest.read_text().replace('"finished"', '"running"'))
     assert load_results(tmp_path).empty
     assert not load_results(tmp_path, include_unfinished=True).empty
+
+
+def test_a_cell_with_a_run_made_without_portable_numerics_says_so():
+    import pandas as pd
+
+    from benchmark.harness.results import SUCCESS, final_success, markdown_table
+
+    rows = [{"profile": "quick", "task": "maze", "method": m, "seed": 0, "run_id": m,
+             "step": 100, "metric": SUCCESS, "value": 0.5} for m in ("sac", "hier")]
+    runs = pd.DataFrame([{"profile": "quick", "task": "maze", "method": m, "run_id": m,
+                          "models": "no foundation model", "scripted": False,
+                          "native": m == "hier"} for m in ("sac", "hier")])
+    table = markdown_table(final_success(pd.DataFrame(rows), runs))
+    assert "| quick | maze | hier (native numerics) | 50.0 |" in table
+    assert "| quick | maze | sac | 50.0 |" in table
