@@ -170,7 +170,9 @@ def test_batched_and_per_sample_programs_give_the_same_rewards() -> None:
 @pytest.mark.parametrize("path", corpus("bad_"), ids=lambda p: p.stem)
 def test_bad_programs_fail_with_their_category(path: Path, contained) -> None:
     category = expected_category(path)
-    limits = FAST if category == "timeout" else Limits(wall_time_s=10.0)
+    # Only the timeout case is decided by the clock; the others get a wall limit far above
+    # what a loaded machine needs (the too_slow loop takes seconds of CPU).
+    limits = FAST if category == "timeout" else Limits(wall_time_s=120.0)
     with pytest.raises(RewardCodeError) as info:
         compile_reward(path.read_text(), TASK, limits=limits)
     assert info.value.category == category, info.value.message

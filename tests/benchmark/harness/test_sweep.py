@@ -46,6 +46,13 @@ def _contents(root: Path) -> dict[str, bytes]:
     return out
 
 
+def _sigint_pending(pid: int) -> bool:
+    """Whether SIGINT waits, undelivered, for process ``pid`` (a stopped one keeps it)."""
+    status = Path(f"/proc/{pid}/status").read_text().splitlines()
+    masks = [int(line.split()[1], 16) for line in status if line.startswith(("SigPnd", "ShdPnd"))]
+    return any(mask & (1 << (signal.SIGINT - 1)) for mask in masks)
+
+
 def _pids_with_parent(pid: int) -> list[int]:
     """Returns live processes whose RSBENCH_PARENT_PID is ``pid`` (the sweep's workers)."""
     found = []
@@ -131,15 +138,21 @@ def test_a_sweep_of_too_many_runs_is_refused_before_planning(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_the_workers_says_what_was_kept_and_the_same_command_resumes(tmp_path):
-    # 6,000 steps: after the first checkpoint (step 100) the run has far more left than a
-    # loaded machine needs to deliver the signal, so it cannot finish first.
+    # Once the first checkpoint is written, the worker is frozen (SIGSTOP) until the sweep has
+    # passed the interruption on to it, so however loaded the machine, the run cannot finish
+    # before the signal: no race with the clock.
     cmd = [*RSBENCH, "sweep", "--tasks", "reach", "--methods", "random,random", "--seeds", "0",
            "--workers", "1", "--results", str(tmp_path), "--profile", "smoke",
            "--set", "run.total_steps=6000", "--set", "run.eval_every=100"]
     first = tmp_path / "smoke" / "reach" / "random" / "seed0"
     sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     wait_for((first / "checkpoint.pt").exists, "the first run's checkpoint", alive=sweep)
+    (worker,) = _pids_with_parent(sweep.pid)
+    os.kill(worker, signal.SIGSTOP)
     sweep.send_signal(signal.SIGINT)
+    wait_for(lambda: _sigint_pending(worker), "the sweep passing SIGINT to its worker",
+             alive=sweep)
+    os.kill(worker, signal.SIGCONT)
     out, err = finish(sweep, "the sweep stopping on SIGINT")
     assert sweep.returncode == 130, err
     assert "Traceback" not in err
