@@ -40,6 +40,8 @@ COMMANDS: dict[str, str] = {
     "speed": "benchmark.studies.speed:cmd_speed",
     "results": "benchmark.cli.results:cmd_results",
     "figures": "benchmark.cli.results:cmd_figures",
+    "tensorboard": "benchmark.cli.tensorboard:cmd_tensorboard",
+    "report": "benchmark.cli.report:cmd_report",
 }
 """Subcommand ("fm ask" for a nested one) -> "module:function" that runs it."""
 
