@@ -145,7 +145,10 @@ def test_ctrl_c_stops_the_workers_says_what_was_kept_and_the_same_command_resume
            "--workers", "1", "--results", str(tmp_path), "--profile", "smoke",
            "--set", "run.total_steps=6000", "--set", "run.eval_every=100"]
     first = tmp_path / "smoke" / "reach" / "random" / "seed0"
-    sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT as a terminal delivers it: a test run started in the background (`make test &`)
+    # inherits SIGINT ignored, and so would the sweep, which then never sees the signal.
+    sweep = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     wait_for((first / "checkpoint.pt").exists, "the first run's checkpoint", alive=sweep)
     (worker,) = _pids_with_parent(sweep.pid)
     os.kill(worker, signal.SIGSTOP)
