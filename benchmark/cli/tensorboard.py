@@ -11,8 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from benchmark.floor.errors import RsbenchError
-from benchmark.harness.run_folder import MANIFEST, find_runs
+from benchmark.harness.run_folder import runs_under
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -25,24 +24,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "`tensorboard --logdir PATH`.")
     p.add_argument("paths", nargs="+", type=Path, metavar="PATH",
                    help="run folders, or folders holding runs at any depth (results/runs)")
-
-
-def runs_under(paths: list[Path]) -> list[Path]:
-    """Returns the run folders under each path, in order.
-
-    Raises:
-        RsbenchError: a path holds no run folder (checked for all paths before any is
-            written).
-    """
-    runs = []
-    for path in paths:
-        found = find_runs(path)
-        if not found:
-            why = "does not exist" if not path.exists() else f"holds no run folder (no {MANIFEST})"
-            raise RsbenchError(f"{path} {why}; give run folders or a results root holding "
-                               "them, e.g. `rsbench tensorboard results/runs`")
-        runs += found
-    return runs
 
 
 def cmd_tensorboard(args: argparse.Namespace) -> int:

@@ -18,14 +18,13 @@ from __future__ import annotations
 import math
 import re
 import shutil
-from collections.abc import Iterable
 from importlib import resources
 from pathlib import Path
 
 import pandas as pd
 from matplotlib.figure import Figure
 
-from benchmark.floor.errors import FolderError, RsbenchError, RunError
+from benchmark.floor.errors import FolderError, RunError
 from benchmark.floor.fm.backends import is_standin
 from benchmark.floor.runlog import read_events
 from benchmark.harness.report_pages import (
@@ -57,11 +56,10 @@ from benchmark.harness.results import (
     load_run,
 )
 from benchmark.harness.run_folder import (
-    MANIFEST,
     check_folder_path,
-    find_runs,
     make_folder,
     read_manifest,
+    runs_under,
 )
 
 INDEX = "index.html"
@@ -267,27 +265,6 @@ def _slug(manifest: dict, taken: set[str]) -> str:
     return slug
 
 
-def find_report_runs(paths: Iterable[Path]) -> list[Path]:
-    """Returns the run folders under ``paths``, each once.
-
-    Raises:
-        FolderError: a path does not exist.
-        RsbenchError: a path holds no run folder.
-    """
-    found: dict[Path, Path] = {}
-    for path in map(Path, paths):
-        if not path.exists():
-            raise FolderError(f"{path} does not exist; give run folders or results roots "
-                              "holding them (e.g. results/runs)")
-        runs = find_runs(path)
-        if not runs:
-            raise RsbenchError(f"no runs under {path}: a run folder holds a {MANIFEST}; give "
-                               "run folders or results roots holding them (e.g. results/runs)")
-        for run_dir in runs:
-            found.setdefault(run_dir.resolve(), run_dir)
-    return list(found.values())
-
-
 def _prepare(out: Path) -> None:
     """Makes the report folder; a previous report there is replaced, other files refused."""
     check_folder_path(out, "--out")
@@ -313,7 +290,7 @@ def build_report(paths: list[Path], out: Path) -> Path:
         FolderError: a path does not exist, or ``out`` is a file or another folder's.
         RsbenchError: a path holds no run folder.
     """
-    run_dirs = find_report_runs(paths)
+    run_dirs = runs_under(paths)
     out = Path(out)
     _prepare(out)
     css = resources.files("benchmark.harness").joinpath(CSS).read_text(encoding="utf-8")

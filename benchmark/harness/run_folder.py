@@ -20,7 +20,7 @@ from collections.abc import Collection, Iterable
 from pathlib import Path
 from typing import Any
 
-from benchmark.floor.errors import FolderError, RunError, path_problem
+from benchmark.floor.errors import FolderError, RsbenchError, RunError, path_problem
 
 # The logs the floor writes while a run trains, named once (benchmark/floor/runlog.py).
 from benchmark.floor.runlog import EVALS as EVALS
@@ -118,6 +118,28 @@ def _matches(value: Any, wanted: Wanted) -> bool:
     if isinstance(wanted, (str, int)):
         return value == wanted
     return value in wanted
+
+
+def runs_under(paths: Iterable[Path | str]) -> list[Path]:
+    """Returns the run folders under each of ``paths`` (run folders or roots holding them at
+    any depth), each once and in order, for commands given PATH arguments.
+
+    Raises:
+        FolderError: a path does not exist.
+        RsbenchError: a path holds no run folder (checked for every path before any is used).
+    """
+    found: dict[Path, Path] = {}
+    for path in map(Path, paths):
+        if not path.exists():
+            raise FolderError(f"{path} does not exist; give run folders or results roots "
+                              "holding them (e.g. results/runs)")
+        runs = find_runs(path)
+        if not runs:
+            raise RsbenchError(f"no runs under {path}: a run folder holds a {MANIFEST}; give "
+                               "run folders or results roots holding them (e.g. results/runs)")
+        for run_dir in runs:
+            found.setdefault(run_dir.resolve(), run_dir)
+    return list(found.values())
 
 
 def find_runs(roots: Iterable[Path | str] | Path | str, *, status: Wanted = None,

@@ -155,8 +155,10 @@ def test_cli_refuses_a_path_without_runs_before_writing_any(tmp_path, make):
     empty = tmp_path / "empty"
     if make:
         empty.mkdir()
-    why = r"holds no run folder \(no manifest\.json\)" if make else "does not exist"
-    with pytest.raises(RsbenchError, match=f"{empty} {why}; give run folders"):
+    # One refusal for every command given PATHs (run_folder.runs_under).
+    why = (f"no runs under {empty}: a run folder holds a manifest\\.json" if make
+           else f"{empty} does not exist; give run folders")
+    with pytest.raises(RsbenchError, match=why):
         _cli([run_dir, empty])
     assert not (run_dir / TENSORBOARD).exists()
 
