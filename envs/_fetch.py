@@ -6,6 +6,12 @@ template from ``envs/assets/`` that includes the installed Fetch robot (Gymnasiu
 assets, MIT licence), the object-task env whose achieved state is (object, gripper), the
 scripted grasping controller, the summary and reward-API helpers of the object tasks, and the
 gripper's control for closed-loop primitives (``fetch_robot``).
+
+Reset to a saved state (Nair et al. 2018, "reset to demonstration states"): an object env's
+``save_state()`` returns a dict of arrays, and ``reset(seed=s, options={"state": saved})``
+does the usual seeded reset, then puts the simulator (with the positions MuJoCo derived one
+substep behind, see ``FetchObjectEnv._mujoco_step``), the goal and the target marker back as
+saved. ``save_sim_state`` / ``restore_sim_state`` are the MuJoCo half, shared with the kitchen.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import io
 import string
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +90,100 @@ def site_id(model: mujoco.MjModel, name: str) -> int:
     return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
 
 
+# --- saved simulator states (the ``state`` reset option) -----------------------------------
+
+STATE_OPTION = "state"
+"""The ``reset`` option that carries a state from ``save_state()``."""
+
+
+def sim_state_shapes(model: mujoco.MjModel) -> dict[str, tuple[int, ...]]:
+    """Returns the key and shape of every entry ``save_sim_state`` writes for ``model``."""
+    shapes: dict[str, tuple[int, ...]] = {
+        "time": (), "qpos": (model.nq,), "qvel": (model.nv,),
+        "qacc_warmstart": (model.nv,), "ctrl": (model.nu,)}
+    if model.na:
+        shapes["act"] = (model.na,)
+    if model.nmocap:
+        shapes["mocap_pos"] = (model.nmocap, 3)
+        shapes["mocap_quat"] = (model.nmocap, 4)
+    return shapes
+
+
+def save_sim_state(model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, np.ndarray]:
+    """Returns copies of what decides the next ``mj_step`` (MuJoCo's integration state).
+
+    Besides time, qpos, qvel, act and the mocap targets this keeps the controls and the
+    solver's warm start (``qacc_warmstart``): ``mj_step`` starts its constraint solver from
+    the last step's accelerations, so without it a restored run drifts from the recorded one
+    in the last bits. Applied forces and ``eq_active`` are left out: no rsbench env sets them.
+    """
+    state = {"time": np.array(data.time), "qpos": data.qpos.copy(), "qvel": data.qvel.copy(),
+             "qacc_warmstart": data.qacc_warmstart.copy(), "ctrl": data.ctrl.copy()}
+    if model.na:
+        state["act"] = data.act.copy()
+    if model.nmocap:
+        state["mocap_pos"] = data.mocap_pos.copy()
+        state["mocap_quat"] = data.mocap_quat.copy()
+    return state
+
+
+def restore_sim_state(model: mujoco.MjModel, data: mujoco.MjData,
+                      state: Mapping[str, np.ndarray],
+                      kinematics: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+    """Puts a ``save_sim_state`` dict back into ``data`` and runs ``mj_forward``.
+
+    Args:
+        model: the model; its fields a saved state moved must be back already.
+        data: the data to write.
+        state: what ``save_sim_state`` returned (checked by ``check_state``).
+        kinematics: the (qpos, qvel) to derive positions and velocities from, where the
+            recorded ones lag the state (after ``mj_step``); None derives them from the state.
+    """
+    _write_sim_state(model, data, state)
+    if kinematics is not None:
+        data.qpos[:], data.qvel[:] = kinematics
+    mujoco.mj_forward(model, data)
+    # mj_forward writes the solver's result into qacc_warmstart (and here the kinematics'
+    # qpos, qvel), so the state goes in again over what it derived.
+    _write_sim_state(model, data, state)
+
+
+def _write_sim_state(model: mujoco.MjModel, data: mujoco.MjData,
+                     state: Mapping[str, np.ndarray]) -> None:
+    """Writes the entries of a ``save_sim_state`` dict into ``data``, deriving nothing."""
+    data.time = float(state["time"])
+    for key in sim_state_shapes(model):
+        if key != "time":
+            getattr(data, key)[:] = state[key]
+
+
+def state_option(options: Mapping[str, Any] | None,
+                 shapes: Mapping[str, tuple[int, ...]]) -> Mapping[str, np.ndarray] | None:
+    """Returns the saved state a ``reset`` was given in ``options``, checked against
+    ``shapes`` (``check_state``), or None when ``options`` holds no ``"state"``."""
+    if options is None or STATE_OPTION not in options:
+        return None
+    state = options[STATE_OPTION]
+    check_state(state, shapes)
+    return state
+
+
+def check_state(state: Any, shapes: Mapping[str, tuple[int, ...]]) -> None:
+    """Raises ValueError unless ``state`` is a dict with exactly the keys of ``shapes``, each
+    an array of that shape (as ``save_state()`` returns it)."""
+    if not isinstance(state, Mapping):
+        raise ValueError(f"reset option 'state' must be the dict save_state() returns, "
+                         f"got {type(state).__name__}")
+    missing, unknown = sorted(set(shapes) - set(state)), sorted(set(state) - set(shapes))
+    if missing or unknown:
+        raise ValueError(f"saved state has missing keys {missing} and unknown keys {unknown}; "
+                         f"expected {sorted(shapes)} (save it with env.unwrapped.save_state())")
+    for key, shape in shapes.items():
+        got = np.shape(state[key])
+        if got != shape:
+            raise ValueError(f"saved state '{key}' has shape {got}, expected {shape}")
+
+
 class FetchObjectEnv(MujocoFetchEnv):
     """Fetch with one block whose ``achieved_goal`` is (block xyz, gripper xyz), 6 entries.
 
@@ -98,6 +199,7 @@ class FetchObjectEnv(MujocoFetchEnv):
             gripper_extra_height=0.2, target_in_the_air=True, target_offset=0.0,
             obj_range=0.15, target_range=0.15, distance_threshold=0.05,
             initial_qpos=dict(PICK_PLACE_QPOS), reward_type="sparse", **kwargs)
+        self._keep_kinematics_state()
 
     def _get_obs(self) -> dict[str, np.ndarray]:
         obs = super()._get_obs()
@@ -123,6 +225,77 @@ class FetchObjectEnv(MujocoFetchEnv):
         sid = site_id(self.model, "target0")
         self.model.site_pos[sid] = self.goal[:3] - sites_offset[0]
         mujoco.mj_forward(self.model, self.data)
+        self._keep_kinematics_state()
+
+    # --- saved states: ``save_state()`` and ``reset(options={"state": ...})`` ------------
+
+    def _mujoco_step(self, action: np.ndarray) -> None:
+        # The same 20 substeps as Gymnasium-Robotics, split to keep the state the last one
+        # starts from: mj_step derives positions and velocities (xpos, site_xpos, Jacobians)
+        # before integrating, so after a step they are those of that state, and both the
+        # observation and the next action's mocap reset (``reset_mocap2body_xpos``) read them.
+        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps - 1)
+        self._keep_kinematics_state()
+        mujoco.mj_step(self.model, self.data)
+
+    def _keep_kinematics_state(self) -> None:
+        """Records the (qpos, qvel) that ``data``'s derived positions and velocities are of."""
+        self._kinematics_state = (self.data.qpos.copy(), self.data.qvel.copy())
+
+    def save_state(self) -> dict[str, np.ndarray]:
+        """Returns copies of everything that decides this episode from now on.
+
+        The MuJoCo state (``save_sim_state``); the (qpos, qvel) its derived positions and
+        velocities are of (``kinematics_qpos``, ``kinematics_qvel``: one 2 ms substep behind
+        after a step, see ``_mujoco_step``); the goal; the target marker's model position
+        (``_render_callback`` moves it). Subclasses add what their ``_reset_sim`` draws
+        outside qpos. ``reset(options={"state": saved})`` puts it back.
+        """
+        state = save_sim_state(self.model, self.data)
+        qpos, qvel = self._kinematics_state
+        state["kinematics_qpos"], state["kinematics_qvel"] = qpos.copy(), qvel.copy()
+        state["goal"] = np.array(self.goal, dtype=np.float64)
+        state["target_site_pos"] = self.model.site_pos[site_id(self.model, "target0")].copy()
+        return state
+
+    def _state_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Returns the key and shape of every entry of ``save_state()``."""
+        goal = self.observation_space["desired_goal"]
+        return {**sim_state_shapes(self.model), "kinematics_qpos": (self.model.nq,),
+                "kinematics_qvel": (self.model.nv,), "goal": tuple(goal.shape or ()),
+                "target_site_pos": (3,)}
+
+    def _load_state(self, state: Mapping[str, np.ndarray]) -> None:
+        """Writes a checked ``save_state()`` dict back and runs ``mj_forward``.
+
+        Subclasses put their own model fields back first, then call this.
+        """
+        self.goal = np.array(state["goal"], dtype=np.float64)
+        self.model.site_pos[site_id(self.model, "target0")] = state["target_site_pos"]
+        # Positions and velocities derived from the state the recorded ones were of, so
+        # ``data`` reads as the recorded env's did.
+        kinematics = (np.array(state["kinematics_qpos"]), np.array(state["kinematics_qvel"]))
+        restore_sim_state(self.model, self.data, state, kinematics)
+        self._kinematics_state = kinematics
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray], dict]:
+        """Gymnasium-Robotics' seeded reset; with ``options={"state": saved}`` it then
+        restores ``saved`` (from ``save_state()``) and returns that state's observation.
+
+        The state is checked before the reset, so a malformed one (ValueError) leaves the env
+        and its random generator untouched; a valid one still draws the usual reset, so the
+        generator advances exactly as in a plain reset.
+        """
+        state = state_option(options, self._state_shapes())
+        obs, info = super().reset(seed=seed, options=options)
+        self._keep_kinematics_state()  # _reset_sim ends with mj_forward
+        if state is None:
+            return obs, info
+        self._load_state(state)
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), info
 
 
 # --- the observation of an object task, by name (Gymnasium-Robotics' Fetch layout) ---------

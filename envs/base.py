@@ -36,6 +36,35 @@ class SubgoalSpace:
     """Lower bound of each addressed entry (metres or radians)."""
     high: tuple[float, ...]
     """Upper bound of each addressed entry."""
+    tolerance: tuple[float, ...] = ()
+    """How close (in each entry's units) an achieved entry must come to the subgoal's for the
+    low level to have reached it: ``|s'[i] - g[i]| <= tolerance[i]`` for every entry (the
+    reach test, ``SubgoalMap.reached``); empty: 0.05 for every entry."""
+    units: tuple[str, ...] = ()
+    """Each entry's unit ("m", "rad"), for prompts and docs; empty: metres."""
+
+    def __post_init__(self) -> None:
+        n = len(self.indices)
+        for name in ("low", "high", "tolerance", "units"):
+            size = len(getattr(self, name))
+            if size != n and not (size == 0 and name in ("tolerance", "units")):
+                raise ValueError(f"SubgoalSpace.{name} has {size} entries for {n} indices")
+        if any(t <= 0 for t in self.tolerance):
+            raise ValueError(f"SubgoalSpace.tolerance must be positive, got {self.tolerance}")
+
+    @property
+    def tolerances(self) -> tuple[float, ...]:
+        """The reach tolerance of every entry (``tolerance``, or 0.05 each)."""
+        return self.tolerance or (DEFAULT_TOLERANCE,) * len(self.indices)
+
+    @property
+    def unit_names(self) -> tuple[str, ...]:
+        """The unit of every entry (``units``, or metres each)."""
+        return self.units or ("m",) * len(self.indices)
+
+
+DEFAULT_TOLERANCE = 0.05
+"""The reach tolerance of a subgoal entry whose space states none (metres)."""
 
 
 @dataclass(frozen=True)
@@ -99,7 +128,9 @@ class TaskSpec:
     success_threshold: float
     """Distance (m) under which ``achieved_goal`` counts as reaching ``desired_goal``."""
     subgoal_space: SubgoalSpace
-    """The space the high level of a hierarchical method proposes subgoals in."""
+    """The space the high level of a hierarchical method proposes subgoals in: states the
+    low level can reach by its own actions within a window (``two_level.subgoals =
+    "reachable"``, the default)."""
     reward_api: Callable[[], Any]
     """Builds the object handed to synthesized reward code."""
     demo_policy: Callable[[dict[str, np.ndarray]], np.ndarray]
@@ -122,6 +153,24 @@ class TaskSpec:
     robot: RobotControl | None = None
     """How closed-loop primitive controllers read and drive the task's robot; None where the
     task has none (methods that act through primitives then refuse the task)."""
+    paper_subgoal_space: SubgoalSpace | None = None
+    """The VGRS paper's subgoal space where it differs from ``subgoal_space``
+    (``two_level.subgoals = "paper"``); None: the same."""
+    holding: Callable[[dict[str, np.ndarray]], bool] | None = None
+    """Observation -> whether the robot holds the object; the two-level learner splits its
+    low-level diagnostics by it at each window's start. None where nothing is held."""
+    finger_actions: tuple[int, ...] = ()
+    """Entries of the action vector that drive the fingers (exploration can leave them to
+    the policy, ``agent.random_fingers``)."""
+
+    def subgoals(self, name: str) -> SubgoalSpace:
+        """Returns the subgoal space ``name``: "reachable" (``subgoal_space``) or "paper"."""
+        if name == "reachable":
+            return self.subgoal_space
+        if name == "paper":
+            return self.paper_subgoal_space or self.subgoal_space
+        raise ValueError(f"unknown subgoal space '{name}' for task '{self.name}': "
+                         "choose 'reachable' or 'paper'")
 
     def make_env(self, render_mode: str | None = None, size: int = 0) -> gym.Env:
         """Creates the task's env with its time limit (frames of ``size`` pixels, if given)."""

@@ -17,10 +17,13 @@ Deviations and decisions:
   it carries the episode's bin position to reward programs.
 - 60 steps an episode; the scripted demo (grasp, lift over the rim, carry, lower, release,
   retreat) finishes in about 35 and the block has settled well before the end.
+- ``save_state()`` adds the bin position (``bin_xy``, a model body position, not qpos) to the
+  Fetch object state, so ``reset(options={"state": saved})`` moves the bin back too.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -93,6 +96,18 @@ class FetchBinEnv(FetchObjectEnv):
         corners = np.array([[x, y] for x in (BIN_LOW[0], BIN_HIGH[0])
                             for y in (BIN_LOW[1], BIN_HIGH[1])])
         return corners[np.argmax(np.linalg.norm(corners - block_xy, axis=1))]
+
+    def save_state(self) -> dict[str, np.ndarray]:
+        """Returns the Fetch object state and the bin's centre (x, y) (m)."""
+        return {**super().save_state(), "bin_xy": self.bin_xy.copy()}
+
+    def _state_shapes(self) -> dict[str, tuple[int, ...]]:
+        return {**super()._state_shapes(), "bin_xy": (2,)}
+
+    def _load_state(self, state: Mapping[str, np.ndarray]) -> None:
+        self.bin_xy = np.array(state["bin_xy"], dtype=np.float64)
+        self.model.body_pos[self._bin_body, :2] = self.bin_xy  # before the base's mj_forward
+        super()._load_state(state)
 
     def _sample_goal(self) -> np.ndarray:
         target = np.array([self.bin_xy[0], self.bin_xy[1], BIN_REST_Z_M])
@@ -237,8 +252,12 @@ TASK = register_task(
         episode_steps=EPISODE_STEPS,
         # A block centre resting within this of the target is inside the footprint.
         success_threshold=BIN_INNER_HALF_M - BLOCK_HALF_M,
-        subgoal_space=SubgoalSpace(indices=(0, 1, 2), low=(1.05, 0.40, BIN_FLOOR_Z_M),
-                                   high=(1.55, 1.10, 0.90)),
+        # As pick_place: the block and the gripper, each entry within 2.5 cm.
+        subgoal_space=SubgoalSpace(
+            indices=(0, 1, 2, 3, 4, 5), low=(1.05, 0.40, BIN_FLOOR_Z_M) * 2,
+            high=(1.55, 1.10, 0.90) * 2, tolerance=(BLOCK_HALF_M,) * 6),
+        paper_subgoal_space=SubgoalSpace(indices=(0, 1, 2), low=(1.05, 0.40, BIN_FLOOR_Z_M),
+                                         high=(1.55, 1.10, 0.90)),
         reward_api=BinRewardAPI,
         demo_policy=bin_demo,
         sample_reward_inputs=sample_reward_inputs,
@@ -247,5 +266,7 @@ TASK = register_task(
         camera="free camera 1.25 m from the table centre, azimuth 150 deg, elevation -30 deg",
         tags=("manipulation", "fetch"),
         robot=OBJECT_ROBOT,
+        holding=holds_block,
+        finger_actions=(3,),
     )
 )

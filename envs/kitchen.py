@@ -14,7 +14,9 @@ violates the order for the rest of the episode (``info["order_violated"]``).
 Goals. ``achieved_goal`` = [door angle (rad), knob angle (rad), hand x, y, z (m)]: the two
 object joints the paper's high level proposes full intermediate states of, plus the
 end-effector position so reward programs can shape on the hand's distance to the handle and
-knob. Subgoals address only the two joints (indices 0 and 1). ``desired_goal`` = [-0.75,
+knob. Subgoals address all five (angles within 0.1 rad, the hand within 5 cm), since the hand
+is what the low level moves by itself; the paper's address only the two joints
+(``paper_subgoal_space``). ``desired_goal`` = [-0.75,
 -0.88, knob position]: the hand entries say where the task ends, success ignores them.
 
 Deviations from the paper / gymnasium-robotics: success needs the order (gymnasium-robotics
@@ -24,12 +26,21 @@ been completed; the order was violated) to the kitchen's 59 values, so the order
 observable; frames are rendered
 without shadows and with a 4-sample buffer of the frame's size (the kitchen's 2560x1920
 8-sample buffer and 4096 shadow map take ~0.5 s a frame in software GL; visuals only).
+
+Saved states. ``env.unwrapped.save_state()`` and ``reset(seed=s, options={"state": saved})``
+start an episode from a state along a demonstration (Nair et al. 2018). The kitchen's
+observation carries noise from its own generator, and the next action's position target is
+built from the last noisy joint reading (gymnasium-robotics' ``_ctrl_velocity_limits``), so a
+state keeps the last kitchen reading (noisy observation, hand position) and that generator's
+state besides the simulator and the order bookkeeping: a restored episode replays the
+recorded one exactly, whatever ``s``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -39,6 +50,12 @@ from gymnasium import spaces
 from benchmark.floor.fm.observations import did_not_move, never_appeared, went_nowhere
 from envs import _kitchen_demo as demo
 from envs import _kitchen_scene as scene
+from envs._fetch import (
+    restore_sim_state,
+    save_sim_state,
+    sim_state_shapes,
+    state_option,
+)
 from envs.base import DenseTerm, StandInKnowledge, SubgoalSpace, TaskSpec, register_task
 from envs.scenes import KITCHEN
 
@@ -49,6 +66,12 @@ with contextlib.redirect_stderr(io.StringIO()):  # gymnasium_robotics prints an 
 ENV_ID = "rsbench/Kitchen-v0"
 EPISODE_STEPS = 200  # the scripted demo finishes by step ~150
 OBS_SIZE = 59 + 2
+# Where the hand goes (m): the scripted demo's and random actions' hand spanned x -0.81 to
+# 0.24, y -0.52 to 0.60, z 1.40 to 2.21 (3 episodes each); the bounds leave a margin.
+HAND_LOW_M = (-1.0, -0.8, 1.2)
+HAND_HIGH_M = (0.5, 1.0, 2.5)
+ANGLE_TOLERANCE_RAD = 0.1  # a third of the completion threshold (0.3 rad)
+HAND_TOLERANCE_M = 0.05
 DESIRED_GOAL = np.concatenate([[scene.MICROWAVE_TARGET_RAD, scene.KNOB_TARGET_RAD],
                                scene.KNOB_POSITION_M])
 CAMERA = {"distance": 1.65, "azimuth": 60.0, "elevation": -28.0,
@@ -81,6 +104,8 @@ class KitchenMicrowaveKnobEnv(GoalEnv):
         self._step = 0
         self._done_step = {"microwave": -1, "knob": -1}
         self._order_violated = False
+        self._kitchen_obs = np.zeros(OBS_SIZE - 2)  # see _keep_reading
+        self._hand_pos = np.zeros(3)
 
     def _subtasks_now(self) -> tuple[bool, bool]:
         qpos = self._kitchen.data.qpos
@@ -96,12 +121,19 @@ class KitchenMicrowaveKnobEnv(GoalEnv):
             first = self._done_step["microwave"]
             self._order_violated = not 0 <= first < self._step
 
-    def _obs(self, kitchen_obs: np.ndarray) -> dict[str, np.ndarray]:
+    def _keep_reading(self, kitchen_obs: dict[str, Any]) -> None:
+        """Keeps what the kitchen reported after a reset or step that its state cannot give
+        again: its observation (noise drawn once) and the hand position (MuJoCo derives it
+        before a step's last substep, so it lags qpos by one 2 ms substep)."""
+        self._kitchen_obs = kitchen_obs["observation"]
+        self._hand_pos = self._kitchen.data.site_xpos[self._site].copy()
+
+    def _obs(self) -> dict[str, np.ndarray]:
         qpos = self._kitchen.data.qpos
         flags = [float(self._done_step["microwave"] >= 0), float(self._order_violated)]
         achieved = np.concatenate([[qpos[scene.QPOS_MICROWAVE], qpos[scene.QPOS_KNOB]],
-                                   self._kitchen.data.site_xpos[self._site]])
-        return {"observation": np.concatenate([kitchen_obs, flags]).astype(np.float64),
+                                   self._hand_pos])
+        return {"observation": np.concatenate([self._kitchen_obs, flags]).astype(np.float64),
                 "achieved_goal": achieved.astype(np.float64),
                 "desired_goal": DESIRED_GOAL.copy()}
 
@@ -120,21 +152,70 @@ class KitchenMicrowaveKnobEnv(GoalEnv):
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Starts an episode; with ``options={"state": saved}`` (from ``save_state()``) the
+        seeded reset runs as usual, then the saved state is put back (checked first:
+        ValueError if malformed) and its observation and info are returned."""
+        state = state_option(options, self._state_shapes())
         super().reset(seed=seed)
         # The kitchen's own RNG (its observation noise) is seeded from ours, so one seed fixes
         # the whole episode and unseeded resets continue the sequence.
         kitchen_obs, _ = self._kitchen.reset(seed=int(self.np_random.integers(2**31 - 1)))
+        self._keep_reading(kitchen_obs)
         self._step = 0
         self._done_step = {"microwave": -1, "knob": -1}
         self._order_violated = False
-        return self._obs(kitchen_obs["observation"]), self._info()
+        if state is not None:
+            self._load_state(state)
+        return self._obs(), self._info()
 
     def step(self, action: np.ndarray):
         kitchen_obs, *_ = self._kitchen.step(np.asarray(action, dtype=np.float64))
+        self._keep_reading(kitchen_obs)
         self._step += 1
         self._track_order()
-        obs, info = self._obs(kitchen_obs["observation"]), self._info()
+        obs, info = self._obs(), self._info()
         return obs, 0.0 if info["is_success"] else -1.0, False, False, info
+
+    # --- saved states: ``save_state()`` and ``reset(options={"state": ...})`` ------------
+
+    def save_state(self) -> dict[str, np.ndarray]:
+        """Returns copies of everything that decides this episode from now on.
+
+        The kitchen's MuJoCo state (``save_sim_state``), the order bookkeeping (``step``,
+        ``done_step`` as [microwave, knob], ``order_violated``), the last reading
+        (``kitchen_obs``, ``hand_pos``: see ``_keep_reading``; the restored observation is
+        this one, not a fresh draw), the noisy joint reading the next position target
+        starts from (``last_robot_qpos``) and the noise generator's state (``noise_rng``).
+        """
+        robot = self._kitchen.robot_env
+        return {**save_sim_state(self._kitchen.model, self._kitchen.data),
+                "step": np.array(self._step, dtype=np.int64),
+                "done_step": np.array([self._done_step["microwave"], self._done_step["knob"]],
+                                      dtype=np.int64),
+                "order_violated": np.array(self._order_violated),
+                "kitchen_obs": np.array(self._kitchen_obs, dtype=np.float64),
+                "hand_pos": self._hand_pos.copy(),
+                "last_robot_qpos": np.array(robot._last_robot_qpos, dtype=np.float64),
+                "noise_rng": _rng_words(robot.np_random)}
+
+    def _state_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Returns the key and shape of every entry of ``save_state()``."""
+        return {**sim_state_shapes(self._kitchen.model), "step": (), "done_step": (2,),
+                "order_violated": (), "kitchen_obs": (OBS_SIZE - 2,), "hand_pos": (3,),
+                "last_robot_qpos": (9,), "noise_rng": (len(_RNG_FIELDS),)}
+
+    def _load_state(self, state: Mapping[str, np.ndarray]) -> None:
+        """Writes a checked ``save_state()`` dict back and runs ``mj_forward``."""
+        kitchen, robot = self._kitchen, self._kitchen.robot_env
+        restore_sim_state(kitchen.model, kitchen.data, state)
+        self._step = int(state["step"])
+        microwave, knob = (int(v) for v in state["done_step"])
+        self._done_step = {"microwave": microwave, "knob": knob}
+        self._order_violated = bool(state["order_violated"])
+        self._kitchen_obs = np.array(state["kitchen_obs"], dtype=np.float64)
+        self._hand_pos = np.array(state["hand_pos"], dtype=np.float64)
+        robot._last_robot_qpos = np.array(state["last_robot_qpos"], dtype=np.float64)
+        _set_rng_words(robot.np_random, state["noise_rng"])
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray,
                        info: Any) -> np.ndarray:
@@ -164,8 +245,32 @@ class KitchenMicrowaveKnobEnv(GoalEnv):
         self._kitchen.close()
 
 
+_RNG_FIELDS = ("state_high", "state_low", "inc_high", "inc_low", "has_uint32", "uinteger")
+"""A PCG64 generator's state as 64-bit words (its 128-bit state and increment split)."""
+_WORD = (1 << 64) - 1
+
+
+def _rng_words(rng: np.random.Generator) -> np.ndarray:
+    """Returns the state of a PCG64 generator (Gymnasium's ``np_random``) as uint64 words."""
+    st = rng.bit_generator.state
+    if st["bit_generator"] != "PCG64":
+        raise ValueError(f"can only save a PCG64 generator, got {st['bit_generator']}")
+    s, inc = st["state"]["state"], st["state"]["inc"]
+    return np.array([s >> 64, s & _WORD, inc >> 64, inc & _WORD, st["has_uint32"],
+                     st["uinteger"]], dtype=np.uint64)
+
+
+def _set_rng_words(rng: np.random.Generator, words: np.ndarray) -> None:
+    """Puts a PCG64 generator back in the state ``_rng_words`` returned."""
+    w = [int(v) for v in np.asarray(words, dtype=np.uint64)]
+    rng.bit_generator.state = {
+        "bit_generator": "PCG64", "state": {"state": w[0] << 64 | w[1], "inc": w[2] << 64 | w[3]},
+        "has_uint32": w[4], "uinteger": w[5]}
+
+
 if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point=KitchenMicrowaveKnobEnv, max_episode_steps=EPISODE_STEPS)
+    gym.register(id=ENV_ID, entry_point="envs.kitchen:KitchenMicrowaveKnobEnv",
+                 max_episode_steps=EPISODE_STEPS)
 
 
 class KitchenRewardAPI:
@@ -314,7 +419,14 @@ TASK = register_task(
         episode_steps=EPISODE_STEPS,
         # Radians here, not metres: gymnasium-robotics' completion threshold on joint error.
         success_threshold=scene.COMPLETION_THRESHOLD_RAD,
-        subgoal_space=SubgoalSpace(indices=(0, 1), low=(-1.2, -1.3), high=(0.0, 0.0)),
+        # The door and knob angles and the hand position: the hand is what the low level
+        # moves by its own actions. The paper's subgoals are the two angles alone.
+        subgoal_space=SubgoalSpace(
+            indices=(0, 1, 2, 3, 4), low=(-1.2, -1.3, *HAND_LOW_M), high=(0.0, 0.0, *HAND_HIGH_M),
+            tolerance=(ANGLE_TOLERANCE_RAD, ANGLE_TOLERANCE_RAD, *(HAND_TOLERANCE_M,) * 3),
+            units=("rad", "rad", "m", "m", "m")),
+        paper_subgoal_space=SubgoalSpace(indices=(0, 1), low=(-1.2, -1.3), high=(0.0, 0.0),
+                                         units=("rad", "rad")),
         reward_api=KitchenRewardAPI,
         demo_policy=kitchen_demo,
         sample_reward_inputs=sample_reward_inputs,
@@ -323,5 +435,6 @@ TASK = register_task(
         camera="free camera behind the robot's right shoulder (kitchen.CAMERA)",
         tags=("long-horizon", "paper"),
         robot=demo.ROBOT,
+        finger_actions=(7, 8),
     )
 )

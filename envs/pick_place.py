@@ -9,13 +9,17 @@ Deviations and decisions:
 - Goal: (x, y) drawn as FetchPickAndPlace draws it (within 0.15 m of the gripper's start),
   height fixed at 0.625 m (0.2 m above the block's resting height); FetchPickAndPlace puts
   half of its goals on the table and the rest at random heights.
-- ``achieved_goal`` is (block xyz, gripper xyz); the paper's subgoals address the block
-  position, so ``subgoal_space`` covers entries 0-2, and the gripper half lets reward
-  programs measure how far the gripper is from the block. ``desired_goal`` is (goal, goal);
+- ``achieved_goal`` is (block xyz, gripper xyz). Subgoals address both halves, each entry
+  reached within 2.5 cm: the gripper is what the low level moves by its own actions, and the
+  block follows once held. The paper's subgoals address the block alone
+  (``paper_subgoal_space``, ``two_level.subgoals = "paper"``), which the low level cannot
+  move by itself within a window (issue 29). ``desired_goal`` is (goal, goal);
   success reads only the block half: the block within 5 cm of the goal (Fetch's threshold).
 - 50 steps an episode (FetchPickAndPlace's limit); the scripted demo needs about 25.
 - The camera is a free camera closer than Gymnasium-Robotics' default, and the green
   crosshair robot.xml draws at the mocap target is hidden.
+- ``reset(seed=s, options={"state": env.unwrapped.save_state()})`` starts an episode from a
+  saved state (simulator, goal), as ``envs/_fetch.py`` describes.
 """
 
 from __future__ import annotations
@@ -50,6 +54,11 @@ REST_HEIGHT_M = TABLE_TOP_M + BLOCK_HALF_M  # the block's centre when it lies on
 GOAL_HEIGHT_M = REST_HEIGHT_M + 0.20  # the goal is always 0.2 m above the resting block
 GOAL_RANGE_M = 0.15  # goal (x, y) within this of the gripper's start (FetchPickAndPlace)
 REACH_HEIGHT_M = 1.15  # highest grip point measured above the table (arm fully raised)
+# Subgoals: the block and the gripper (the low level moves the gripper by itself, and the
+# block once it holds it), each entry within 2.5 cm (the block's half side).
+OBJECT_SUBGOAL_LOW = (1.05, 0.40, REST_HEIGHT_M, 1.05, 0.40, REST_HEIGHT_M)
+OBJECT_SUBGOAL_HIGH = (1.55, 1.10, 0.90, 1.55, 1.10, 0.90)
+OBJECT_TOLERANCE = (BLOCK_HALF_M,) * 6
 
 
 class FetchPickRaiseEnv(FetchObjectEnv):
@@ -174,8 +183,10 @@ TASK = register_task(
         env_id=ENV_ID,
         episode_steps=EPISODE_STEPS,
         success_threshold=SUCCESS_M,
-        subgoal_space=SubgoalSpace(indices=(0, 1, 2), low=(1.05, 0.40, REST_HEIGHT_M),
-                                   high=(1.55, 1.10, 0.90)),
+        subgoal_space=SubgoalSpace(indices=(0, 1, 2, 3, 4, 5), low=OBJECT_SUBGOAL_LOW,
+                                   high=OBJECT_SUBGOAL_HIGH, tolerance=OBJECT_TOLERANCE),
+        paper_subgoal_space=SubgoalSpace(indices=(0, 1, 2), low=(1.05, 0.40, REST_HEIGHT_M),
+                                         high=(1.55, 1.10, 0.90)),
         reward_api=PickPlaceRewardAPI,
         demo_policy=pick_place_demo,
         sample_reward_inputs=sample_reward_inputs,
@@ -184,5 +195,7 @@ TASK = register_task(
         camera="free camera 1.25 m from the table centre, azimuth 150 deg, elevation -30 deg",
         tags=("manipulation", "fetch"),
         robot=OBJECT_ROBOT,
+        holding=holds_block,
+        finger_actions=(3,),
     )
 )

@@ -45,6 +45,7 @@ from benchmark.floor.fm.standins import scripted_planner
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec, frame_source
 from methods.base import Method, register_method
+from methods.core.demos import DemoConfig
 from methods.core.hierarchy import (
     TwoLevelConfig,
     TwoLevelHooks,
@@ -73,6 +74,8 @@ class DirectVLMConfig:
     """SAC at both levels (methods/core/sac.py)."""
     two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
     """The two-level learner (methods/core/hierarchy.py)."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Scripted demonstrations and what the learner does with them (methods/core/demos.py)."""
     # The planner in the loop.
     frame_size: Annotated[int, Range(ge=0)] = 128
     """Width and height (pixels) of the frame sent with each planner call; 0: no frame."""
@@ -99,7 +102,7 @@ class DirectVLM(Method):
         # The planner replaces the high level, which is never trained: no high-level reward.
         hooks = TwoLevelHooks(propose=self._waypoint)
         self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx,
-                                       lambda *batch: batch[3], hooks, env)
+                                       lambda *batch: batch[3], hooks, env, demos=cfg.demos)
         self.sub = self.learner.sub
         self.goal_dim = self.learner.goal_dim
         self.scene: Any = None  # the env whose frames the planner sees

@@ -31,6 +31,7 @@ from benchmark.floor.context import RunContext
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
+from methods.core.demos import DemoConfig
 from methods.core.deploy import TwoLevelPolicy
 from methods.core.hierarchy import (
     HighBatch,
@@ -53,6 +54,8 @@ class HACConfig:
     """SAC at both levels (methods/core/sac.py)."""
     two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
     """The two-level learner (methods/core/hierarchy.py)."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Scripted demonstrations and what the learner does with them (methods/core/demos.py)."""
     # HAC's own.
     hindsight_actions: bool = True
     """Hindsight action transitions (section 4.2): half the sampled windows take the subgoal
@@ -73,7 +76,8 @@ class HAC(Method):
     def __init__(self, task: TaskSpec, cfg: HACConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         hooks = TwoLevelHooks(test_window=self.test_window, high_targets=self.high_targets)
-        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.high_reward, hooks)
+        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.high_reward, hooks,
+                                       demos=cfg.demos)
         self.env_reward = self.learner.env_reward
 
     def high_reward(self, next_achieved: np.ndarray, subgoal: np.ndarray, goal: np.ndarray,

@@ -17,6 +17,7 @@ import numpy as np
 from benchmark.floor.context import RunContext
 from envs.base import TaskSpec
 from methods.base import Method, register_method
+from methods.core.demos import DemoConfig
 from methods.core.deploy import TwoLevelPolicy
 from methods.core.hierarchy import (
     TwoLevelConfig,
@@ -35,6 +36,8 @@ class HierConfig:
     """SAC at both levels (methods/core/sac.py)."""
     two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
     """The two-level learner (methods/core/hierarchy.py)."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Scripted demonstrations and what the learner does with them (methods/core/demos.py)."""
 
 
 @register_method("hier")
@@ -45,7 +48,8 @@ class Hier(Method):
 
     def __init__(self, task: TaskSpec, cfg: HierConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
-        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.high_reward)
+        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.high_reward,
+                                       demos=cfg.demos)
 
     @staticmethod
     def high_reward(next_achieved: np.ndarray, subgoal: np.ndarray, goal: np.ndarray,

@@ -64,6 +64,7 @@ from benchmark.floor.reward_code import compile_reward
 from benchmark.floor.reward_code.extract import fenced_blocks
 from envs.base import DenseTerm, TaskSpec
 from methods.base import Method, register_method
+from methods.core.demos import DemoConfig
 from methods.core.flat import FlatGoalLearner
 from methods.core.reward_repair import synthesize
 from methods.core.sac import AgentConfig
@@ -272,6 +273,8 @@ class L2RConfig:
 
     agent: AgentConfig = field(default_factory=AgentConfig)
     """The SAC+HER learner (methods/core/sac.py)."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Scripted demonstrations and what the learner does with them (methods/core/demos.py)."""
     max_repairs: Annotated[int, Range(ge=0)] = 2
     """Refused parameter answers sent back to the coder before the run fails."""
 
@@ -292,7 +295,8 @@ class L2R(Method):
         # The program scores the (relabelled) goal; the goal stands in for the subgoal. Its
         # rewards have the scale its weights give them: no target clipping.
         self.learner = FlatGoalLearner(
-            task, cfg.agent, ctx, lambda achieved, goal: self.program(achieved, goal, goal))
+            task, cfg.agent, ctx, lambda achieved, goal: self.program(achieved, goal, goal),
+            demos=cfg.demos)
         self.program: Any = None
         self.source: str | None = None
 

@@ -18,6 +18,7 @@ from benchmark.floor.context import RunContext
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
+from methods.core.demos import DemoConfig
 from methods.core.deploy import TwoLevelPolicy
 from methods.core.hierarchy import (
     TwoLevelConfig,
@@ -37,6 +38,8 @@ class LLMStaticConfig:
     """SAC at both levels (methods/core/sac.py)."""
     two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
     """The two-level learner (methods/core/hierarchy.py)."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Scripted demonstrations and what the learner does with them (methods/core/demos.py)."""
     # The synthesized program.
     max_repairs: Annotated[int, Range(ge=0)] = 2
     """Repairs asked for after a refused program before the previous version stays."""
@@ -55,7 +58,8 @@ class LLMStatic(Method):
     def __init__(self, task: TaskSpec, cfg: LLMStaticConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs)
-        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward)
+        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward,
+                                       demos=cfg.demos)
 
     def learn(self, env_steps: int) -> None:
         if self.reward.program is None:

@@ -19,6 +19,7 @@ import numpy as np
 from benchmark.floor.context import RunContext
 from envs.base import TaskSpec
 from methods.base import Method, register_method
+from methods.core.demos import DemoConfig
 from methods.core.deploy import FlatPolicy
 from methods.core.flat import FlatGoalLearner
 from methods.core.sac import AgentConfig
@@ -30,6 +31,8 @@ class SACConfig:
 
     agent: AgentConfig = field(default_factory=AgentConfig)
     """The SAC+HER learner (methods/core/sac.py)."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Scripted demonstrations and what the learner does with them (methods/core/demos.py)."""
     learn_alpha: bool = False
     """Learn the temperature toward entropy -|A|."""
 
@@ -44,7 +47,8 @@ class SAC(Method):
         super().__init__(task, cfg, ctx)
         # -1/0 rewards: returns lie in [-1/(1-gamma), 0], so targets are clipped there.
         clip = (-1.0 / (1.0 - cfg.agent.gamma), 0.0)
-        self.learner = FlatGoalLearner(task, cfg.agent, ctx, None, clip, cfg.learn_alpha)
+        self.learner = FlatGoalLearner(task, cfg.agent, ctx, None, clip, cfg.learn_alpha,
+                                       cfg.demos)
 
     def learn(self, env_steps: int) -> None:
         """Plays whole episodes, updating after each, until ``env_steps`` steps are taken."""

@@ -54,6 +54,7 @@ from benchmark.floor.context import RunContext
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
+from methods.core.demos import DemoConfig
 from methods.core.deploy import TwoLevelPolicy
 from methods.core.discriminator import Discriminator
 from methods.core.hierarchy import (
@@ -76,6 +77,8 @@ class SAGAConfig:
     """SAC at both levels (methods/core/sac.py)."""
     two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
     """The two-level learner (methods/core/hierarchy.py)."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Scripted demonstrations and what the learner does with them (methods/core/demos.py)."""
     # SAGA's own.
     adv_weight: Annotated[float, Range(ge=0)] = 5.0
     """Weight of the adversarial term -log sigmoid D(x, pi(x)) in the high-level actor's
@@ -111,7 +114,7 @@ class SAGA(Method):
         # The adversarial term joins every high-level actor loss (none at weight 0).
         hooks = TwoLevelHooks(actor_term=self.adversarial_term if cfg.adv_weight > 0 else None)
         self.learner = learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx,
-                                                 self.high_reward, hooks)
+                                                 self.high_reward, hooks, demos=cfg.demos)
         # Built after the learner, so both agents start from the same weights as HIER's.
         self.disc = Discriminator(learner.obs_dim + learner.goal_dim + learner.sub.dim,
                                   cfg.agent.hidden, cfg.agent.layers, cfg.agent.activation,

@@ -25,6 +25,7 @@ from benchmark.floor.fm.prompts import cut_off_phrase
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
+from methods.core.demos import DemoConfig
 from methods.core.deploy import TwoLevelPolicy
 from methods.core.hierarchy import (
     EpisodeLog,
@@ -52,6 +53,8 @@ class VGRSConfig:
     """SAC at both levels (methods/core/sac.py)."""
     two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
     """Step 2, the two-level learner (methods/core/hierarchy.py)."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Scripted demonstrations and what the learner does with them (methods/core/demos.py)."""
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
     """Step 4, the trigger and refinement (methods/core/reward_synthesis.py)."""
     max_repairs: Annotated[int, Range(ge=0)] = 2
@@ -74,7 +77,8 @@ class VGRS(Method):
         self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs)
         # Steps 2 and 3: two-level SAC; each sampled high-level batch is rewarded by the
         # version in force, so old windows are relabelled as soon as a new one exists.
-        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward)
+        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward,
+                                       demos=cfg.demos)
         # Step 4: on stagnation, the critic diagnoses the latest failure, the coder rewrites.
         self.feedback = FeedbackLoop(cfg.feedback, ctx, self.reward, self._refine)
 

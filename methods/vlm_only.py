@@ -25,6 +25,7 @@ from benchmark.floor.fm.standins import frame_diagnosis, refine_answer
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
+from methods.core.demos import DemoConfig
 from methods.core.deploy import TwoLevelPolicy
 from methods.core.hierarchy import (
     EpisodeLog,
@@ -65,6 +66,8 @@ class VLMOnlyConfig:
     """SAC at both levels (methods/core/sac.py)."""
     two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
     """The two-level learner (methods/core/hierarchy.py)."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Scripted demonstrations and what the learner does with them (methods/core/demos.py)."""
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
     """The trigger and refinement (methods/core/reward_synthesis.py)."""
     # The synthesized program.
@@ -85,7 +88,8 @@ class VLMOnly(Method):
     def __init__(self, task: TaskSpec, cfg: VLMOnlyConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs, role="critic")
-        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward)
+        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward,
+                                       demos=cfg.demos)
         self.feedback = FeedbackLoop(cfg.feedback, ctx, self.reward, self._refine)
 
     def _refine(self, failure: EpisodeLog) -> Refinement:

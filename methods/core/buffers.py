@@ -43,10 +43,12 @@ class PlayedEpisode(NamedTuple):
 
 
 def play_episode(env: Any, seed: int, choose: Callable[[dict[str, np.ndarray]], np.ndarray],
-                 on_step: Callable[[], None]) -> PlayedEpisode:
-    """Plays one episode of a GoalEnv from ``env.reset(seed=seed)``, acting with
-    ``choose(obs)`` and calling ``on_step()`` after every step (the harness's step count)."""
-    obs, _ = env.reset(seed=seed)
+                 on_step: Callable[[], None], options: dict[str, Any] | None = None
+                 ) -> PlayedEpisode:
+    """Plays one episode of a GoalEnv from ``env.reset(seed=seed, options=options)``, acting
+    with ``choose(obs)`` and calling ``on_step()`` after every step (the harness's step
+    count)."""
+    obs, _ = env.reset(seed=seed, options=options)
     o, ag, g, a = [obs["observation"]], [obs["achieved_goal"]], [], []
     done, terminated, info = False, False, {}
     while not done:

@@ -90,19 +90,38 @@ class FlatPolicy:
 
 
 class SubgoalMap:
-    """Maps high-level actions in [-1, 1] to subgoals and subgoals into achieved-goal vectors.
+    """Maps high-level actions in [-1, 1] to subgoals and subgoals into achieved-goal vectors,
+    and tells whether an achieved state reached a subgoal.
 
     With ``reach`` 0 an action addresses the whole subgoal space; with ``reach`` f > 0 it is
     an offset from ``origin`` (the subgoal-space state where the window starts) of at most
     f times each entry's range. Either way the subgoal is a point of the space, clipped to
-    its bounds.
+    its bounds. The reach test is per entry, ``|s'[i] - g[i]| <= tolerance[i]`` in each
+    entry's units, or, with ``eps`` > 0, one Euclidean threshold over all entries (the
+    paper's ``||s' - g|| <= eps``).
     """
 
-    def __init__(self, space: SubgoalSpace, reach: float = 0.0) -> None:
+    def __init__(self, space: SubgoalSpace, reach: float = 0.0, eps: float = 0.0) -> None:
         self.idx = np.asarray(space.indices)
         self.low, self.high = np.asarray(space.low), np.asarray(space.high)
         self.relative = reach > 0
         self.radius = reach * (self.high - self.low)
+        self.eps = eps
+        self.tolerance = np.asarray(space.tolerances, dtype=np.float64)
+
+    def gap(self, achieved: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
+        """Returns how far subgoal-space states are from subgoals, in units of the reach
+        test (a gap of at most 1 has reached): the largest per-entry error over its
+        tolerance, or, with ``eps`` > 0, the Euclidean distance over ``eps``."""
+        err = np.asarray(achieved, dtype=np.float64) - np.asarray(subgoal, dtype=np.float64)
+        if self.eps > 0:
+            return np.linalg.norm(err, axis=-1) / self.eps
+        return np.max(np.abs(err) / self.tolerance, axis=-1)
+
+    def reached(self, achieved: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
+        """Returns whether subgoal-space states reached subgoals (the low level's reward is
+        ``reached - 1``)."""
+        return self.gap(achieved, subgoal) <= 1.0
 
     @property
     def dim(self) -> int:

@@ -4,6 +4,7 @@ Whole episodes go into an EpisodeBuffer; a sampled batch is relabelled with futu
 (HER) and rewarded **at sampling time** by the method's reward (the task's sparse reward,
 or a synthesized program), so a relabelled goal always gets the reward it deserves.
 Gradient steps are taken after each episode, ``update_ratio`` per environment step.
+Demonstrations (methods/core/demos.py) are used as by the two-level learner's low level.
 """
 
 from __future__ import annotations
@@ -16,9 +17,10 @@ import numpy as np
 from benchmark.floor.context import RunContext
 from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer, play_episode
+from methods.core.demos import DemoConfig, Demonstrations, joined
 from methods.core.deploy import FlatPolicy
 from methods.core.normalizer import Normalizer
-from methods.core.sac import AgentConfig, SACAgent, explore
+from methods.core.sac import AgentConfig, DemoTerm, SACAgent, explore
 from methods.core.schedule import due_updates
 
 # (next_achieved (N, D), goal (N, D)) -> rewards (N,)
@@ -35,12 +37,13 @@ class FlatGoalLearner:
         reward: rewards of a sampled batch; None: the task's own sparse reward.
         target_clip: bounds of the critic's targets (None: unclipped).
         learn_alpha: learn the temperature toward entropy -|A|.
+        demos: the ``demos`` part (default: none).
     """
 
     def __init__(self, task: TaskSpec, cfg: AgentConfig, ctx: RunContext,
                  reward: FlatReward | None = None,
                  target_clip: tuple[float, float] | None = None,
-                 learn_alpha: bool = False) -> None:
+                 learn_alpha: bool = False, demos: DemoConfig | None = None) -> None:
         self.cfg = part = cfg
         self.ctx = ctx
         self.env: Any = cast(Any, task.make_env())  # a GoalEnv: compute_reward via unwrapped
@@ -56,6 +59,14 @@ class FlatGoalLearner:
                               part.sac_params(learn_alpha, target_clip), ctx.device)
         self.rng = ctx.child_rng(0)
         self.episodes, self.update_debt = 0, 0.0
+        self.fingers = () if cfg.random_fingers else task.finger_actions
+        self.demos: Demonstrations | None = None
+        if demos is not None and demos.episodes:
+            self.demos = Demonstrations(task, demos, ctx, self.env,
+                                        lambda demo: (demo.achieved, demo.goal))
+            self.obs_norm.update(np.concatenate([d.obs for d in self.demos.played]))
+            self.goal_norm.update(np.concatenate([np.concatenate([d.goal, d.achieved])
+                                                  for d in self.demos.played]))
 
     def _input(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         return np.concatenate([self.obs_norm(obs), self.goal_norm(goal)], -1).astype(np.float32)
@@ -63,12 +74,13 @@ class FlatGoalLearner:
     def _explore(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         x = self._input(obs["observation"], obs["desired_goal"])
         return explore(self.agent, x, self.rng, self.cfg.random_eps, self.cfg.noise_eps,
-                       self.act_dim, warmup=self.episodes < self.cfg.warmup_episodes)
+                       self.act_dim, self.episodes < self.cfg.warmup_episodes, self.fingers)
 
     def rollout(self) -> tuple[int, float]:
         """Plays one exploring episode and stores it; returns (steps, success)."""
+        start = self.demos.start_state(self.rng) if self.demos is not None else None
         ep = play_episode(self.env, self.ctx.episode_seed(self.episodes), self._explore,
-                          self.ctx.count_steps)
+                          self.ctx.count_steps, None if start is None else {"state": start})
         self.buffer.add_episode(ep.obs, ep.achieved, ep.goal, ep.action)
         self.obs_norm.update(ep.obs)
         self.goal_norm.update(np.concatenate([ep.goal, ep.achieved]))
@@ -83,16 +95,24 @@ class FlatGoalLearner:
         losses = []
         for _ in range(due):
             b = self.buffer.sample(cfg.batch_size, self.rng, cfg.future_p)
+            demo = None
+            if self.demos is not None:
+                d = self.demos.sample(cfg.batch_size, self.rng, cfg.future_p)
+                if self.demos.cfg.in_critic:
+                    b = joined(b, d)
+                demo = DemoTerm(self._input(d.obs, d.goal), d.action, self.demos.cfg.bc_weight,
+                                self.demos.cfg.q_filter)
             reward = np.asarray(self.reward(b.next_achieved, b.goal), dtype=np.float32)
             out = self.agent.update(self._input(b.obs, b.goal), b.action, reward,
-                                    self._input(b.next_obs, b.goal))
+                                    self._input(b.next_obs, b.goal), demo=demo)
             losses.append({**out, "reward_mean": float(reward.mean())})
         return losses
 
     def learn_chunk(self, env_steps: int,
                     names: Sequence[str] = ("critic_loss", "actor_loss")) -> None:
         """Plays whole episodes, updating after each, until ``env_steps`` steps are taken;
-        logs training success and the means of ``names`` over the chunk's updates."""
+        logs training success and the means of ``names`` over the chunk's updates (and the
+        share of demonstrated actions the Q-filter kept, where it filters)."""
         taken, successes, losses = 0, [], []
         while taken < env_steps:
             steps, success = self.rollout()
@@ -100,8 +120,10 @@ class FlatGoalLearner:
             successes.append(success)
             losses += self.train(steps)
         self.ctx.log("train/success_rate", float(np.mean(successes)))
-        for name in names if losses else ():
-            self.ctx.log(f"train/{name}", float(np.mean([x[name] for x in losses])))
+        for name in (*names, "bc_kept") if losses else ():
+            values = [x[name] for x in losses if name in x]  # bc_kept: Q-filtered demos only
+            if values:
+                self.ctx.log(f"train/{name}", float(np.mean(values)))
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Returns the deterministic policy's action (tanh of the Gaussian mean)."""

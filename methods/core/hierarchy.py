@@ -1,7 +1,9 @@
 """Two-level goal-conditioned RL (DESIGN.md section 1, step 2), shared by hierarchical methods.
 
 The high level proposes a subgoal every ``k`` steps in the task's subgoal space; the low level
-is goal-conditioned SAC rewarded ``-1[||s'[idx] - subgoal|| > eps]`` and relabelled with HER.
+is goal-conditioned SAC rewarded -1 until it reaches the subgoal (``SubgoalMap.reached``: every
+entry within its tolerance, or the paper's ``||s'[idx] - subgoal|| <= eps``) and relabelled
+with HER. Demonstrations (methods/core/demos.py) teach the low level.
 High-level transitions keep what a reward needs (the achieved state after the window, the
 subgoal, the goal, the window's environment return), and their reward is computed **when a
 batch is sampled**, by the method's ``high_reward``: so transitions collected under reward
@@ -23,9 +25,10 @@ from benchmark.floor.context import RunContext
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer, HighBatch, HighBuffer
+from methods.core.demos import DemoConfig, Demonstration, Demonstrations, joined
 from methods.core.deploy import SubgoalMap, TwoLevelPolicy
 from methods.core.normalizer import Normalizer
-from methods.core.sac import ActorTerm, AgentConfig, SACAgent, explore
+from methods.core.sac import ActorTerm, AgentConfig, DemoTerm, SACAgent, explore
 from methods.core.schedule import due_updates
 
 # (next_achieved (N, D), subgoal (N, D), goal (N, D), env_return (N,)) -> rewards (N,)
@@ -41,10 +44,13 @@ class EpisodeLog:
     success: bool
     actions: np.ndarray
     subgoal_gaps: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
-    """Distance from each window's subgoal to where the window ended (the low level's own
-    success is a gap at most ``subgoal_eps``); empty for episodes logged before it existed."""
+    """How far each window ended from its subgoal, in reach-test units (``SubgoalMap.gap``:
+    the low level's own success is a gap of at most 1)."""
     subgoal_asks: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
-    """Distance from where each window started to its subgoal (what the subgoal asked)."""
+    """How far each window started from its subgoal, in the same units (what it asked)."""
+    held: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    """Whether the robot held the object at each window's start (``TaskSpec.holding``);
+    empty where the task has no such test."""
 
 
 @dataclass(frozen=True)
@@ -54,17 +60,23 @@ class TwoLevelConfig:
 
     k: Annotated[int, Range(ge=1)] = 10
     """Low-level steps per subgoal."""
-    subgoal_eps: Annotated[float, Range(gt=0)] = 0.05
-    """Distance under which the low level has reached its subgoal (reward 0, else -1)."""
+    subgoals: str = "reachable"
+    """The subgoal space: "reachable", the task's ``subgoal_space`` (states the low level
+    moves by its own actions, e.g. gripper and block), or "paper", the VGRS paper's
+    (``TaskSpec.paper_subgoal_space``, e.g. the block alone)."""
+    subgoal_eps: Annotated[float, Range(ge=0)] = 0.0
+    """0: the low level has reached its subgoal when every entry is within the space's
+    tolerance for it (metres, radians); e > 0: when the Euclidean distance over all entries
+    is at most e (paper: 0.05)."""
     subgoal_reach: Annotated[float, Range(ge=0, le=1)] = 0.3
     """0: a high-level action addresses the whole subgoal space; f > 0: it is an offset from
     where the window starts of at most f times each subgoal entry's range (relative subgoals
     as in HIRO, Nachum et al. 2018), so proposals stay within the low level's k steps."""
-    demo_episodes: Annotated[int, Range(ge=0)] = 0
-    """Scripted demonstrations for the low level's imitation loss (paper: 1 on pick_place
-    and kitchen)."""
-    bc_weight: Annotated[float, Range(ge=0)] = 1.0
-    """Weight of the behaviour-cloning term when demonstrations are used."""
+    high_random_eps: Annotated[float, Range(ge=0, le=1)] = 0.2
+    """Probability of a uniformly random high-level action while training (paper: 0.2, as
+    the low level's ``agent.random_eps``)."""
+    high_noise_eps: Annotated[float, Range(ge=0)] = 0.05
+    """Std of the Gaussian noise on high-level actions while training (paper: 0.05)."""
     high_future_p: Annotated[float, Range(ge=0, le=1)] = 0.8
     """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
     the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
@@ -79,6 +91,8 @@ class TwoLevelConfig:
 
     def __post_init__(self) -> None:
         check_ranges(self)
+        if self.subgoals not in ("reachable", "paper"):
+            raise ValueError(f"subgoals must be 'reachable' or 'paper', got '{self.subgoals}'")
         if self.n_batches and self.high_update_ratio:
             raise ValueError("high_update_ratio applies to the per-step schedule; with "
                              f"n_batches = {self.n_batches} leave it 0")
@@ -138,11 +152,12 @@ class TwoLevelLearner:
     Args:
         task: the task.
         agent: the ``agent`` part of the method's config (both SAC agents).
-        cfg: the ``two_level`` part; the learner plays its ``demo_episodes`` demonstrations.
+        cfg: the ``two_level`` part.
         ctx: the run context (episode seeds, step counting, logging, device).
         high_reward: computes high-level rewards of a sampled batch (see ``HighReward``).
         hooks: the method's mechanisms (see ``TwoLevelHooks``).
         env: the training env (default: a new one of the task without rendering).
+        demos: the ``demos`` part: the low level's demonstrations (default: none).
 
     Attributes:
         rng: the learner's generator (exploration and sampling, and the hooks' draws), the
@@ -151,7 +166,7 @@ class TwoLevelLearner:
 
     def __init__(self, task: TaskSpec, agent: AgentConfig, cfg: TwoLevelConfig,
                  ctx: RunContext, high_reward: HighReward, hooks: TwoLevelHooks | None = None,
-                 env: Any = None) -> None:
+                 env: Any = None, demos: DemoConfig | None = None) -> None:
         self.agent, self.cfg = agent, cfg
         self.task, self.ctx, self.high_reward = task, ctx, high_reward
         self.hooks = hooks if hooks is not None else TwoLevelHooks()
@@ -162,7 +177,8 @@ class TwoLevelLearner:
         self.obs_dim = space["observation"].shape[0]
         self.goal_dim = space["desired_goal"].shape[0]
         self.act_dim = self.env.action_space.shape[0]
-        self.sub = SubgoalMap(task.subgoal_space, cfg.subgoal_reach)
+        self.sub = SubgoalMap(task.subgoals(cfg.subgoals), cfg.subgoal_reach, cfg.subgoal_eps)
+        self.fingers = () if agent.random_fingers else task.finger_actions
         self.obs_norm, self.goal_norm = Normalizer(self.obs_dim), Normalizer(self.goal_dim)
         self.sub_norm = Normalizer(self.sub.dim)
         # The low level's rewards are -1/0, so its targets are clipped to [-1/(1-gamma), 0].
@@ -176,11 +192,14 @@ class TwoLevelLearner:
                                         self.act_dim)
         self.high_buffer = HighBuffer(agent.buffer_episodes, horizon, cfg.k, self.obs_dim,
                                       self.goal_dim, self.sub.dim)
-        self.demo_buffer: EpisodeBuffer | None = None
         self.episodes, self.update_debt, self.high_update_debt = 0, 0.0, 0.0
         self._deploy: tuple[int, np.ndarray] | None = None
-        if cfg.demo_episodes:
-            self.add_demonstrations(cfg.demo_episodes)
+        self.demos: Demonstrations | None = None
+        if demos is not None and demos.episodes:
+            self.demos = Demonstrations(task, demos, ctx, self.env, self._demo_goals)
+            self.obs_norm.update(np.concatenate([d.obs for d in self.demos.played]))
+            self.sub_norm.update(np.concatenate([self.sub.project(d.achieved)
+                                                 for d in self.demos.played]))
 
     def low_input(self, obs: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
         """Returns the low level's normalised input [observation, subgoal]."""
@@ -200,14 +219,17 @@ class TwoLevelLearner:
         """Plays one training episode with exploration at both levels and stores it."""
         cfg, warm = self.cfg, self.episodes < self.agent.warmup_episodes
         seed = self.ctx.episode_seed(self.episodes)
-        obs, _ = self.env.reset(seed=seed)
+        start = self.demos.start_state(self.rng) if self.demos is not None else None
+        obs, _ = self.env.reset(seed=seed, options=None if start is None else {"state": start})
         o, ag, subs, acts, info = [obs["observation"]], [obs["achieved_goal"]], [], [], {}
-        high_o, high_g, high_a, missed, gaps, asks = [], [], [], [], [], []
+        high_o, high_g, high_a, missed, gaps, asks, held = [], [], [], [], [], [], []
         t, done, testing = 0, False, False
         while not done:
             if t % cfg.k == 0:
                 subgoal, action = self._propose(obs, warm)
-                asks.append(np.linalg.norm(self.sub.project(obs["achieved_goal"]) - subgoal))
+                asks.append(self.sub.gap(self.sub.project(obs["achieved_goal"]), subgoal))
+                if self.task.holding is not None:
+                    held.append(self.task.holding(obs))
                 high_o.append(obs["observation"])
                 high_g.append(obs["desired_goal"])
                 high_a.append(action)
@@ -217,7 +239,7 @@ class TwoLevelLearner:
                 action = self.low.act(x, True)
             else:
                 action = explore(self.low, x, self.rng, self.agent.random_eps, self.agent.noise_eps,
-                                 self.act_dim, warm)
+                                 self.act_dim, warm, self.fingers)
             obs, _, terminated, truncated, info = self.env.step(action)
             self.ctx.count_steps()
             o.append(obs["observation"])
@@ -226,8 +248,8 @@ class TwoLevelLearner:
             acts.append(action)
             t, done = t + 1, terminated or truncated
             if t % cfg.k == 0 or done:
-                gap = np.linalg.norm(self.sub.project(obs["achieved_goal"]) - subgoal)
-                missed.append(testing and gap > cfg.subgoal_eps)
+                gap = self.sub.gap(self.sub.project(obs["achieved_goal"]), subgoal)
+                missed.append(testing and gap > 1.0)
                 gaps.append(gap)
         high_o.append(obs["observation"])
         self.high_buffer.add_episode(np.array(high_o), np.array(high_g), np.array(high_a),
@@ -239,7 +261,8 @@ class TwoLevelLearner:
         self.sub_norm.update(np.concatenate([achieved_low, np.array(subs)]))
         self.episodes += 1
         return EpisodeLog(seed, t, bool(info.get("is_success", False)), np.array(acts),
-                          np.array(gaps, np.float32), np.array(asks, np.float32))
+                          np.array(gaps, np.float32), np.array(asks, np.float32),
+                          np.array(held, bool))
 
     def _propose(self, obs: dict[str, np.ndarray], warm: bool) -> tuple[np.ndarray, np.ndarray]:
         """Returns a training window's subgoal and high-level action (the proposer's
@@ -249,30 +272,17 @@ class TwoLevelLearner:
             subgoal = np.clip(self.hooks.propose(obs), self.sub.low, self.sub.high)
             return subgoal, self.sub.to_action(subgoal, origin).astype(np.float32)
         action = explore(self.high, self.high_input(obs["observation"], obs["desired_goal"]),
-                         self.rng, self.agent.random_eps, self.agent.noise_eps, self.sub.dim,
-                         warm)
+                         self.rng, self.cfg.high_random_eps, self.cfg.high_noise_eps,
+                         self.sub.dim, warm)
         return self.sub.from_action(action, origin), action
 
-    def add_demonstrations(self, episodes: int) -> None:
-        """Plays the task's scripted demo; its steps, with hindsight subgoals (the achieved
-        state at the end of each window), become behaviour-cloning data for the low level."""
-        self.demo_buffer = EpisodeBuffer(episodes, self.task.episode_steps, self.obs_dim,
-                                         self.sub.dim, self.act_dim)
-        for i in range(episodes):
-            obs, _ = self.env.reset(seed=self.ctx.demo_seed(i))
-            o, ag, acts, done = [obs["observation"]], [obs["achieved_goal"]], [], False
-            while not done:
-                action = np.asarray(self.task.demo_policy(obs), dtype=np.float32)
-                obs, _, terminated, truncated, _ = self.env.step(action)
-                o.append(obs["observation"])
-                ag.append(obs["achieved_goal"])
-                acts.append(action)
-                done = terminated or truncated
-            achieved = self.sub.project(np.array(ag))
-            ends = np.minimum((np.arange(len(acts)) // self.cfg.k + 1) * self.cfg.k, len(acts))
-            self.demo_buffer.add_episode(np.array(o), achieved, achieved[ends], np.array(acts))
-            self.obs_norm.update(np.array(o))
-            self.sub_norm.update(achieved)
+    def _demo_goals(self, demo: Demonstration) -> tuple[np.ndarray, np.ndarray]:
+        """A demonstration in the low level's layout: its achieved states in the subgoal
+        space, and as each step's subgoal the state at the end of its window (hindsight)."""
+        achieved = self.sub.project(demo.achieved)
+        steps = len(demo.action)
+        ends = np.minimum((np.arange(steps) // self.cfg.k + 1) * self.cfg.k, steps)
+        return achieved, achieved[ends]
 
     def train(self, steps: int) -> list[dict[str, float]]:
         """Takes the gradient steps that ``steps`` env steps owe each level (``n_batches``,
@@ -284,7 +294,10 @@ class TwoLevelLearner:
         for i in range(max(low_due, high_due)):
             out: dict[str, float] = {}
             if i < low_due:
-                out["low_critic"] = self._low_update()["critic_loss"]
+                low = self._low_update()
+                out["low_critic"] = low["critic_loss"]
+                if "bc_kept" in low:
+                    out["bc_kept"] = low["bc_kept"]
             if i < high_due:
                 high, high_r = self._high_update()
                 out.update(high_critic=high["critic_loss"], high_reward=float(np.mean(high_r)))
@@ -305,18 +318,21 @@ class TwoLevelLearner:
         return due, high_due
 
     def _low_update(self) -> dict[str, float]:
-        """One low-level step on a HER batch, with the demonstrations' imitation term."""
-        cfg, agent = self.cfg, self.agent
+        """One low-level step on a HER batch, with the demonstrations' part (cloning, and
+        their transitions in the batch where ``demos.in_critic``)."""
+        agent = self.agent
         b = self.low_buffer.sample(agent.batch_size, self.rng, agent.future_p)
-        bc = None
-        if self.demo_buffer is not None:
-            d = self.demo_buffer.sample(agent.batch_size // 4, self.rng, 0.0)
-            bc = (self.low_input(d.obs, d.goal), d.action)
-        # DESIGN.md section 1: the low level is rewarded -1[||s' - g|| > eps].
-        reached = np.linalg.norm(b.next_achieved - b.goal, axis=-1) <= cfg.subgoal_eps
-        reward = reached.astype(np.float32) - 1.0
+        demo = None
+        if self.demos is not None:
+            d = self.demos.sample(agent.batch_size, self.rng, agent.future_p)
+            if self.demos.cfg.in_critic:
+                b = joined(b, d)
+            demo = DemoTerm(self.low_input(d.obs, d.goal), d.action, self.demos.cfg.bc_weight,
+                            self.demos.cfg.q_filter)
+        # DESIGN.md section 1: the low level is rewarded -1 until it reaches the subgoal.
+        reward = self.sub.reached(b.next_achieved, b.goal).astype(np.float32) - 1.0
         x, next_x = self._update_inputs(b.obs, b.next_obs, b.goal, self.sub_norm)
-        return self.low.update(x, b.action, reward, next_x, bc=bc, bc_weight=cfg.bc_weight)
+        return self.low.update(x, b.action, reward, next_x, demo=demo)
 
     def high_rewards(self, h: HighBatch, action: np.ndarray) -> np.ndarray:
         """Returns the rewards of a sampled batch for high-level ``action``, by
@@ -346,33 +362,47 @@ class TwoLevelLearner:
         """Plays whole episodes, training after each, until ``env_steps`` steps are taken;
         logs training success and the mean high-level reward (the densification figure's
         input) for the chunk, and the low level's own success (a flat curve is then
-        diagnosed by level): the share of windows that ended within ``subgoal_eps`` of their
-        subgoal, the mean distance they ended at, the share of windows whose subgoal asked
-        for a change (lay farther than ``subgoal_eps`` from where the window started), and
-        the share of those that got it (a subgoal that asks for nothing is reached by
-        leaving the subgoal's entries alone, e.g. not touching a block). ``on_episode`` sees
-        every episode before its gradient steps."""
-        taken, successes, losses, gaps, asks = 0, [], [], [], []
+        diagnosed by level): the share of windows that reached their subgoal, the mean gap
+        they ended at (reach-test units), the share of windows whose subgoal asked for a
+        change (did not pass the reach test where the window started), and the share of
+        those that got it (a subgoal that asks for nothing is reached by leaving the
+        subgoal's entries alone, e.g. not touching a block); where the task says when the
+        object is held, the reach shares again for windows that started holding it
+        (``_held``) and not (``_free``). ``on_episode`` sees every episode before its
+        gradient steps."""
+        taken, successes, losses, gaps, asks, held = 0, [], [], [], [], []
         while taken < env_steps:
             episode = self.rollout()
             taken += episode.steps
             successes.append(float(episode.success))
             gaps.append(episode.subgoal_gaps)
             asks.append(episode.subgoal_asks)
+            held.append(episode.held)
             if on_episode is not None:
                 on_episode(episode)
             losses += self.train(episode.steps)
         self.ctx.log("train/success_rate", float(np.mean(successes)))
-        gap, ask, eps = np.concatenate(gaps), np.concatenate(asks), self.cfg.subgoal_eps
-        self.ctx.log("train/subgoal_reached", float(np.mean(gap <= eps)))
+        gap, ask = np.concatenate(gaps), np.concatenate(asks)
         self.ctx.log("train/subgoal_gap", float(np.mean(gap)))
-        self.ctx.log("train/subgoal_asked", float(np.mean(ask > eps)))
-        if np.any(ask > eps):
-            self.ctx.log("train/asked_reached", float(np.mean(gap[ask > eps] <= eps)))
-        for name in ("high_reward", "low_critic", "high_critic"):
+        self.ctx.log("train/subgoal_asked", float(np.mean(ask > 1.0)))
+        self._log_reached("", gap, ask)
+        if self.task.holding is not None:
+            was_held = np.concatenate(held)
+            self.ctx.log("train/held_share", float(np.mean(was_held)))
+            self._log_reached("_held", gap[was_held], ask[was_held])
+            self._log_reached("_free", gap[~was_held], ask[~was_held])
+        for name in ("high_reward", "low_critic", "high_critic", "bc_kept"):
             values = [x[name] for x in losses if name in x]  # a level may have had no step
             if values:
                 self.ctx.log(f"train/{name}", float(np.mean(values)))
+
+    def _log_reached(self, suffix: str, gap: np.ndarray, ask: np.ndarray) -> None:
+        """Logs the share of windows that reached their subgoal and the share of those whose
+        subgoal asked for a change that got it (gaps and asks in reach-test units)."""
+        if len(gap):
+            self.ctx.log(f"train/subgoal_reached{suffix}", float(np.mean(gap <= 1.0)))
+        if np.any(ask > 1.0):
+            self.ctx.log(f"train/asked_reached{suffix}", float(np.mean(gap[ask > 1.0] <= 1.0)))
 
     def reset_episode(self) -> None:
         """Forgets the deployed policy's current subgoal (a new episode starts)."""
@@ -410,8 +440,6 @@ class TwoLevelLearner:
                  "norms": [n.state_dict() for n in (self.obs_norm, self.goal_norm, self.sub_norm)],
                  "episodes": self.episodes, "update_debt": self.update_debt,
                  "high_update_debt": self.high_update_debt}
-        if self.demo_buffer is not None:
-            state["demo_buffer"] = self.demo_buffer.state_dict()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -422,8 +450,6 @@ class TwoLevelLearner:
         self.high_buffer.load_state_dict(state["high_buffer"])
         for norm, s in zip((self.obs_norm, self.goal_norm, self.sub_norm), state["norms"]):
             norm.load_state_dict(s)
-        if "demo_buffer" in state and self.demo_buffer is not None:
-            self.demo_buffer.load_state_dict(state["demo_buffer"])
         self.episodes, self.update_debt = state["episodes"], state["update_debt"]
         # Checkpoints from before high_update_ratio existed owe the high level nothing apart.
         self.high_update_debt = state.get("high_update_debt", 0.0)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, NamedTuple
 
 import numpy as np
 import torch
@@ -52,9 +52,14 @@ class AgentConfig:
     future_p: Annotated[float, Range(ge=0, le=1)] = 0.8
     """HER: fraction of sampled transitions relabelled with a future achieved goal (k=4)."""
     random_eps: Annotated[float, Range(ge=0, le=1)] = 0.2
-    """Probability of a uniformly random action while training (paper: 0.2)."""
+    """Probability of a uniformly random action while training, for the agent that acts in
+    the environment (a flat agent, a two-level method's low level; paper: 0.2)."""
     noise_eps: Annotated[float, Range(ge=0)] = 0.05
     """Std of Gaussian noise added to policy actions while training (paper: 0.05)."""
+    random_fingers: bool = True
+    """Whether a random action draws the finger entries too (paper: true); false leaves
+    them to the policy, so a random action does not drop what the fingers hold (the task's
+    ``finger_actions``)."""
     update_ratio: Annotated[float, Range(gt=0)] = 1.0
     """Gradient steps per environment step."""
     buffer_episodes: Annotated[int, Range(ge=1)] = 5_000
@@ -91,13 +96,33 @@ ActorTerm = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
 def explore(agent: SACAgent, x: np.ndarray, rng: np.random.Generator, random_eps: float,
-            noise_eps: float, act_dim: int, warmup: bool = False) -> np.ndarray:
+            noise_eps: float, act_dim: int, warmup: bool = False,
+            keep: tuple[int, ...] = ()) -> np.ndarray:
     """Returns a training action: uniform with probability ``random_eps`` (or while warming
-    up), else a policy sample plus Gaussian noise of std ``noise_eps``, clipped to [-1, 1]."""
+    up), else a policy sample plus Gaussian noise of std ``noise_eps``, clipped to [-1, 1].
+    A uniform action leaves the entries ``keep`` (the fingers) to the policy's sample."""
     if warmup or rng.random() < random_eps:
-        return rng.uniform(-1.0, 1.0, act_dim).astype(np.float32)
+        action = rng.uniform(-1.0, 1.0, act_dim).astype(np.float32)
+        if keep:
+            action[list(keep)] = agent.act(x, False)[list(keep)]
+        return action
     action = agent.act(x, False) + noise_eps * rng.standard_normal(act_dim)
     return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+
+class DemoTerm(NamedTuple):
+    """The demonstration part of one actor update (Nair et al. 2018): a behaviour-cloning
+    loss toward demonstrated actions, optionally kept only where the critic rates the
+    demonstrated action above the actor's (the Q-filter)."""
+
+    x: np.ndarray
+    """Demonstration inputs (normalised), (D, in_dim)."""
+    action: np.ndarray
+    """Their demonstrated actions, (D, act_dim)."""
+    weight: float
+    """Weight of the cloning loss."""
+    q_filter: bool
+    """Clone only where min Q(s, a_demo) > min Q(s, actor's mean action)."""
 
 
 def polyak_update(target: torch.nn.Module | list[torch.Tensor],
@@ -158,15 +183,14 @@ class SACAgent:
 
     def update(self, x: np.ndarray, action: np.ndarray, reward: np.ndarray,
                next_x: np.ndarray, done: np.ndarray | None = None,
-               bc: tuple[np.ndarray, np.ndarray] | None = None,
-               bc_weight: float = 0.0,
+               demo: DemoTerm | None = None,
                actor_term: ActorTerm | None = None) -> dict[str, float]:
         """One gradient step on a batch, by autograd; returns the losses.
 
         Args:
             x, action, reward, next_x, done: the batch (inputs already normalised).
-            bc: optional demonstration (inputs, actions) for a behaviour-cloning term on the
-                actor (Nair et al. 2018), weighted by ``bc_weight``.
+            demo: an optional behaviour-cloning term on the actor (its inputs may or may
+                not also be rows of the batch); ``bc_kept`` is the share it cloned.
             actor_term: an extra actor loss on the batch's inputs and the actor's sampled
                 actions; its value is returned as ``actor_term``.
         """
@@ -203,11 +227,19 @@ class SACAgent:
             term = actor_term(xt, pi_a)
             actor_loss = actor_loss + term
             out["actor_term"] = term.item()
-        if bc is not None and bc_weight > 0:
+        if demo is not None and demo.weight > 0:
             demo_x, demo_a = (torch.as_tensor(v, dtype=torch.float32, device=self.device)
-                              for v in bc)
-            mean_a, _ = self.actor(demo_x, deterministic=True)
-            actor_loss = actor_loss + bc_weight * (mean_a - demo_a).pow(2).sum(-1).mean()
+                              for v in (demo.x, demo.action))
+            mean_a, _ = self.actor(demo_x, deterministic=True, with_log_prob=False)
+            error = (mean_a - demo_a).pow(2).sum(-1)
+            if demo.q_filter:  # clone only where the demonstration is rated better
+                with torch.no_grad():
+                    q_demo = self.critic(torch.cat([demo_x, demo_a], -1)).min(0).values
+                    q_mean = self.critic(torch.cat([demo_x, mean_a], -1)).min(0).values
+                    kept = (q_demo > q_mean).float()
+                error = error * kept
+                out["bc_kept"] = kept.mean().item()
+            actor_loss = actor_loss + demo.weight * error.mean()
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()

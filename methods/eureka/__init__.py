@@ -35,6 +35,7 @@ from benchmark.floor.ranges import Range, check_ranges
 from benchmark.floor.reward_code import RewardCodeError, compile_reward, extract_code
 from envs.base import TaskSpec
 from methods.base import Method, register_method
+from methods.core.demos import DemoConfig
 from methods.core.deploy import TwoLevelPolicy
 from methods.core.hierarchy import (
     EpisodeLog,
@@ -210,6 +211,8 @@ class EurekaConfig:
     """SAC at both levels (methods/core/sac.py)."""
     two_level: TwoLevelConfig = field(default_factory=TwoLevelConfig)
     """The two-level learner (methods/core/hierarchy.py)."""
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Scripted demonstrations and what the learner does with them (methods/core/demos.py)."""
     feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
     """The trigger and refinement (methods/core/reward_synthesis.py)."""
     # The synthesized program.
@@ -235,7 +238,8 @@ class Eureka(Method):
     def __init__(self, task: TaskSpec, cfg: EurekaConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs)
-        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward)
+        self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward,
+                                       demos=cfg.demos)
         self.feedback = FeedbackLoop(cfg.feedback, ctx, self.reward, self._reflect)
         # Success of the latest episodes trained with the version in force, for the table.
         self.successes: deque[float] = deque(maxlen=cfg.feedback.window)

@@ -109,7 +109,9 @@ def test_direct_vlm_takes_the_subgoal_entries_of_a_full_state_waypoint(tmp_path)
     method, _ = _method("direct_vlm", "kitchen", tmp_path, fm, frame_size=0)
     obs, _ = get_task("kitchen").make_env().reset(seed=0)
     method.act(obs)
-    assert method.learner._deploy[1].tolist() == [-0.7, -0.1] and fm.requests[0]["images"] == 0
+    # The hand entries too (the reachable space), clipped to its bounds (z >= 1.2 m).
+    assert method.learner._deploy[1].tolist() == [-0.7, -0.1, 0.1, 0.2, 1.2]
+    assert fm.requests[0]["images"] == 0
 
 
 def test_vlm_only_refines_with_one_vlm_that_sees_the_frames(tmp_path):

@@ -263,10 +263,12 @@ def test_hac_penalises_missed_subgoal_tests_with_minus_k(tmp_path):
 
 @pytest.mark.parametrize("method", ["hier", "hac", "vgrs", "llm_static"])
 def test_two_level_methods_train_with_a_demonstration(tmp_path, method):
-    # The paper's setting on pick_place and kitchen: one scripted demonstration with an
-    # imitation loss at the low level (the quick and paper profiles use it).
+    # One scripted demonstration used every way (cloning with the Q-filter, in the critic's
+    # batch with relabelling, and episodes that start along it).
     planned = plan(RunSpec("smoke", "pick_place", method, 0,
-                           ("two_level.demo_episodes=1", "run.total_steps=100")), tmp_path)
+                           ("demos.episodes=1", "demos.q_filter=true", "demos.in_critic=true",
+                            "demos.relabel=true", "demos.reset_p=0.5", "run.total_steps=100")),
+                   tmp_path)
     assert execute(planned)["status"] == "finished"
 
 

@@ -43,11 +43,11 @@ def _write(tmp_path: Path, text: str) -> Path:
 
 def test_part_tables_reach_every_method_that_has_the_part(tmp_path):
     profile = load_profile(str(_write(tmp_path, (
-        "[agent]\nhidden = 32\n[two_level]\ndemo_episodes = 3\n"
+        "[agent]\nhidden = 32\n[two_level]\nk = 3\n"
         "[methods.vgrs.agent]\nhidden = 48\n"
         "[tasks.maze.agent]\nlayers = 1\n"))))
     assert resolve(profile, "reach", "sac").method.agent.hidden == 32
-    assert resolve(profile, "reach", "hier").method.two_level.demo_episodes == 3
+    assert resolve(profile, "reach", "hier").method.two_level.k == 3
     assert resolve(profile, "reach", "vgrs").method.agent.hidden == 48  # [methods.M] wins
     assert resolve(profile, "maze", "vgrs").method.agent.layers == 1
     assert resolve(profile, "reach", "vgrs").method.agent.layers != 1

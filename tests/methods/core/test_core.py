@@ -15,7 +15,7 @@ from methods.core.hierarchy import TwoLevelConfig
 from methods.core.nets import SquashedGaussianActor, TwinQ
 from methods.core.normalizer import Normalizer
 from methods.core.reward_synthesis import FeedbackConfig
-from methods.core.sac import AgentConfig, SACAgent, polyak_update
+from methods.core.sac import AgentConfig, DemoTerm, SACAgent, polyak_update
 from methods.core.schedule import due_updates
 
 
@@ -128,7 +128,7 @@ def test_the_cloning_term_pulls_the_actor_to_the_demonstration_and_terms_reach_t
     critic_before = [p.clone() for p in agent.critic.parameters()]
     out = {}
     for _ in range(100):
-        out = agent.update(x, a, np.zeros(64), x, bc=(demo_x, demo_a), bc_weight=10.0,
+        out = agent.update(x, a, np.zeros(64), x, demo=DemoTerm(demo_x, demo_a, 10.0, False),
                            actor_term=lambda xt, pi_a: 0.1 * pi_a.pow(2).mean())
     assert gap() < 0.25 * first  # the cloning term dominates at weight 10
     assert {"critic_loss", "actor_loss", "actor_term", "alpha"} <= set(out)

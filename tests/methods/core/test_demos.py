@@ -1,0 +1,133 @@
+"""The learners' levers of issue 29: the per-entry reach test, the demonstration batch and
+its Q-filter, episodes that start along a demonstration, and exploration that keeps the
+fingers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from benchmark.floor.context import RunContext
+from benchmark.floor.runlog import RunLog
+from envs.base import EVAL_SEED_BASE, SubgoalSpace, get_task
+from methods.core.demos import DemoConfig, Demonstrations, demo_seeds, joined
+from methods.core.deploy import SubgoalMap
+from methods.core.hierarchy import TwoLevelConfig, TwoLevelLearner
+from methods.core.sac import AgentConfig, DemoTerm, SACAgent, explore
+
+
+def _ctx(tmp_path: Path, seed: int = 0) -> RunContext:
+    log = RunLog(tmp_path)
+    log.open(None)
+    return RunContext(seed, tmp_path, log)
+
+
+def test_the_reach_test_holds_each_entry_to_its_own_tolerance():
+    # Metres and radians: 5 cm on the position, 0.1 rad on the angle.
+    space = SubgoalSpace((0, 1), (0.0, -1.0), (1.0, 1.0), tolerance=(0.05, 0.1),
+                         units=("m", "rad"))
+    per_entry = SubgoalMap(space)
+    goal = np.array([0.5, 0.0])
+    assert per_entry.reached(np.array([0.54, 0.09]), goal)  # each entry within its own
+    assert not per_entry.reached(np.array([0.56, 0.0]), goal)  # the metre entry misses
+    assert not per_entry.reached(np.array([0.5, 0.11]), goal)  # the radian entry misses
+    assert per_entry.gap(np.array([0.5, 0.05]), goal) == pytest.approx(0.5)
+    # The paper's test: one Euclidean distance over all entries.
+    paper = SubgoalMap(space, eps=0.05)
+    assert not paper.reached(np.array([0.54, 0.09]), goal)
+    assert paper.reached(np.array([0.53, 0.03]), goal)
+    batch = per_entry.reached(np.array([[0.54, 0.09], [0.56, 0.0]]), np.array([goal, goal]))
+    assert batch.tolist() == [True, False]
+    with pytest.raises(ValueError, match="tolerance"):
+        SubgoalSpace((0, 1), (0.0, 0.0), (1.0, 1.0), tolerance=(0.05,))
+
+
+def test_demonstrations_avoid_evaluation_seeds_and_fill_their_share_of_a_batch(tmp_path):
+    task = get_task("pick_place")
+    ctx = _ctx(tmp_path)
+    seeds = demo_seeds(ctx, 3)
+    assert len(set(seeds)) == 3
+    assert not any(EVAL_SEED_BASE <= s < 2 * EVAL_SEED_BASE for s in seeds)
+    env = task.make_env()
+    cfg = DemoConfig(episodes=2, batch_share=0.25)
+    demos = Demonstrations(task, cfg, ctx, env, lambda d: (d.achieved, d.goal))
+    assert demos.successes == 2  # the scripted demo solves its episodes
+    rng = np.random.default_rng(0)
+    d = demos.sample(64, rng, future_p=1.0)
+    assert len(d.obs) == 16  # a quarter of a 64-transition batch
+    assert not d.relabelled.any()  # relabel = false: the demonstrated goals as played
+    demo_obs = np.concatenate([p.obs for p in demos.played]).astype(np.float32)
+    assert all((demo_obs == row).all(1).any() for row in d.obs)  # rows are demonstrated
+    relabelled = Demonstrations(task, DemoConfig(episodes=1, relabel=True), ctx, env,
+                                lambda p: (p.achieved, p.goal)).sample(256, rng, 0.8)
+    assert 0.6 < relabelled.relabelled.mean() < 0.95  # hindsight goals at future_p
+    both = joined(d, d)
+    assert len(both.obs) == 32 and np.array_equal(both.action[16:], d.action)
+    env.close()
+
+
+def test_the_low_levels_critic_batch_holds_the_demonstrations_with_window_subgoals(tmp_path):
+    task = get_task("pick_place")
+    agent = AgentConfig(hidden=16, layers=1, batch_size=32, warmup_episodes=0)
+    learner = TwoLevelLearner(task, agent, TwoLevelConfig(k=5), _ctx(tmp_path),
+                              lambda *b: b[3], demos=DemoConfig(episodes=1, in_critic=True))
+    assert learner.demos is not None
+    demo = learner.demos.played[0]
+    achieved = learner.sub.project(demo.achieved)
+    stored = learner.demos.buffer
+    # The subgoal of each demonstrated step is the state at the end of its window of k.
+    assert np.allclose(stored.goal[0, 0], achieved[5]) and np.allclose(stored.goal[0, 7],
+                                                                       achieved[10])
+    seen = []
+    learner.low.update = lambda x, a, r, nx, demo=None: seen.append((x, demo)) or {  # type: ignore[method-assign]
+        "critic_loss": 0.0}
+    learner.rollout()
+    learner.train(1)
+    x, term = seen[0]
+    assert len(x) == 32 + 8  # the replayed batch plus a quarter of it from the demonstration
+    assert term is not None and np.array_equal(x[32:], term.x)  # cloned rows are the same
+
+
+class _BowlQ(torch.nn.Module):
+    """A stand-in critic: Q(s, a) = -||a - best||^2, the same for both twins."""
+
+    def __init__(self, act_dim: int, best: float) -> None:
+        super().__init__()
+        self.act_dim, self.best = act_dim, best
+        self.scale = torch.nn.Parameter(torch.ones(()))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        q = -self.scale * (x[..., -self.act_dim:] - self.best).pow(2).sum(-1)
+        return torch.stack([q, q])
+
+
+@pytest.mark.parametrize("best, kept", [(0.9, 1.0), (0.0, 0.0)])
+def test_the_q_filter_clones_only_what_the_critic_rates_above_the_actor(best, kept):
+    torch.manual_seed(0)
+    agent = SACAgent(4, 2, AgentConfig(hidden=16, layers=1).sac_params())
+    agent.critic = agent.critic_target = _BowlQ(2, best)  # the actor starts near 0
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(32, 4))
+    demo = DemoTerm(rng.normal(size=(8, 4)), np.full((8, 2), 0.9), 1.0, True)
+    out = agent.update(x, rng.uniform(-1, 1, (32, 2)), np.zeros(32), x, demo=demo)
+    assert out["bc_kept"] == kept
+
+
+def test_random_actions_can_leave_the_fingers_to_the_policy():
+    agent = SACAgent(3, 4, AgentConfig(hidden=16, layers=1).sac_params())
+    x = np.zeros(3, np.float32)
+    for i in range(5):
+        torch.manual_seed(i)
+        action = explore(agent, x, np.random.default_rng(i), 1.0, 0.0, 4, keep=(3,))
+        torch.manual_seed(i)
+        policy = agent.act(x, False)
+        uniform = np.random.default_rng(i)
+        uniform.random()
+        arm = uniform.uniform(-1.0, 1.0, 4)
+        assert np.allclose(action[:3], arm[:3])  # the arm's entries are uniform
+        assert action[3] == np.float32(policy[3])  # the finger is the policy's sample
+        assert explore(agent, x, np.random.default_rng(i), 1.0, 0.0, 4)[3] == np.float32(
+            arm[3])  # without keep, the finger is drawn too
