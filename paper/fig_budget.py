@@ -84,20 +84,21 @@ def summary_text(table: pd.DataFrame, level: float = SOLVED) -> str:
 
 
 def plot(results: Path, out: Path, profile: str = STUDY_PROFILE,
-         unfinished: bool = False) -> Path | None:
-    """Draws the study's runs under ``results`` and prints their summary (``summary``);
-    returns the PNG path (None: no runs)."""
+         unfinished: bool = False, rows: tuple[tuple[str, str, str], ...] = ROWS,
+         name: str = "fig_budget.png", title: str = "Budget study") -> Path | None:
+    """Draws the study's runs under ``results`` (one row per entry of ``rows``) and prints
+    their summary (``summary``); returns the PNG path (None: no runs)."""
     df = budget_table(results, profile, unfinished)
     if df.empty:
-        print(f"fig_budget: no {profile} runs under {results}; nothing drawn")
+        print(f"{name}: no {profile} runs under {results}; nothing drawn")
         return None
     print(summary_text(summary(df)))
     tasks = task_order(df["task"].unique())
     methods = ordered(df["method"].unique())
-    fig, axes = plt.subplots(len(ROWS), len(tasks), figsize=(3.6 * len(tasks), 2.5 * len(ROWS)),
+    fig, axes = plt.subplots(len(rows), len(tasks), figsize=(3.6 * len(tasks), 2.5 * len(rows)),
                              squeeze=False)
     for col, task in enumerate(tasks):
-        for row, (metric, x, ylabel) in enumerate(ROWS):
+        for row, (metric, x, ylabel) in enumerate(rows):
             ax = axes[row][col]
             part = df[(df["task"] == task) & (df["metric"] == metric)].dropna(subset=[x])
             for method in methods:
@@ -126,9 +127,9 @@ def plot(results: Path, out: Path, profile: str = STUDY_PROFILE,
                 names.append(n)
     fig.legend(handles, names, loc="lower center", ncol=max(1, len(names)), fontsize=8,
                frameon=False)
-    fig.suptitle(f"Budget study ({profile} profile, FM roles answered by offline stand-ins)\n"
+    fig.suptitle(f"{title} ({profile} profile, FM roles answered by offline stand-ins)\n"
                  "line: mean over seeds; band: ±1 std", fontsize=10)
-    return save_figure(fig, out, "fig_budget.png", dpi=110, bottom=0.04)
+    return save_figure(fig, out, name, dpi=110, bottom=0.04)
 
 
 def _draw(ax, rows: pd.DataFrame, method: str, x: str, methods: list[str], clip: bool) -> None:

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from _curves import draw_curves
-from _methods import STUDY_PROFILE
+from _methods import STUDY_PROFILES
 
 from benchmark.harness.results import load_results
 
@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     df = load_results(args.results)
     df = df[(df["metric"] == METRIC) & (df["method"].isin(METHODS))
-            & (df["profile"] != STUDY_PROFILE)]  # fig_budget draws the study's
+            & (~df["profile"].isin(STUDY_PROFILES))]  # fig_budget draws the study's
     if df.empty:
         print(f"fig_densify: no runs of {', '.join(METHODS)} under {args.results}; nothing drawn")
         return 0

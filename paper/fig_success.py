@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from _curves import draw_curves
-from _methods import STUDY_PROFILE
+from _methods import STUDY_PROFILES
 
 from benchmark.harness.results import SUCCESS, load_results
 
@@ -21,7 +21,7 @@ from benchmark.harness.results import SUCCESS, load_results
 def plot(results: Path, out: Path, profile: str | None = None) -> Path | None:
     """Draws the figure from the runs under ``results``; returns the PNG path (None: no runs)."""
     df = load_results(results)
-    df = df[df["profile"] == profile] if profile else df[df["profile"] != STUDY_PROFILE]
+    df = df[df["profile"] == profile] if profile else df[~df["profile"].isin(STUDY_PROFILES)]
     df = df[df["metric"] == SUCCESS]
     if df.empty:
         print(f"fig_success: no finished runs under {results}; nothing drawn")
@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--results", type=Path, default=Path("results/runs"))
     parser.add_argument("--out", type=Path, default=Path("paper/figures"))
     parser.add_argument("--profile", default=None,
-                        help=f"only runs of this profile (default: all but {STUDY_PROFILE}'s)")
+                        help="only runs of this profile (default: all but the studies', "
+                             f"{', '.join(STUDY_PROFILES)})")
     args = parser.parse_args(argv)
     plot(args.results, args.out, args.profile)
     return 0

@@ -28,7 +28,7 @@ import pandas as pd
 from _methods import (
     FEW_SEEDS_MARK,
     MIN_SEEDS,
-    STUDY_PROFILE,
+    STUDY_PROFILES,
     Cell,
     Coincidence,
     coincidences,
@@ -63,7 +63,7 @@ def final_per_run(results: Path) -> pd.DataFrame:
     """Returns one row per run: profile, task, method, seed, final success (last evaluation);
     the budget study's runs are left out (fig_budget draws them)."""
     df = load_results(results)
-    df = df[df["profile"] != STUDY_PROFILE]
+    df = df[~df["profile"].isin(STUDY_PROFILES)]
     evals = df[df["metric"] == SUCCESS].sort_values("step")
     return evals.groupby([*CELL, "seed"]).tail(1)[[*CELL, "seed", "value"]]
 

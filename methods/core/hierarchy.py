@@ -77,6 +77,11 @@ class TwoLevelConfig:
     the low level's ``agent.random_eps``)."""
     high_noise_eps: Annotated[float, Range(ge=0)] = 0.05
     """Std of the Gaussian noise on high-level actions while training (paper: 0.05)."""
+    high_reward_bounds: bool = True
+    """Clip the high-level critic's targets to the returns its batch's rewards allow
+    (``SACParams.reward_bounds``). Without it the high-level critic diverged on pick_place
+    (critic loss 1e10 at 20k steps and 1e15 at 120k; issue 29), its actor's pre-tanh means
+    reaching 74."""
     high_future_p: Annotated[float, Range(ge=0, le=1)] = 0.8
     """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
     the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
@@ -185,8 +190,8 @@ class TwoLevelLearner:
         low_clip = (-1.0 / (1.0 - agent.gamma), 0.0)
         self.low = SACAgent(self.obs_dim + self.sub.dim, self.act_dim,
                             agent.sac_params(target_clip=low_clip), ctx.device)
-        self.high = SACAgent(self.obs_dim + self.goal_dim, self.sub.dim, agent.sac_params(),
-                             ctx.device)
+        self.high = SACAgent(self.obs_dim + self.goal_dim, self.sub.dim,
+                             agent.sac_params(reward_bounds=cfg.high_reward_bounds), ctx.device)
         horizon = task.episode_steps
         self.low_buffer = EpisodeBuffer(agent.buffer_episodes, horizon, self.obs_dim, self.sub.dim,
                                         self.act_dim)

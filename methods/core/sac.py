@@ -73,9 +73,10 @@ class AgentConfig:
         check_ranges(self)
 
     def sac_params(self, learn_alpha: bool = False,
-                   target_clip: tuple[float, float] | None = None) -> SACParams:
+                   target_clip: tuple[float, float] | None = None,
+                   reward_bounds: bool = False) -> SACParams:
         """Returns the settings of one SAC agent built from this config."""
-        return SACParams(self, learn_alpha, target_clip)
+        return SACParams(self, learn_alpha, target_clip, reward_bounds)
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,10 @@ class SACParams:
     """Learn the temperature toward entropy -|A| (else it stays ``agent.alpha``)."""
     target_clip: tuple[float, float] | None = None
     """Bounds of the critic's targets (None: unclipped)."""
+    reward_bounds: bool = False
+    """Clip the critic's targets to the returns the batch's rewards allow: from
+    min(r, r / (1 - gamma)) to max(r, r / (1 - gamma)) over the batch's rewards r, for a
+    level whose rewards have no range known in advance (a reward program's)."""
 
 
 ActorTerm = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -210,6 +215,11 @@ class SACAgent:
                 target = r + net.gamma * soft_q
             if clip is not None:  # HER: returns of -1/0 rewards lie in [-1/(1-g), 0]
                 target = target.clamp(*clip)
+            if self.params.reward_bounds:  # no return exceeds what its rewards allow
+                low, high = r.min(), r.max()
+                scale = 1.0 / (1.0 - net.gamma)
+                target = target.clamp(torch.minimum(low, low * scale),
+                                      torch.maximum(high, high * scale))
         q = self.critic(torch.cat([xt, a], -1))  # (2, B)
         critic_loss = (q - target).pow(2).mean(1).sum()  # both critics' mean squared errors
         self.critic_opt.zero_grad(set_to_none=True)

@@ -131,3 +131,27 @@ def test_random_actions_can_leave_the_fingers_to_the_policy():
         assert action[3] == np.float32(policy[3])  # the finger is the policy's sample
         assert explore(agent, x, np.random.default_rng(i), 1.0, 0.0, 4)[3] == np.float32(
             arm[3])  # without keep, the finger is drawn too
+
+
+class _ConstantQ(torch.nn.Module):
+    def __init__(self, value: float) -> None:
+        super().__init__()
+        self.value = value
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.full((2, x.shape[0]), self.value)
+
+
+@pytest.mark.parametrize("bounded", [True, False])
+def test_reward_bounds_keep_a_runaway_target_within_the_returns_rewards_allow(bounded):
+    # A target critic gone to 1e6 (the high level's divergence on pick_place): with bounds,
+    # rewards in [-2, -1] allow returns in [-2 / (1 - gamma), -1] and the loss stays small.
+    torch.manual_seed(0)
+    params = AgentConfig(hidden=16, layers=1, gamma=0.98).sac_params(reward_bounds=bounded)
+    agent = SACAgent(4, 2, params)
+    agent.critic_target = _ConstantQ(1e6)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(32, 4))
+    reward = rng.uniform(-2.0, -1.0, 32)
+    out = agent.update(x, rng.uniform(-1, 1, (32, 2)), reward, x)
+    assert (out["critic_loss"] < 100.0) if bounded else (out["critic_loss"] > 1e11)

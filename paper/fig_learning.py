@@ -1,0 +1,47 @@
+"""The learning study (issue 29): does manipulation learn with reachable subgoals,
+demonstrations used as Nair et al. (2018) use them, and exploration that keeps a grasp?
+
+One column per task; rows: evaluation success against environment steps and against CPU
+hours, and the low level's own success split by whether the robot held the block when the
+window started (``_held``) or not (``_free``): the share of windows whose subgoal asked for
+a change that reached it. Drawn from ``fig_budget``'s code; reads stored results only.
+
+Usage: python paper/fig_learning.py [--results results/runs] [--out paper/figures]
+           [--profile learning] [--unfinished]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from fig_budget import SUCCESS, plot
+
+ROWS = (  # (metric, x axis, y label)
+    (SUCCESS, "step", "evaluation success"),
+    (SUCCESS, "cpu_h", "evaluation success"),
+    ("train/subgoal_reached", "step", "low level: subgoals reached"),
+    ("train/asked_reached_free", "step", "moving subgoals reached,\nblock not held"),
+    ("train/asked_reached_held", "step", "moving subgoals reached,\nblock held"),
+    ("train/high_reward", "step", "high level: mean reward"),
+)
+PROFILE = "learning"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", type=Path, default=Path("results/runs"))
+    parser.add_argument("--out", type=Path, default=Path("paper/figures"))
+    parser.add_argument("--profile", default=PROFILE,
+                        help=f"the study's profile (default: {PROFILE})")
+    parser.add_argument("--unfinished", action="store_true",
+                        help="also draw runs still in progress (to watch a study)")
+    args = parser.parse_args(argv)
+    plot(args.results, args.out, args.profile, args.unfinished, ROWS, "fig_learning.png",
+         "Learning study")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
