@@ -10,7 +10,9 @@ a field of the ``demos`` config part:
   where the critic rates the demonstrated action above the actor's);
 - transitions in the critic's batch, with hindsight relabelling like any replayed episode;
 - start states: a share of training episodes starts from a state along a demonstration
-  (``env.reset(options={"state": ...})`` restores its simulator state and goal).
+  (``env.reset(options={"state": ...})`` restores its simulator state and goal);
+- for a two-level learner, the same at the high level, the subgoal of each window being the
+  state the demonstration reached at its end (``high_level``).
 
 The paper's setting is one demonstration feeding a cloning loss alone (a quarter of a batch,
 no relabelling, not in the critic's batch, no Q-filter, no resets).
@@ -20,14 +22,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any, NamedTuple
+from typing import Annotated, Any, NamedTuple, TypeVar
 
 import numpy as np
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import EVAL_SEED_BASE, TaskSpec
-from methods.core.buffers import EpisodeBuffer, GoalBatch
+from methods.core.buffers import EpisodeBuffer, GoalBatch, HighBatch
 
 
 @dataclass(frozen=True)
@@ -50,7 +52,11 @@ class DemoConfig:
     Q term (paper: false, the cloning loss alone)."""
     relabel: bool = False
     """Whether they are relabelled with hindsight goals like replayed episodes, at
-    ``agent.future_p`` (paper: false)."""
+    ``agent.future_p`` (the high level's at ``two_level.high_future_p``; paper: false)."""
+    high_level: bool = False
+    """Two-level learners: the demonstrations also teach the high level, as windows whose
+    subgoal is the state the demonstration reached at the window's end, used as the low
+    level uses its transitions (paper: false, the low level alone)."""
     reset_p: Annotated[float, Range(ge=0, le=1)] = 0.0
     """Share of training episodes that start from a state along a demonstration (paper: 0)."""
     reset_within: Annotated[int, Range(ge=0)] = 0
@@ -80,7 +86,8 @@ class Demonstration(NamedTuple):
 def demo_seeds(ctx: RunContext, episodes: int) -> list[int]:
     """Returns the seeds of a run's demonstrations: the context's demonstration stream,
     skipping any that is an evaluation seed (so no demonstration shows an evaluated start)."""
-    seeds, i = [], 0
+    seeds: list[int] = []
+    i = 0
     while len(seeds) < episodes:
         seed = ctx.demo_seed(i)
         if not EVAL_SEED_BASE <= seed < 2 * EVAL_SEED_BASE:
@@ -163,6 +170,9 @@ class Demonstrations:
         return demo.states[int(rng.integers(last + 1))]
 
 
-def joined(replay: GoalBatch, demo: GoalBatch) -> GoalBatch:
+Batch = TypeVar("Batch", GoalBatch, HighBatch)
+
+
+def joined(replay: Batch, demo: Batch) -> Batch:
     """Returns a replayed batch with demonstration rows appended (they join the critic)."""
-    return GoalBatch(*(np.concatenate([a, b]) for a, b in zip(replay, demo)))
+    return type(replay)(*(np.concatenate([a, b]) for a, b in zip(replay, demo)))

@@ -205,6 +205,12 @@ class TwoLevelLearner:
             self.obs_norm.update(np.concatenate([d.obs for d in self.demos.played]))
             self.sub_norm.update(np.concatenate([self.sub.project(d.achieved)
                                                  for d in self.demos.played]))
+        self.high_demos: HighBuffer | None = None
+        if self.demos is not None and self.demos.cfg.high_level:
+            self.high_demos = HighBuffer(len(self.demos.played), horizon, cfg.k, self.obs_dim,
+                                         self.goal_dim, self.sub.dim)
+            for demo in self.demos.played:
+                self.high_demos.add_episode(*self._demo_windows(demo))
 
     def low_input(self, obs: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
         """Returns the low level's normalised input [observation, subgoal]."""
@@ -289,6 +295,19 @@ class TwoLevelLearner:
         ends = np.minimum((np.arange(steps) // self.cfg.k + 1) * self.cfg.k, steps)
         return achieved, achieved[ends]
 
+    def _demo_windows(self, demo: Demonstration
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """A demonstration as high-level windows (``HighBuffer.add_episode``'s observations,
+        goals, actions and achieved states): each window's action proposes the state the
+        demonstration reached at the window's end."""
+        steps, k = len(demo.action), self.cfg.k
+        starts = np.arange(0, steps, k)
+        ends = np.minimum(starts + k, steps)
+        achieved = self.sub.project(demo.achieved)
+        action = self.sub.to_action(achieved[ends], achieved[starts]).astype(np.float32)
+        obs = np.concatenate([demo.obs[starts], demo.obs[-1:]])
+        return obs, demo.goal[starts], action, demo.achieved
+
     def train(self, steps: int) -> list[dict[str, float]]:
         """Takes the gradient steps that ``steps`` env steps owe each level (``n_batches``,
         ``update_ratio``, ``high_update_ratio``), a low-level step before each high-level one."""
@@ -355,10 +374,20 @@ class TwoLevelLearner:
     def _high_update(self) -> tuple[dict[str, float], np.ndarray]:
         """One high-level step on a sampled batch; returns the losses and the rewards."""
         h = self.high_buffer.sample(self.agent.batch_size, self.rng, self.cfg.high_future_p)
+        demo = None
+        if self.high_demos is not None and self.demos is not None:
+            cfg = self.demos.cfg
+            d = self.high_demos.sample(self.demos.batch_size(self.agent.batch_size), self.rng,
+                                       self.cfg.high_future_p if cfg.relabel else 0.0)
+            if cfg.in_critic:
+                h = joined(h, d)
+            demo = DemoTerm(self.high_input(d.obs, d.goal), d.action, cfg.bc_weight,
+                            cfg.q_filter)
         targets = self.hooks.high_targets or stored_targets
-        action, reward, done = targets(h, lambda a: self.high_rewards(h, a))
+        batch = h
+        action, reward, done = targets(batch, lambda a: self.high_rewards(batch, a))
         x, next_x = self._update_inputs(h.obs, h.next_obs, h.goal, self.goal_norm)
-        out = self.high.update(x, action, reward, next_x, done=done,
+        out = self.high.update(x, action, reward, next_x, done=done, demo=demo,
                                actor_term=self.hooks.actor_term)
         return out, reward
 

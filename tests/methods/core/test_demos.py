@@ -91,6 +91,31 @@ def test_the_low_levels_critic_batch_holds_the_demonstrations_with_window_subgoa
     assert term is not None and np.array_equal(x[32:], term.x)  # cloned rows are the same
 
 
+def test_demonstrations_teach_the_high_level_windows_that_propose_what_they_reached(tmp_path):
+    task = get_task("pick_place")
+    agent = AgentConfig(hidden=16, layers=1, batch_size=32, warmup_episodes=0)
+    demos = DemoConfig(episodes=1, in_critic=True, high_level=True)
+    learner = TwoLevelLearner(task, agent, TwoLevelConfig(k=5), _ctx(tmp_path),
+                              lambda *b: b[3], demos=demos)
+    assert learner.high_demos is not None and learner.demos is not None
+    demo = learner.demos.played[0]
+    windows = learner.high_demos
+    assert windows.length[0] == len(demo.action)
+    achieved = learner.sub.project(demo.achieved)
+    origin, reached = achieved[5], achieved[10]  # the second window
+    proposed = learner.sub.from_action(windows.action[0, 1], origin)
+    # (a block resting a fraction of a millimetre below its nominal height is clipped)
+    assert np.allclose(proposed, np.clip(reached, learner.sub.low, learner.sub.high),
+                       atol=1e-5)
+    seen = []
+    learner.high.update = lambda x, a, r, nx, done=None, demo=None, actor_term=None: (  # type: ignore[method-assign]
+        seen.append((x, demo)) or {"critic_loss": 0.0})
+    learner.rollout()
+    learner.train(1)
+    x, term = seen[0]
+    assert len(x) == 32 + 8 and term is not None and np.array_equal(x[32:], term.x)
+
+
 class _BowlQ(torch.nn.Module):
     """A stand-in critic: Q(s, a) = -||a - best||^2, the same for both twins."""
 
