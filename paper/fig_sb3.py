@@ -82,10 +82,10 @@ def plot(results: Path, out: Path) -> Path | None:
         _panel(ax, task, [r for r in runs if r["config"]["task"] == task])
     episodes = sorted({r["config"]["episodes"] for r in runs})
     unfinished = sum(not r.get("finished") for r in runs)
-    fig.suptitle("The suite's sac against stable-baselines3 SAC+HER at identical settings "
-                 f"({', '.join(map(str, episodes))} evaluation episodes"
-                 + (f"; {unfinished} run(s) unfinished" if unfinished else "")
-                 + ")\nline: mean over seeds; band: ±1 std", fontsize=9)
+    fig.suptitle("rsbench sac vs SB3 SAC+HER, identical settings\n"
+                 f"{', '.join(map(str, episodes))} evaluation episodes; line: mean over "
+                 "seeds, band: ±1 std"
+                 + (f"; {unfinished} run(s) unfinished" if unfinished else ""), fontsize=9)
     return save_figure(fig, out, NAME, dpi=110)
 
 

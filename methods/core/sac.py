@@ -15,7 +15,7 @@ import torch
 from benchmark.floor.ranges import Range, check_ranges
 from methods.core.nets import SquashedGaussianActor, TwinQ
 
-LEARNER_VERSION = 3
+LEARNER_VERSION = 4
 """The version of the SAC update's numbers, part of every learning run's identity from 2 on
 (``ResolvedConfig.identity``): a run made by another version has another run id, so a
 sweep does not take it for finished and ``rsbench reproduce`` says why it cannot replay it.
@@ -25,6 +25,9 @@ Bump it when a change alters a learner's numbers for an unchanged config.
 2. the gradients written out by hand: the same losses, equal to float rounding;
 3. autograd's gradients again, the one form kept: the written-out form was no faster end to
    end at quick's schedule (docs/speed.md).
+4. issue 29: the high-level critic's targets clipped to what its rewards allow, the
+   reachable subgoal space and its per-entry reach test by default, demonstrations drawn
+   from their own seeds (docs/learning-study.md).
 """
 
 

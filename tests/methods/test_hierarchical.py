@@ -203,7 +203,7 @@ def _train_values(run_dir, name):
 def test_the_low_levels_own_success_is_logged_with_the_distance_it_ends_at(tmp_path):
     """subgoal_reached is the share of windows ending within subgoal_eps of their subgoal:
     with eps larger than the whole subgoal space every window reaches it, and with a tiny
-    eps none does, while the logged gap is the same in both runs."""
+    eps none does."""
     runs = {}
     for eps in ("10.0", "1e-9"):
         planned = plan(RunSpec("smoke", "reach", "hier", 0, (f"two_level.subgoal_eps={eps}",)),
@@ -216,8 +216,10 @@ def test_the_low_levels_own_success_is_logged_with_the_distance_it_ends_at(tmp_p
     assert set(_train_values(runs["1e-9"], "train/subgoal_reached")) == {0.0}
     assert set(_train_values(runs["1e-9"], "train/subgoal_asked")) == {1.0}
     assert set(_train_values(runs["1e-9"], "train/asked_reached")) == {0.0}
+    # The gap is logged in units of the reach test (here eps): less than a metre either way.
     gaps = _train_values(runs["1e-9"], "train/subgoal_gap")
-    assert len(gaps) == 2 and all(0 < g < 1 for g in gaps)
+    assert len(gaps) == 2 and all(0 < g * 1e-9 < 1 for g in gaps)
+    assert all(0 < g * 10.0 < 1 for g in _train_values(runs["10.0"], "train/subgoal_gap"))
 
 
 def test_a_method_without_an_accepted_first_program_fails_clearly(tmp_path, monkeypatch):
