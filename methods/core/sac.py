@@ -110,10 +110,10 @@ def explore(agent: SACAgent, x: np.ndarray, rng: np.random.Generator, random_eps
     up), else a policy sample plus Gaussian noise of std ``noise_eps``, clipped to [-1, 1].
     A uniform action leaves the entries ``keep`` (the fingers) to the policy's sample."""
     if warmup or rng.random() < random_eps:
-        action = rng.uniform(-1.0, 1.0, act_dim).astype(np.float32)
+        uniform = rng.uniform(-1.0, 1.0, act_dim).astype(np.float32)
         if keep:
-            action[list(keep)] = agent.act(x, False)[list(keep)]
-        return action
+            uniform[list(keep)] = agent.act(x, False)[list(keep)]
+        return uniform
     action = agent.act(x, False) + noise_eps * rng.standard_normal(act_dim)
     return np.clip(action, -1.0, 1.0).astype(np.float32)
 
