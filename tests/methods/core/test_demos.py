@@ -180,3 +180,19 @@ def test_reward_bounds_keep_a_runaway_target_within_the_returns_rewards_allow(bo
     reward = rng.uniform(-2.0, -1.0, 32)
     out = agent.update(x, rng.uniform(-1, 1, (32, 2)), reward, x)
     assert (out["critic_loss"] < 100.0) if bounded else (out["critic_loss"] > 1e11)
+
+
+@pytest.mark.parametrize("method", ["vgrs", "hier", "sac", "l2r"])
+def test_the_paper_profile_keeps_the_papers_setting_of_every_lever(method):
+    from benchmark.harness.config import load_profile, resolve
+
+    paper = resolve(load_profile("paper"), "pick_place", method).method
+    study = resolve(load_profile("learning"), "pick_place", method).method
+    assert paper.demos == DemoConfig(episodes=1)  # one demonstration, cloning alone
+    assert paper.agent.random_eps == 0.2 and paper.agent.random_fingers
+    assert study.demos.episodes == 20 and study.demos.q_filter and study.demos.reset_p == 0.5
+    assert not study.agent.random_fingers and study.agent.random_eps == 0.1
+    if hasattr(paper, "two_level"):
+        assert (paper.two_level.subgoals, paper.two_level.subgoal_eps) == ("paper", 0.05)
+        assert (study.two_level.subgoals, study.two_level.subgoal_eps) == ("reachable", 0.0)
+        assert paper.two_level.high_random_eps == 0.2
