@@ -95,15 +95,10 @@ class HAC(Method):
 
     def high_targets(self, h: HighBatch, reward_of: RewardOf) -> HighTargets:
         """Hindsight actions on half the batch, then the missed tests' penalty."""
-        action, swap = h.action, np.zeros(len(h.action), bool)
-        if self.cfg.hindsight_actions:
-            # Hindsight action transitions (section 4.2): as if the high level had proposed
-            # the state the low level reached.
-            sub = self.learner.sub
-            origin = sub.project(h.start_achieved)
-            reached = sub.to_action(sub.project(h.next_achieved), origin)
-            swap = self.learner.rng.random(len(action)) < 0.5
-            action = np.where(swap[:, None], reached, action).astype(np.float32)
+        # Hindsight action transitions (section 4.2): as if the high level had proposed the
+        # state the low level reached, on half the batch.
+        action, swap = self.learner.hindsight_actions(h, 0.5 if self.cfg.hindsight_actions
+                                                      else 0.0)
         reward = reward_of(action)
         # Subgoal-testing transitions (section 4.3): a tested subgoal the low level missed,
         # with the action the high level proposed, is penalised -k and not bootstrapped.

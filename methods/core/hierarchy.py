@@ -77,6 +77,10 @@ class TwoLevelConfig:
     the low level's ``agent.random_eps``)."""
     high_noise_eps: Annotated[float, Range(ge=0)] = 0.05
     """Std of the Gaussian noise on high-level actions while training (paper: 0.05)."""
+    hindsight_share: Annotated[float, Range(ge=0, le=1)] = 0.0
+    """Share of sampled high-level windows whose action becomes the subgoal the low level
+    reached (HAC's hindsight action transitions, Levy et al. 2019), so the high level learns
+    what its proposals lead to; hac sets its own (``hac.hindsight_actions``; paper: 0)."""
     high_reward_bounds: bool = True
     """Clip the high-level critic's targets to the returns its batch's rewards allow
     (``SACParams.reward_bounds``). Without it the high-level critic diverged on pick_place
@@ -144,11 +148,6 @@ class TwoLevelHooks:
 def _joined(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """Returns normalised [observation, goal] as float32 (copied only when not already)."""
     return np.concatenate([obs, goal], -1).astype(np.float32, copy=False)
-
-
-def stored_targets(batch: HighBatch, reward_of: RewardOf) -> HighTargets:
-    """The default ``high_targets``: the proposed actions as stored, rewarded as sampled."""
-    return HighTargets(batch.action, reward_of(batch.action), None)
 
 
 class TwoLevelLearner:
@@ -371,6 +370,18 @@ class TwoLevelLearner:
         return np.asarray(self.high_reward(h.next_achieved, subgoal, h.goal, env_return),
                           dtype=np.float32)
 
+    def hindsight_actions(self, h: HighBatch, share: float) -> tuple[np.ndarray, np.ndarray]:
+        """Hindsight action transitions (Levy et al. 2019, section 4.2): a ``share`` of the
+        batch's windows take, as their action, the subgoal the low level reached, as if the
+        high level had proposed it. Returns the actions and which were replaced; draws from
+        ``rng`` only when ``share`` > 0."""
+        if share <= 0:
+            return h.action, np.zeros(len(h.action), bool)
+        origin = self.sub.project(h.start_achieved)
+        reached = self.sub.to_action(self.sub.project(h.next_achieved), origin)
+        swap = self.rng.random(len(h.action)) < share
+        return np.where(swap[:, None], reached, h.action).astype(np.float32), swap
+
     def _high_update(self) -> tuple[dict[str, float], np.ndarray]:
         """One high-level step on a sampled batch; returns the losses and the rewards."""
         h = self.high_buffer.sample(self.agent.batch_size, self.rng, self.cfg.high_future_p)
@@ -383,9 +394,11 @@ class TwoLevelLearner:
                 h = joined(h, d)
             demo = DemoTerm(self.high_input(d.obs, d.goal), d.action, cfg.bc_weight,
                             cfg.q_filter)
-        targets = self.hooks.high_targets or stored_targets
-        batch = h
-        action, reward, done = targets(batch, lambda a: self.high_rewards(batch, a))
+        if self.hooks.high_targets is not None:
+            action, reward, done = self.hooks.high_targets(h, lambda a: self.high_rewards(h, a))
+        else:  # the actions as stored (or, at hindsight_share, as reached), every one bootstrapped
+            action, _ = self.hindsight_actions(h, self.cfg.hindsight_share)
+            reward, done = self.high_rewards(h, action), None
         x, next_x = self._update_inputs(h.obs, h.next_obs, h.goal, self.goal_norm)
         out = self.high.update(x, action, reward, next_x, done=done, demo=demo,
                                actor_term=self.hooks.actor_term)

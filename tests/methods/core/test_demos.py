@@ -196,3 +196,19 @@ def test_the_paper_profile_keeps_the_papers_setting_of_every_lever(method):
         assert (paper.two_level.subgoals, paper.two_level.subgoal_eps) == ("paper", 0.05)
         assert (study.two_level.subgoals, study.two_level.subgoal_eps) == ("reachable", 0.0)
         assert paper.two_level.high_random_eps == 0.2
+
+
+def test_hindsight_actions_propose_what_the_low_level_reached(tmp_path):
+    task = get_task("pick_place")
+    agent = AgentConfig(hidden=16, layers=1, batch_size=16, warmup_episodes=0)
+    learner = TwoLevelLearner(task, agent, TwoLevelConfig(k=5, hindsight_share=1.0),
+                              _ctx(tmp_path), lambda *b: b[3])
+    learner.rollout()
+    h = learner.high_buffer.sample(16, learner.rng, 0.0)
+    action, swap = learner.hindsight_actions(h, 1.0)
+    assert swap.all()
+    reached = np.clip(learner.sub.project(h.next_achieved), learner.sub.low, learner.sub.high)
+    proposed = learner.sub.from_action(action, learner.sub.project(h.start_achieved))
+    assert np.allclose(proposed, reached, atol=1e-5)
+    kept, none = learner.hindsight_actions(h, 0.0)
+    assert np.array_equal(kept, h.action) and not none.any()
