@@ -309,7 +309,8 @@ def run_one(out: Path, env_id: str, learner: str, seed: int, study: Study) -> Pa
 def load_runs(out: Path) -> list[dict[str, Any]]:
     """Returns the stored runs under ``out`` (``<task>/<learner>/seed<N>.json``), unfinished
     ones included, sorted by task, learner and seed."""
-    runs = [json.loads(p.read_text()) for p in sorted(Path(out).glob("*/*/seed*.json"))]
+    # Every JSON file two levels down is a run (the suite's run folders are not involved).
+    runs = [json.loads(p.read_text()) for p in sorted(Path(out).glob("*/*/*.json"))]
     runs = [r for r in runs if r.get("evaluations")]
     return sorted(runs, key=lambda r: (r["config"]["task"], r["config"]["learner"],
                                        r["config"]["seed"]))

@@ -69,7 +69,7 @@ def test_a_numeric_field_without_a_range_is_found():
 
 
 def test_every_part_is_defined_once_and_named_alike_by_every_method():
-    assert set(part_tables()) == {"agent", "two_level", "feedback"}
+    assert set(part_tables()) == {"agent", "two_level", "demos", "feedback"}
     assert sum("agent" in parts_of(METHODS.get(m).Config) for m in METHODS) >= 10
 
 
