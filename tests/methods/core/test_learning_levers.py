@@ -194,7 +194,7 @@ def test_the_paper_profile_keeps_the_papers_setting_of_every_lever(method):
     assert not study.agent.random_fingers and study.agent.random_eps == 0.1
     if hasattr(paper, "two_level"):
         assert (paper.two_level.subgoals, paper.two_level.subgoal_eps) == ("paper", 0.05)
-        assert (study.two_level.subgoals, study.two_level.subgoal_eps) == ("reachable", 0.0)
+        assert (study.two_level.subgoals, study.two_level.subgoal_eps) == ("paper", 0.05)
         assert paper.two_level.high_random_eps == 0.2
 
 
