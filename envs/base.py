@@ -57,11 +57,6 @@ class SubgoalSpace:
         """The reach tolerance of every entry (``tolerance``, or 0.05 each)."""
         return self.tolerance or (DEFAULT_TOLERANCE,) * len(self.indices)
 
-    @property
-    def unit_names(self) -> tuple[str, ...]:
-        """The unit of every entry (``units``, or metres each)."""
-        return self.units or ("m",) * len(self.indices)
-
 
 DEFAULT_TOLERANCE = 0.05
 """The reach tolerance of a subgoal entry whose space states none (metres)."""

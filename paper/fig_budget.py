@@ -152,16 +152,19 @@ def _draw(ax, rows: pd.DataFrame, method: str, x: str, methods: list[str], clip:
     ax.fill_between(xs, lo, hi, alpha=0.15, color=look.color)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None, profile: str = STUDY_PROFILE,
+         rows: tuple[tuple[str, str, str], ...] = ROWS, name: str = "fig_budget.png",
+         title: str = "Budget study", doc: str | None = __doc__) -> int:
+    """The command line of a study's figure (this one's, and ``fig_learning``'s)."""
+    parser = argparse.ArgumentParser(description=(doc or "").splitlines()[0])
     parser.add_argument("--results", type=Path, default=Path("results/runs"))
     parser.add_argument("--out", type=Path, default=Path("paper/figures"))
-    parser.add_argument("--profile", default=STUDY_PROFILE,
-                        help=f"the study's profile (default: {STUDY_PROFILE})")
+    parser.add_argument("--profile", default=profile,
+                        help=f"the study's profile (default: {profile})")
     parser.add_argument("--unfinished", action="store_true",
                         help="also draw runs still in progress (to watch a study)")
     args = parser.parse_args(argv)
-    plot(args.results, args.out, args.profile, args.unfinished)
+    plot(args.results, args.out, args.profile, args.unfinished, rows, name, title)
     return 0
 
 

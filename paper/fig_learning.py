@@ -12,11 +12,10 @@ Usage: python paper/fig_learning.py [--results results/runs] [--out paper/figure
 
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 
-from fig_budget import SUCCESS, plot
+from fig_budget import SUCCESS
+from fig_budget import main as budget_main
 
 ROWS = (  # (metric, x axis, y label)
     (SUCCESS, "step", "evaluation success"),
@@ -30,17 +29,7 @@ PROFILE = "learning"
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--results", type=Path, default=Path("results/runs"))
-    parser.add_argument("--out", type=Path, default=Path("paper/figures"))
-    parser.add_argument("--profile", default=PROFILE,
-                        help=f"the study's profile (default: {PROFILE})")
-    parser.add_argument("--unfinished", action="store_true",
-                        help="also draw runs still in progress (to watch a study)")
-    args = parser.parse_args(argv)
-    plot(args.results, args.out, args.profile, args.unfinished, ROWS, "fig_learning.png",
-         "Learning study")
-    return 0
+    return budget_main(argv, PROFILE, ROWS, "fig_learning.png", "Learning study", __doc__)
 
 
 if __name__ == "__main__":

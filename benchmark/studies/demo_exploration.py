@@ -31,8 +31,8 @@ def play(task: Any, env: Any, seed: int, rng: np.random.Generator, random_eps: f
     the object entries moved past their tolerance), -1 for a step never reached."""
     obs, _ = env.reset(seed=seed)
     space = task.subgoal_space
-    objects = [i for i, u in zip(space.indices, space.unit_names)
-               if i not in _hand_entries(task)]
+    # The object entries: the paper's subgoal space (the block; the door and knob angles).
+    objects = list(task.subgoals("paper").indices)
     tol = np.asarray(space.tolerances)[[space.indices.index(i) for i in objects]]
     start = np.asarray(obs["achieved_goal"])[objects]
     held_at, moved_at, info, done, t = -1, -1, {}, False, 0
@@ -55,11 +55,6 @@ def play(task: Any, env: Any, seed: int, rng: np.random.Generator, random_eps: f
             moved_at = t
         done = terminated or truncated
     return bool(info.get("is_success", False)), held_at, moved_at
-
-
-def _hand_entries(task: Any) -> set[int]:
-    """Achieved-goal entries that are the hand itself (the rest are objects)."""
-    return {"pick_place": {3, 4, 5}, "bin": {3, 4, 5}, "kitchen": {2, 3, 4}}.get(task.name, set())
 
 
 def main(argv: list[str] | None = None) -> None:

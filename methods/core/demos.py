@@ -29,7 +29,8 @@ import numpy as np
 from benchmark.floor.context import RunContext
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import EVAL_SEED_BASE, TaskSpec
-from methods.core.buffers import EpisodeBuffer, GoalBatch, HighBatch
+from methods.core.buffers import EpisodeBuffer, GoalBatch, HighBatch, play_episode
+from methods.core.sac import DemoTerm
 
 
 @dataclass(frozen=True)
@@ -99,21 +100,15 @@ def demo_seeds(ctx: RunContext, episodes: int) -> list[int]:
 def play_demonstration(env: Any, task: TaskSpec, seed: int, keep_states: bool) -> Demonstration:
     """Plays the task's scripted demo from ``env.reset(seed=seed)``, saving the simulator
     state before every step when ``keep_states``."""
-    obs, _ = env.reset(seed=seed)
-    o, ag, g, acts, states = [obs["observation"]], [obs["achieved_goal"]], [], [], []
-    done, info = False, {}
-    while not done:
-        if keep_states:
+    states: list[dict[str, np.ndarray]] = []
+
+    def choose(obs: dict[str, np.ndarray]) -> np.ndarray:
+        if keep_states:  # the state the demonstrated action is taken from
             states.append(env.unwrapped.save_state())
-        action = np.asarray(task.demo_policy(obs), dtype=np.float32)
-        g.append(obs["desired_goal"])
-        obs, _, terminated, truncated, info = env.step(action)
-        o.append(obs["observation"])
-        ag.append(obs["achieved_goal"])
-        acts.append(action)
-        done = terminated or truncated
-    return Demonstration(np.array(o), np.array(ag), np.array(g), np.array(acts), states,
-                         bool(info.get("is_success", False)))
+        return np.asarray(task.demo_policy(obs), dtype=np.float32)
+
+    ep = play_episode(env, seed, choose, lambda: None)  # not training steps
+    return Demonstration(ep.obs, ep.achieved, ep.goal, ep.action, states, ep.success)
 
 
 class Demonstrations:
@@ -136,12 +131,11 @@ class Demonstrations:
                              "(its env has no save_state); set demos.reset_p = 0")
         self.played = [play_demonstration(env, task, seed, cfg.reset_p > 0)
                        for seed in demo_seeds(ctx, cfg.episodes)]
+        laid_out = [goals(demo) for demo in self.played]
         first = self.played[0]
-        achieved, goal = goals(first)
         self.buffer = EpisodeBuffer(cfg.episodes, task.episode_steps, first.obs.shape[1],
-                                    achieved.shape[1], first.action.shape[1])
-        for demo in self.played:
-            achieved, goal = goals(demo)
+                                    laid_out[0][0].shape[1], first.action.shape[1])
+        for demo, (achieved, goal) in zip(self.played, laid_out):
             self.buffer.add_episode(demo.obs, achieved, goal, demo.action)
 
     @property
@@ -176,3 +170,13 @@ Batch = TypeVar("Batch", GoalBatch, HighBatch)
 def joined(replay: Batch, demo: Batch) -> Batch:
     """Returns a replayed batch with demonstration rows appended (they join the critic)."""
     return type(replay)(*(np.concatenate([a, b]) for a, b in zip(replay, demo)))
+
+
+def with_demonstrations(cfg: DemoConfig, replay: Batch, demo: Batch,
+                        inputs: Callable[[np.ndarray, np.ndarray], np.ndarray]
+                        ) -> tuple[Batch, DemoTerm]:
+    """Returns one update's batch (the demonstration rows appended where ``in_critic``) and
+    its cloning term on them; ``inputs`` maps (observations, goals) to normalised inputs."""
+    batch = joined(replay, demo) if cfg.in_critic else replay
+    return batch, DemoTerm(inputs(demo.obs, demo.goal), demo.action, cfg.bc_weight,
+                           cfg.q_filter)

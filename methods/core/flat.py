@@ -17,10 +17,10 @@ import numpy as np
 from benchmark.floor.context import RunContext
 from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer, play_episode
-from methods.core.demos import DemoConfig, Demonstrations, joined
+from methods.core.demos import DemoConfig, Demonstrations, with_demonstrations
 from methods.core.deploy import FlatPolicy
 from methods.core.normalizer import Normalizer
-from methods.core.sac import AgentConfig, DemoTerm, SACAgent, explore
+from methods.core.sac import AgentConfig, SACAgent, explore
 from methods.core.schedule import due_updates
 
 # (next_achieved (N, D), goal (N, D)) -> rewards (N,)
@@ -97,11 +97,9 @@ class FlatGoalLearner:
             b = self.buffer.sample(cfg.batch_size, self.rng, cfg.future_p)
             demo = None
             if self.demos is not None:
-                d = self.demos.sample(cfg.batch_size, self.rng, cfg.future_p)
-                if self.demos.cfg.in_critic:
-                    b = joined(b, d)
-                demo = DemoTerm(self._input(d.obs, d.goal), d.action, self.demos.cfg.bc_weight,
-                                self.demos.cfg.q_filter)
+                b, demo = with_demonstrations(
+                    self.demos.cfg, b, self.demos.sample(cfg.batch_size, self.rng, cfg.future_p),
+                    self._input)
             reward = np.asarray(self.reward(b.next_achieved, b.goal), dtype=np.float32)
             out = self.agent.update(self._input(b.obs, b.goal), b.action, reward,
                                     self._input(b.next_obs, b.goal), demo=demo)

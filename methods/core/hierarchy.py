@@ -25,10 +25,15 @@ from benchmark.floor.context import RunContext
 from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.core.buffers import EpisodeBuffer, HighBatch, HighBuffer
-from methods.core.demos import DemoConfig, Demonstration, Demonstrations, joined
+from methods.core.demos import (
+    DemoConfig,
+    Demonstration,
+    Demonstrations,
+    with_demonstrations,
+)
 from methods.core.deploy import SubgoalMap, TwoLevelPolicy
 from methods.core.normalizer import Normalizer
-from methods.core.sac import ActorTerm, AgentConfig, DemoTerm, SACAgent, explore
+from methods.core.sac import ActorTerm, AgentConfig, SACAgent, explore
 from methods.core.schedule import due_updates
 
 # (next_achieved (N, D), subgoal (N, D), goal (N, D), env_return (N,)) -> rewards (N,)
@@ -347,11 +352,9 @@ class TwoLevelLearner:
         b = self.low_buffer.sample(agent.batch_size, self.rng, agent.future_p)
         demo = None
         if self.demos is not None:
-            d = self.demos.sample(agent.batch_size, self.rng, agent.future_p)
-            if self.demos.cfg.in_critic:
-                b = joined(b, d)
-            demo = DemoTerm(self.low_input(d.obs, d.goal), d.action, self.demos.cfg.bc_weight,
-                            self.demos.cfg.q_filter)
+            b, demo = with_demonstrations(
+                self.demos.cfg, b, self.demos.sample(agent.batch_size, self.rng, agent.future_p),
+                self.low_input)
         # DESIGN.md section 1: the low level is rewarded -1 until it reaches the subgoal.
         reward = self.sub.reached(b.next_achieved, b.goal).astype(np.float32) - 1.0
         x, next_x = self._update_inputs(b.obs, b.next_obs, b.goal, self.sub_norm)
@@ -390,10 +393,7 @@ class TwoLevelLearner:
             cfg = self.demos.cfg
             d = self.high_demos.sample(self.demos.batch_size(self.agent.batch_size), self.rng,
                                        self.cfg.high_future_p if cfg.relabel else 0.0)
-            if cfg.in_critic:
-                h = joined(h, d)
-            demo = DemoTerm(self.high_input(d.obs, d.goal), d.action, cfg.bc_weight,
-                            cfg.q_filter)
+            h, demo = with_demonstrations(cfg, h, d, self.high_input)
         if self.hooks.high_targets is not None:
             action, reward, done = self.hooks.high_targets(h, lambda a: self.high_rewards(h, a))
         else:  # the actions as stored (or, at hindsight_share, as reached), every one bootstrapped
