@@ -122,7 +122,8 @@ class DirectVLM(Method):
             self.sub.project(obs["achieved_goal"])
         try:
             answer = ask_vector(self.ctx, self.task, PLANNER, obs,
-                                (self.sub.dim, self.goal_dim), self.cfg.state_decimals, frames)
+                                (self.sub.dim, self.goal_dim), self.cfg.state_decimals, frames,
+                                  space=self.sub.space)
         except ModelAnswerError as exc:
             self.bad_answers += 1
             if self.bad_answers <= self.cfg.max_logged_errors:

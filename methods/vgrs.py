@@ -74,7 +74,8 @@ class VGRS(Method):
     def __init__(self, task: TaskSpec, cfg: VGRSConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
         # Step 1: the coder's program (asked for when learning starts) rewards the high level.
-        self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs)
+        self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs,
+                                        space=task.subgoals(cfg.two_level.subgoals))
         # Steps 2 and 3: two-level SAC; each sampled high-level batch is rewarded by the
         # version in force, so old windows are relabelled as soon as a new one exists.
         self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward,

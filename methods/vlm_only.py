@@ -87,7 +87,8 @@ class VLMOnly(Method):
 
     def __init__(self, task: TaskSpec, cfg: VLMOnlyConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
-        self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs, role="critic")
+        self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs, role="critic",
+                                        space=task.subgoals(cfg.two_level.subgoals))
         self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward,
                                        demos=cfg.demos)
         self.feedback = FeedbackLoop(cfg.feedback, ctx, self.reward, self._refine)

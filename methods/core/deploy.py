@@ -102,6 +102,7 @@ class SubgoalMap:
     """
 
     def __init__(self, space: SubgoalSpace, reach: float = 0.0, eps: float = 0.0) -> None:
+        self.space = space
         self.idx = np.asarray(space.indices)
         self.low, self.high = np.asarray(space.low), np.asarray(space.high)
         self.relative = reach > 0

@@ -33,7 +33,7 @@ from benchmark.floor.fm.prompts import ask_stage, cut_off_phrase
 from benchmark.floor.fm.request import Image
 from benchmark.floor.fm.stages import PromptStage
 from benchmark.floor.reward_code.extract import fenced_blocks
-from envs.base import TaskSpec
+from envs.base import SubgoalSpace, TaskSpec
 
 
 class ModelAnswerError(RsbenchError):
@@ -87,16 +87,18 @@ def parse_vector(text: str, sizes: tuple[int, ...]) -> np.ndarray:
 
 def ask_vector(ctx: RunContext, task: TaskSpec, stage: PromptStage, obs: dict[str, np.ndarray],
                sizes: tuple[int, ...], decimals: int,
-               frames: Sequence[Image] = ()) -> ControlAnswer:
+               frames: Sequence[Image] = (),
+               space: SubgoalSpace | None = None) -> ControlAnswer:
     """Asks ``stage`` (a policy or planner stage) for a vector of one of the lengths ``sizes``,
-    given the observation and frames.
+    given the observation and frames; ``space`` is the learner's subgoal space, which the
+    prompt describes (None: the task's).
 
     Raises:
         ModelAnswerError: the answer could not be read as such a vector, or was cut off.
     """
     state = state_payload(obs, decimals)
     answer = ask_stage(ctx.fm, stage, task, frames, context={"state": state},
-                       state=json.dumps(state))
+                       space=space, state=json.dumps(state))
     standin = is_standin(answer.model)
     try:
         if answer.cut_off:

@@ -29,7 +29,7 @@ from benchmark.floor.fm.standins import describe_frames, refine_program, write_f
 from benchmark.floor.ranges import Range, check_ranges
 from benchmark.floor.reward_code import RewardCodeError, compile_reward, extract_code
 from benchmark.floor.runlog import CRITIC_FRAMES
-from envs.base import TaskSpec, record_episode
+from envs.base import SubgoalSpace, TaskSpec, record_episode
 from methods.core.hierarchy import EpisodeLog
 from methods.core.reward_repair import CoderAnswer, SynthesisResult, gateway_repairer, synthesize
 from methods.core.stagnation import StagnationDetector
@@ -104,10 +104,12 @@ class RewardSynthesizer:
     """The current reward program and its versions (1, 2, ...)."""
 
     def __init__(self, task: TaskSpec, ctx: RunContext, max_repairs: int,
-                 role: str = "coder") -> None:
+                 role: str = "coder", space: SubgoalSpace | None = None) -> None:
         self.task, self.ctx, self.max_repairs = task, ctx, max_repairs
         self.role = role
         """The FM role that writes and repairs programs (``critic``: the single VLM)."""
+        self.space = space
+        """The learner's subgoal space, which the prompts describe (None: the task's)."""
         self.program: Any = None
         self.version = 0
         self.sources: list[str] = []
@@ -128,7 +130,7 @@ class RewardSynthesizer:
     def initial(self) -> None:
         """Asks the coder for version 1 from the instruction and the reward API."""
         answer = ask_stage(self.ctx.fm, INITIAL, self.task, role=self.role,
-                           context={"version": 1})
+                           context={"version": 1}, space=self.space)
         result = self._synthesize(answer, 1)
         if result.program is None and result.all_cut_off:
             why = all_cut_off_message(len(result.attempts), self.ctx.fm.cfg.max_tokens)
@@ -155,7 +157,8 @@ class RewardSynthesizer:
         if stage.frames:
             keep_frames(self.ctx, frames)
         answer = ask_stage(self.ctx.fm, stage, self.task, frames if stage.frames else (),
-                           role=self.role, context=context, program=current.strip(),
+                           role=self.role, context=context, space=self.space,
+                           program=current.strip(),
                            version=self.version, next_version=nxt, diagnosis=diagnosis,
                            n_frames=len(frames), **values)
         if not answer.cut_off and _repeats(answer.text, current, self.task):

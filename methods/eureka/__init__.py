@@ -237,7 +237,8 @@ class Eureka(Method):
 
     def __init__(self, task: TaskSpec, cfg: EurekaConfig, ctx: RunContext) -> None:
         super().__init__(task, cfg, ctx)
-        self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs)
+        self.reward = RewardSynthesizer(task, ctx, cfg.max_repairs,
+                                        space=task.subgoals(cfg.two_level.subgoals))
         self.learner = TwoLevelLearner(task, cfg.agent, cfg.two_level, ctx, self.reward,
                                        demos=cfg.demos)
         self.feedback = FeedbackLoop(cfg.feedback, ctx, self.reward, self._reflect)

@@ -37,12 +37,16 @@ def describe_api(api: Any) -> str:
     return "\n".join(lines)
 
 
-def base_vars(task) -> dict[str, str]:
-    """Returns the placeholders every template of ``task`` may use."""
+def base_vars(task, space: Any = None) -> dict[str, str]:
+    """Returns the placeholders every template of ``task`` may use; ``$coordinates`` names the
+    entries a subgoal sets in ``space``, the learner's subgoal space (by default the task's
+    ``subgoal_space``), so that the prompt describes the subgoals the model's code is given."""
     sig = task.reward_signature
-    space = task.subgoal_space
+    space = space or task.subgoal_space
     bounds = ", ".join(f"entry {i} in [{lo:.2f}, {hi:.2f}]"
                        for i, lo, hi in zip(space.indices, space.low, space.high))
+    if set(space.indices) < set(task.subgoal_space.indices):
+        bounds += " (a subgoal row's other entries hold the state reached)"
     return {
         "instruction": task.instruction,
         "signature": f"def {sig.function}({', '.join(sig.args)}):",
@@ -68,15 +72,17 @@ def template_path(task_name: str, stage: str) -> Path:
     return path
 
 
-def render(task, stage: str, **values: Any) -> list[dict[str, str]]:
-    """Renders ``prompts/<task>/<stage>.md`` into chat messages (system, user)."""
+def render(task, stage: str, *, space: Any = None,
+           **values: Any) -> list[dict[str, str]]:
+    """Renders ``prompts/<task>/<stage>.md`` into chat messages (system, user); ``space`` is
+    the learner's subgoal space (``base_vars``)."""
     path = template_path(task.name, stage)
     text = path.read_text(encoding="utf-8")
     sections = dict(re.findall(r"^# (system|user)\n(.*?)(?=^# (?:system|user)\n|\Z)", text,
                                flags=re.S | re.M))
     if "user" not in sections:
         raise RsbenchError(f"prompt {path} has no '# user' section")
-    mapping = {**base_vars(task), **{k: str(v) for k, v in values.items()}}
+    mapping = {**base_vars(task, space), **{k: str(v) for k, v in values.items()}}
     messages = []
     for role in ("system", "user"):
         if role in sections:
@@ -90,12 +96,14 @@ def render(task, stage: str, **values: Any) -> list[dict[str, str]]:
 
 def ask_stage(fm: FMGateway, stage: PromptStage, task: Any, images: Sequence[Image] = (),
               *, messages: list[dict[str, str]] | None = None, role: str | None = None,
-              context: dict[str, Any] | None = None, **values: Any) -> FMResponse:
-    """Asks one stage: renders its template with ``values`` (unless ``messages`` are given, as
-    in a repair conversation), and sends it to the stage's role (or ``role``) with the
-    stand-in context ``{"task", "stage", **context}`` and the task and stage as labels."""
+              context: dict[str, Any] | None = None, space: Any = None,
+              **values: Any) -> FMResponse:
+    """Asks one stage: renders its template with ``values`` and the learner's subgoal
+    ``space`` (unless ``messages`` are given, as in a repair conversation), and sends it
+    to the stage's role (or ``role``) with the stand-in context
+    ``{"task", "stage", **context}`` and the task and stage as labels."""
     if messages is None:
-        messages = render(task, stage.name, **values)
+        messages = render(task, stage.name, space=space, **values)
     fields = {"task": task.name, "stage": stage.name, **(context or {})}
     return fm.complete(role or stage.role, messages, images, context=fields,
                        meta={"task": task.name, "stage": stage.name})

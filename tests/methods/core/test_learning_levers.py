@@ -4,6 +4,7 @@ fingers."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -212,3 +213,31 @@ def test_hindsight_actions_propose_what_the_low_level_reached(tmp_path):
     assert np.allclose(proposed, reached, atol=1e-5)
     kept, none = learner.hindsight_actions(h, 0.0)
     assert np.array_equal(kept, h.action) and not none.any()
+
+
+@pytest.mark.parametrize("name, entries", [("paper", [0, 1, 2]), ("reachable", list(range(6)))])
+def test_the_coders_prompt_names_the_subgoal_entries_the_learner_sets(tmp_path, name, entries):
+    """The reward program is written for the learner's subgoal space: with the paper's block
+    space a subgoal sets the block's entries only, and the prompt says so."""
+    from benchmark.floor.fm import FMConfig, FMGateway
+    from methods.core.reward_synthesis import RewardSynthesizer
+
+    task = get_task("pick_place")
+    asked: list[str] = []
+    gateway = FMGateway(FMConfig(), "auto", store=tmp_path / "c", cassettes=tmp_path / "none")
+    real = gateway.complete
+
+    def complete(role, messages, *args, **kwargs):
+        asked.append(messages[-1]["content"])
+        return real(role, messages, *args, **kwargs)
+
+    gateway.complete = complete  # type: ignore[method-assign]
+    log = RunLog(tmp_path)
+    log.open(None)
+    ctx = RunContext(0, tmp_path, log, fm_factory=lambda on_call: gateway)
+    synth = RewardSynthesizer(task, ctx, 1, space=task.subgoals(name))
+    synth.initial()
+    line = next(ln for ln in asked[0].splitlines() if "subgoals set" in ln)
+    assert [int(i) for i in re.findall(r"entry (\d+)", line)] == entries
+    assert ("other entries hold the state reached" in line) == (name == "paper")
+    assert synth.program is not None

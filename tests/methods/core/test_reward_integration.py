@@ -114,8 +114,12 @@ def test_reward_check_refuses_each_category_on_every_task(task_name, tmp_path):
         path = tmp_path / f"{category}.txt"
         path.write_text(body.format(**fields))
         # too_slow is judged on CPU time; a wall-time limit with room keeps a loaded machine
-        # from turning it into a timeout.
-        limits = Limits(wall_time_s=10.0 if category == "too_slow" else 1.0, memory_mb=512)
+        # from turning it into a timeout. Its loop costs 30-50 ms of CPU on the 2-core dev
+        # machines (Intel and AMD), about the default 50 ms budget, so the check gets a budget
+        # a tenth of that: the verdict must not hang on which CPU runs the test.
+        slow = category == "too_slow"
+        limits = Limits(wall_time_s=10.0 if slow else 1.0, memory_mb=512,
+                        time_budget_ms=5.0 if slow else Limits.time_budget_ms)
         ok, got, message = check_file(path, task, limits)
         assert (ok, got) == (False, category), f"{task_name} {category}: {got}: {message}"
         assert message
