@@ -19,8 +19,9 @@ Its mechanisms, as built here:
   discriminator trains on replay against expert batches.
 
 Deviations: SAC is the learner (the suite's), not TD3, with the suite's exploration
-(random_eps, noise_eps) instead of TD3's Gaussian noise; one demonstration by default (the
-scripted ``task.demo_policy`` from ``ctx.demo_seed(0)``), all of its transitions used (no
+(random_eps, noise_eps, random_fingers) instead of TD3's Gaussian noise; one demonstration by
+default (the scripted ``task.demo_policy`` from the first seed of the demonstration stream that
+is not an evaluation seed, methods/core/demos.py), all of its transitions used (no
 subsampling of expert trajectories, which the paper applies to many demonstrations); goals
 differ between episodes, so ``desired_goal`` is an input of the actor, the critics and the
 discriminator (the paper's tasks have one goal); no HER (the reward is the discriminator's).
@@ -33,6 +34,14 @@ methods' demonstrations); replay sampling is uniform over transitions, so the tw
 transitions of a terminated episode are not over-weighted; the discriminator has the agent's
 network shape; per chunk of updates, discriminator steps are interleaved before SAC steps,
 each SAC step rewarded by the discriminator as it is then; rewards and targets are not clipped.
+
+The ``demos`` part is the one every learner shares (methods/core/demos.py): ``episodes`` is
+the expert data (at least one), and its other levers put DAC on the footing of the other
+flat learners where a profile sets them: a share of training episodes starting along a
+demonstration (``reset_p``), demonstration transitions in SAC's batch (``in_critic``,
+rewarded by the discriminator like every other row), and a (Q-filtered) cloning loss
+(``bc_weight``, 0 by default: DAC imitates through its discriminator alone). Hindsight
+relabelling (``relabel``) is refused: DAC's reward is its discriminator's, not a goal's.
 """
 
 from __future__ import annotations
@@ -47,6 +56,7 @@ from benchmark.floor.ranges import Range, check_ranges
 from envs.base import TaskSpec
 from methods.base import Method, register_method
 from methods.core.buffers import play_episode
+from methods.core.demos import DemoConfig, Demonstrations, with_demonstrations
 from methods.core.deploy import NumpyActor
 from methods.core.discriminator import Discriminator
 from methods.core.normalizer import Normalizer
@@ -65,11 +75,18 @@ class DACConfig:
     """Adam learning rate of the discriminator."""
     disc_updates: Annotated[float, Range(ge=0)] = 1.0
     """Discriminator gradient steps per environment step (SAC's are ``update_ratio``)."""
-    demo_episodes: Annotated[int, Range(ge=1, note="DAC imitates a demonstration")] = 1
-    """Scripted demonstrations that form the expert data (the task's single demonstration)."""
+    demos: DemoConfig = field(default_factory=lambda: DemoConfig(episodes=1, bc_weight=0.0))
+    """The scripted demonstrations that form the expert data (the task's single one), and
+    what else the learner does with them (methods/core/demos.py; no cloning loss here)."""
 
     def __post_init__(self) -> None:
         check_ranges(self)
+        if self.demos.episodes < 1:
+            raise ValueError("demos.episodes must be >= 1 for dac: DAC imitates a "
+                             f"demonstration (got {self.demos.episodes})")
+        if self.demos.relabel:
+            raise ValueError("demos.relabel must be false for dac: its reward is the "
+                             "discriminator's, so there is no goal reward to relabel with")
 
 
 class DACBatch(NamedTuple):
@@ -184,7 +201,7 @@ class DAC(Method):
         horizon = task.episode_steps
         self.buffer = AbsorbingBuffer(cfg.agent.buffer_episodes, horizon, obs_dim, goal_dim,
                                       self.act_dim)
-        self.expert = AbsorbingBuffer(cfg.demo_episodes, horizon, obs_dim, goal_dim,
+        self.expert = AbsorbingBuffer(cfg.demos.episodes, horizon, obs_dim, goal_dim,
                                       self.act_dim)
         in_dim = obs_dim + 1 + goal_dim
         # The reward is a learned logit of unknown range: no target clipping.
@@ -193,6 +210,9 @@ class DAC(Method):
                                   cfg.agent.activation, cfg.disc_lr, cfg.grad_penalty, ctx.device)
         self.rng = ctx.child_rng(0)
         self.episodes, self.update_debt, self.disc_debt = 0, 0.0, 0.0
+        self.fingers = () if cfg.agent.random_fingers else task.finger_actions
+        self.demos = Demonstrations(task, cfg.demos, ctx, self.env,
+                                    lambda demo: (demo.achieved, demo.goal))
         self._add_demonstrations()
 
     def _input(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -212,14 +232,11 @@ class DAC(Method):
         return np.concatenate([self._input(b.obs, b.goal), b.action], -1)
 
     def _add_demonstrations(self) -> None:
-        """Plays the scripted demonstration(s) once and stores them as the expert data."""
-        for i in range(self.cfg.demo_episodes):
-            ep = play_episode(self.env, self.ctx.demo_seed(i),
-                              lambda obs: np.asarray(self.task.demo_policy(obs), np.float32),
-                              lambda: None)  # demonstration steps are not training steps
-            self.expert.add_episode(ep.obs, ep.goal, ep.action, ep.terminated)
-            self.obs_norm.update(ep.obs)
-            self.goal_norm.update(ep.goal)
+        """Stores the played scripted demonstration(s) as the expert data."""
+        for demo in self.demos.played:
+            self.expert.add_episode(demo.obs, demo.goal, demo.action, demo.terminated)
+            self.obs_norm.update(demo.obs)
+            self.goal_norm.update(demo.goal)
 
     def _rollout(self) -> tuple[int, float]:
         """Plays one exploring episode and stores it, wrapped; returns (steps, success)."""
@@ -229,10 +246,11 @@ class DAC(Method):
             x = self._input(self._wrap(obs["observation"]), obs["desired_goal"])
             agent = self.cfg.agent
             return explore(self.agent, x, self.rng, agent.random_eps, agent.noise_eps,
-                           self.act_dim, warmup=warm)
+                           self.act_dim, warmup=warm, keep=self.fingers)
 
+        start = self.demos.start_state(self.rng)
         ep = play_episode(self.env, self.ctx.episode_seed(self.episodes), choose,
-                          self.ctx.count_steps)
+                          self.ctx.count_steps, None if start is None else {"state": start})
         # Gymnasium: terminated is a true end (absorbing), truncated a time limit (bootstrap).
         self.buffer.add_episode(ep.obs, ep.goal, ep.action, ep.terminated)
         self.obs_norm.update(ep.obs)
@@ -252,11 +270,17 @@ class DAC(Method):
 
     def _sac_step(self) -> dict[str, float]:
         """One SAC step on a replay batch rewarded by the discriminator as it is now; every
-        transition is bootstrapped (truncations and absorbing transitions alike)."""
-        b = self.buffer.sample(self.cfg.agent.batch_size, self.rng)
+        transition is bootstrapped (truncations and absorbing transitions alike). Expert
+        transitions join the batch (``demos.in_critic``) and feed the cloning loss
+        (``demos.bc_weight``) where the ``demos`` part asks for them."""
+        size, demos = self.cfg.agent.batch_size, self.cfg.demos
+        b, demo = self.buffer.sample(size, self.rng), None
+        if demos.in_critic or demos.bc_weight > 0:
+            expert = self.expert.sample(self.demos.batch_size(size), self.rng)
+            b, demo = with_demonstrations(demos, b, expert, self._input)
         reward = self.reward(b)
         out = self.agent.update(self._input(b.obs, b.goal), b.action, reward,
-                                self._input(b.next_obs, b.goal))
+                                self._input(b.next_obs, b.goal), demo=demo)
         out["disc_reward"] = float(reward.mean())
         return out
 
@@ -291,9 +315,10 @@ class DAC(Method):
             disc, sac = disc + d, sac + s
         self.ctx.log("train/success_rate", float(np.mean(successes)))
         for name, rows in (("disc_loss", disc), ("disc_acc", disc), ("disc_reward", sac),
-                           ("critic_loss", sac), ("actor_loss", sac)):
-            if rows:
-                self.ctx.log(f"train/{name}", float(np.mean([x[name] for x in rows])))
+                           ("critic_loss", sac), ("actor_loss", sac), ("bc_kept", sac)):
+            values = [x[name] for x in rows if name in x]  # bc_kept: Q-filtered demos only
+            if values:
+                self.ctx.log(f"train/{name}", float(np.mean(values)))
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Returns the deterministic actor's action on the real (indicator 0) state."""

@@ -296,12 +296,15 @@ def _unknown_key(cls: type, key: str, where: str, path: Path | str) -> ConfigErr
 
 
 def build_config(cls: type, values: dict[str, Any], where: str, path: Path | str,
-                 shown_as: str = "") -> Any:
+                 shown_as: str = "", base: Any = None) -> Any:
     """Builds the frozen dataclass ``cls`` from ``values``, rejecting unknown or mistyped keys
     and values outside their range; a part's values are a table (a dict) of its own.
 
     ``shown_as`` is the one key of ``values`` as the user wrote it (``agent.hidden`` for
     ``--set agent.hidden=0``); a refusal names it instead of the section and the file.
+    ``base`` is the instance whose values the unset fields keep (default: the class's
+    defaults); a part starts from its owner's default of it, so a method that gives a part
+    defaults of its own (``dac``'s one demonstration) keeps them where a profile sets others.
     """
     hints = typing.get_type_hints(cls)
     parts = parts_of(cls)
@@ -314,7 +317,8 @@ def build_config(cls: type, values: dict[str, Any], where: str, path: Path | str
             if not isinstance(value, dict):
                 raise ConfigError(f"'{key}' in {where} of {path} is a part of the config: "
                                   f"give it as a table ([...{key}] or {key}.field = value)")
-            kwargs[key] = build_config(parts[key], value, f"{where[:-1]}.{key}]", path, shown_as)
+            kwargs[key] = build_config(parts[key], value, f"{where[:-1]}.{key}]", path, shown_as,
+                                       _default_of(cls, key))
         else:
             kwargs[key] = coerce(value, hints[key], key, where, path)
     ranges = declared_ranges(cls)
@@ -323,9 +327,17 @@ def build_config(cls: type, values: dict[str, Any], where: str, path: Path | str
             raise ConfigError(out_of_range(cls, key, values[key], ranges[key], shown_as,
                                            "" if shown_as else f" in {where} of {path}"))
     try:
-        return cls(**kwargs)
+        return cls(**kwargs) if base is None else dataclasses.replace(base, **kwargs)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"invalid config in {where} of {path}: {exc}") from None
+
+
+def _default_of(cls: type, name: str) -> Any:
+    """Returns the default value of field ``name`` of ``cls`` (None if it has none)."""
+    f = next(f for f in dataclasses.fields(cls) if f.name == name)
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None if f.default is dataclasses.MISSING else f.default
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:

@@ -82,6 +82,8 @@ class Demonstration(NamedTuple):
     states: list[dict[str, np.ndarray]]
     """The env's saved state before each step, (T,) (``save_state``); empty when unused."""
     success: bool
+    terminated: bool
+    """Whether the episode ended by termination (not by the time limit)."""
 
 
 def demo_seeds(ctx: RunContext, episodes: int) -> list[int]:
@@ -108,7 +110,8 @@ def play_demonstration(env: Any, task: TaskSpec, seed: int, keep_states: bool) -
         return np.asarray(task.demo_policy(obs), dtype=np.float32)
 
     ep = play_episode(env, seed, choose, lambda: None)  # not training steps
-    return Demonstration(ep.obs, ep.achieved, ep.goal, ep.action, states, ep.success)
+    return Demonstration(ep.obs, ep.achieved, ep.goal, ep.action, states, ep.success,
+                         ep.terminated)
 
 
 class Demonstrations:

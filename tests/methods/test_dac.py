@@ -6,9 +6,10 @@ import torch
 
 from benchmark.floor.context import RunContext
 from benchmark.floor.runlog import RunLog
-from benchmark.harness.config import flat_config
+from benchmark.harness.config import flat_config, load_profile, resolve
 from benchmark.harness.runner import RunSpec, execute, plan
 from envs.base import get_task
+from methods.core.demos import DemoConfig, demo_seeds
 from methods.dac import DAC, AbsorbingBuffer, DACConfig
 
 pytestmark = pytest.mark.usefixtures("isolated_fm_cache")
@@ -124,8 +125,48 @@ def test_grad_penalty_is_a_config_field_that_reaches_the_discriminator(tmp_path)
     assert _dac(tmp_path, grad_penalty=0.0).disc.grad_penalty == 0.0
     with pytest.raises(ValueError, match="grad_penalty"):
         DACConfig(grad_penalty=-1.0)
-    with pytest.raises(ValueError, match="demo_episodes"):
-        DACConfig(demo_episodes=0)
+    with pytest.raises(ValueError, match="demos.episodes"):
+        DACConfig(demos=DemoConfig(episodes=0))
+    with pytest.raises(ValueError, match="demos.relabel"):
+        DACConfig(demos=DemoConfig(episodes=1, relabel=True))
+
+
+def test_a_profile_that_sets_other_demo_fields_keeps_dacs_one_demonstration():
+    # The part starts from DAC's own default (one demonstration, no cloning loss), not from
+    # DemoConfig's class defaults (none, weight 1).
+    cfg = flat_config(DACConfig, reset_p=0.5)
+    assert (cfg.demos.episodes, cfg.demos.bc_weight, cfg.demos.reset_p) == (1, 0.0, 0.5)
+    assert resolve(load_profile("paper"), "bin", "dac").method.demos.episodes == 1
+    assert resolve(load_profile("paper"), "pick_place", "dac").method.demos.bc_weight == 0.0
+
+
+def test_dac_takes_the_demos_part_as_the_flat_learner_does(tmp_path):
+    """Demonstrations from the shared stream (never an evaluation seed), episodes that start
+    along one, expert rows in SAC's batch and a Q-filtered cloning loss on them."""
+    method = _dac(tmp_path, task="pick_place", episodes=2, reset_p=1.0, in_critic=True,
+                  bc_weight=1.0, q_filter=True, batch_share=0.25)
+    env = method.task.make_env()
+    for seed, demo in zip(demo_seeds(method.ctx, 2), method.demos.played, strict=True):
+        assert np.array_equal(env.reset(seed=seed)[0]["observation"], demo.obs[0])
+    env.close()
+    assert method.expert.size == 2
+    played = np.concatenate([d.obs[:-1] for d in method.demos.played])
+    method._rollout()  # reset_p 1: it starts from a state along a demonstration
+    first = method.buffer.episode(0).obs[0, :-1]
+    assert np.any(np.all(np.isclose(played, first, atol=1e-6), axis=1))
+    method._rollout()
+    seen = {}
+    update = method.agent.update
+
+    def spy(x, action, reward, next_x, done=None, demo=None, actor_term=None):
+        seen.update(rows=len(x), rewards=len(reward), demo=demo)
+        return update(x, action, reward, next_x, done, demo, actor_term)
+
+    method.agent.update = spy
+    out = method._sac_step()
+    assert seen["rows"] == seen["rewards"] == 64 + 16  # a quarter of a batch of expert rows
+    assert seen["demo"] is not None and seen["demo"].q_filter and len(seen["demo"].x) == 16
+    assert 0.0 <= out["bc_kept"] <= 1.0
 
 
 def test_learn_takes_one_discriminator_and_one_sac_step_per_env_step(tmp_path):

@@ -105,6 +105,11 @@ def _a_task(method: str) -> str:
     return next(t for t in TASKS.names() if METHODS.get(method).supports(TASKS.get(t)) is None)
 
 
+METHOD_REFUSES = {("dac", "demos.episodes", 0)}
+"""A part's edge value that a method refuses for a reason of its own (DAC imitates a
+demonstration), with a message naming the field."""
+
+
 @pytest.mark.parametrize("method", METHODS.names())
 def test_resolve_refuses_every_field_just_outside_its_range(method):
     profile, task = load_profile("smoke"), _a_task(method)
@@ -120,6 +125,10 @@ def test_resolve_refuses_every_field_just_outside_its_range(method):
                                                   f"it must be {rng} ("), str(err.value)
             for value in _edges(rng):  # an inclusive bound is itself valid
                 value = int(value) if integer else float(value)
+                if (method, f"{part}{field}", value) in METHOD_REFUSES:
+                    with pytest.raises(ConfigError, match=f"{part}{field} must be"):
+                        resolve(profile, task, method, (f"{key}={value!r}",))
+                    continue
                 resolved = resolve(profile, task, method, (f"{key}={value!r}",)).method
                 holder = getattr(resolved, part[:-1]) if part else resolved
                 assert getattr(holder, field) == value
