@@ -16,7 +16,7 @@ hooks of ``TwoLevelHooks``; nothing here knows which method it serves.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Annotated, Any, NamedTuple, cast
 
 import numpy as np
@@ -95,6 +95,10 @@ class TwoLevelConfig:
     """Fraction of sampled high-level windows whose goal is replaced by a state achieved at
     the end of the same or a later window (hindsight goal transitions, Levy et al. 2019);
     the window's return and the program's reward are computed for that goal."""
+    high_gamma: Annotated[float, Range(ge=0, lt=1)] = 0.0
+    """Discount of the high level, per window; 0: the agent's ``gamma`` (paper). A window is
+    ``k`` steps, so the high level's episodes are a few transitions long (5 on pick_place)
+    and a discount near 1 makes its values mostly a bootstrapped constant."""
     high_update_ratio: Annotated[float, Range(ge=0)] = 0.0
     """Gradient steps of the high level per environment step; 0: as ``agent.update_ratio``
     (one high-level step per low-level step). One per high-level transition is
@@ -194,8 +198,10 @@ class TwoLevelLearner:
         low_clip = (-1.0 / (1.0 - agent.gamma), 0.0)
         self.low = SACAgent(self.obs_dim + self.sub.dim, self.act_dim,
                             agent.sac_params(target_clip=low_clip), ctx.device)
+        high_agent = replace(agent, gamma=cfg.high_gamma) if cfg.high_gamma else agent
         self.high = SACAgent(self.obs_dim + self.goal_dim, self.sub.dim,
-                             agent.sac_params(reward_bounds=cfg.high_reward_bounds), ctx.device)
+                             high_agent.sac_params(reward_bounds=cfg.high_reward_bounds),
+                             ctx.device)
         horizon = task.episode_steps
         self.low_buffer = EpisodeBuffer(agent.buffer_episodes, horizon, self.obs_dim, self.sub.dim,
                                         self.act_dim)

@@ -196,7 +196,7 @@ def test_the_paper_profile_keeps_the_papers_setting_of_every_lever(method):
     if hasattr(paper, "two_level"):
         assert (paper.two_level.subgoals, paper.two_level.subgoal_eps) == ("paper", 0.05)
         assert (study.two_level.subgoals, study.two_level.subgoal_eps) == ("paper", 0.05)
-        assert paper.two_level.high_random_eps == 0.2
+        assert paper.two_level.high_random_eps == 0.2 and paper.two_level.high_gamma == 0.0
 
 
 def test_hindsight_actions_propose_what_the_low_level_reached(tmp_path):
@@ -241,3 +241,16 @@ def test_the_coders_prompt_names_the_subgoal_entries_the_learner_sets(tmp_path, 
     assert [int(i) for i in re.findall(r"entry (\d+)", line)] == entries
     assert ("other entries hold the state reached" in line) == (name == "paper")
     assert synth.program is not None
+
+
+def test_the_high_level_discounts_its_windows_by_its_own_gamma(tmp_path):
+    task = get_task("pick_place")
+    agent = AgentConfig(hidden=16, layers=1, batch_size=16, warmup_episodes=0, gamma=0.98)
+    own = TwoLevelLearner(task, agent, TwoLevelConfig(k=5, high_gamma=0.8), _ctx(tmp_path),
+                          lambda *b: b[3])
+    assert (own.high.params.agent.gamma, own.low.params.agent.gamma) == (0.8, 0.98)
+    shared = TwoLevelLearner(task, agent, TwoLevelConfig(k=5), _ctx(tmp_path / "b"),
+                             lambda *b: b[3])
+    assert shared.high.params.agent.gamma == 0.98
+    with pytest.raises(ValueError, match="high_gamma"):
+        TwoLevelConfig(high_gamma=1.0)
