@@ -196,6 +196,7 @@ def test_the_paper_profile_keeps_the_papers_setting_of_every_lever(method):
     if hasattr(paper, "two_level"):
         assert (paper.two_level.subgoals, paper.two_level.subgoal_eps) == ("paper", 0.05)
         assert (study.two_level.subgoals, study.two_level.subgoal_eps) == ("paper", 0.05)
+        assert study.two_level.high_gamma == 0.8
         assert paper.two_level.high_random_eps == 0.2 and paper.two_level.high_gamma == 0.0
 
 
