@@ -4,6 +4,7 @@ evals, reward programs, FM request keys); with portable numerics off it does not
 `rsbench reproduce` names the step where the replay diverges and why."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -70,5 +71,7 @@ def test_without_portable_numerics_reproduce_names_the_divergence(tmp_path, caps
                  "--work", str(tmp_path / "work")]) == 1
     out = capsys.readouterr().out
     assert "DIFFERS" in out and "diverge" in out and "train.csv" in out
-    assert "torch_cpu_capability DEFAULT recorded, AVX2 here" in out
+    # The replay's kernels are this CPU's own: AVX2 on one dev machine, AVX512 on another.
+    here = re.search(r"torch_cpu_capability DEFAULT recorded, (\w+) here", out)
+    assert here and here.group(1) in ("AVX2", "AVX512"), out
     assert "ATEN_CPU_CAPABILITY='default' recorded, None here" in out
