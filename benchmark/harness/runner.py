@@ -142,12 +142,14 @@ def seed_everything(seed: int, threads: int, device: str) -> None:
     torch.set_num_threads(threads)
 
 
-def _rng_state() -> dict[str, Any]:
+def rng_state() -> dict[str, Any]:
+    """Returns the global generators' states (Python, NumPy, torch) that a resume restores."""
     return {"python": random.getstate(), "numpy": np.random.get_state(),
             "torch": torch.get_rng_state()}
 
 
-def _set_rng_state(state: dict[str, Any]) -> None:
+def set_rng_state(state: dict[str, Any]) -> None:
+    """Restores the global generators' states that ``rng_state`` returned."""
     random.setstate(state["python"])
     np.random.set_state(state["numpy"])
     torch.set_rng_state(state["torch"])
@@ -270,7 +272,7 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
     if ckpt is not None:
         method.load_state_dict(ckpt["method"])
         ctx.load_state_dict(ckpt["ctx"])
-        _set_rng_state(ckpt["rng"])
+        set_rng_state(ckpt["rng"])
         next_eval = ckpt["next_eval"]
         ctx.event("resumed", from_step=ctx.env_steps, attempt=manifest["attempts"])
     size = method.eval_render_size()
@@ -342,7 +344,7 @@ def _next_eval(step: int, every: int, total: int) -> int:
 def _checkpoint(path: Path, rid: str, method: Any, ctx: RunContext, log: RunLog,
                 next_eval: int, last: dict[str, Any]) -> None:
     state = {"run_id": rid, "method": method.state_dict(), "ctx": ctx.state_dict(),
-             "rng": _rng_state(), "log_sizes": log.sync(), "next_eval": next_eval,
+             "rng": rng_state(), "log_sizes": log.sync(), "next_eval": next_eval,
              "last_eval": last}
     # The CSVs are flushed by log.sync(); written before the checkpoint, so a kill between
     # the two is redone on resume.

@@ -16,8 +16,12 @@ episode's end after its gradient steps, so the chunks train exactly as one long 
 (``learning_starts`` counts the same steps; tests/benchmark/studies/test_compare_sb3.py
 checks that the weights come out identical). A run's curve, its settings, package versions
 and CPU go to ``--out/<task>/<learner>/seed<N>.json``, rewritten after every evaluation
-(``finished`` false until the last); a finished run's file is skipped on relaunch, an
-unfinished one is run again from the start.
+(``finished`` false until the last). After every evaluation the learner is also saved under
+``seed<N>.checkpoints/`` (``benchmark.studies.compare_learners``: a run longer than a session
+goes on in the next one, exactly as if it had not stopped; the folder is removed when the run
+ends). On relaunch a finished run's file is skipped, an unfinished one resumes from its latest
+checkpoint (``resumed_at`` lists the steps), and one without a checkpoint at the same settings
+is run again from the start.
 
 ``--summary`` reads those files and prints, per task, each learner's mean +- std success over
 its seeds at every evaluation step, final success, CPU minutes and steps/s, and a verdict by
@@ -42,6 +46,7 @@ import argparse
 import importlib.util
 import json
 import platform
+import shutil
 import sys
 import tempfile
 import time
@@ -49,17 +54,15 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from benchmark.harness import provenance
 from benchmark.harness.run_folder import atomic_write
+from benchmark.studies.compare_learners import BUILDERS, SHARED, Learner, fetch_task, shared_agent
 from benchmark.studies.speed import NOT_INSTALLED
 
-SHARED: dict[str, Any] = {"hidden": 256, "layers": 3, "batch": 256, "lr": 1e-3, "gamma": 0.98,
-                          "tau": 0.05, "alpha": 0.05}
-"""The settings both learners take (AgentConfig fields; the rest keep their defaults)."""
 LEARNERS = {"suite": "rsbench sac", "sb3": "SB3 SAC+HER"}
 """Learner name -> its label in the summary and the figure."""
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "results" / "studies" / "compare_sb3"
@@ -81,121 +84,6 @@ class Study:
     """Torch threads of each learner."""
 
 
-class Learner(Protocol):
-    """One learner being trained in chunks."""
-
-    @property
-    def steps(self) -> int:
-        """Environment steps taken so far."""
-        ...
-
-    def learn(self, steps: int) -> None:
-        """Trains for at least ``steps`` more environment steps (whole episodes)."""
-        ...
-
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Returns the deterministic policy's action."""
-        ...
-
-    def close(self) -> None:
-        """Releases the learner's envs and folders."""
-        ...
-
-
-# ---- the two learners ---------------------------------------------------------------------
-
-
-def _task(env_id: str) -> Any:
-    """A TaskSpec for a Gymnasium-Robotics Fetch env (not registered as a suite task)."""
-    import gymnasium as gym
-
-    import envs  # noqa: F401  (registers Gymnasium-Robotics envs and sets MUJOCO_GL)
-    from envs.base import SubgoalSpace, TaskSpec
-    from envs.reach import ReachRewardAPI, reach_demo
-
-    steps = int(gym.spec(env_id).max_episode_steps or 50)
-    return TaskSpec(name=env_id, summary=env_id, instruction="", env_id=env_id,
-                    episode_steps=steps, success_threshold=0.05,
-                    subgoal_space=SubgoalSpace((0, 1, 2), (0, 0, 0), (1, 1, 1)),
-                    reward_api=ReachRewardAPI, demo_policy=reach_demo)
-
-
-def _agent(task: Any, steps: int) -> Any:
-    """The AgentConfig both learners are set from (SHARED, one update per step, HER k=4, a
-    replay of whole episodes that holds the run)."""
-    from methods.core.sac import AgentConfig
-
-    return AgentConfig(
-        hidden=SHARED["hidden"], layers=SHARED["layers"], batch_size=SHARED["batch"],
-        lr=SHARED["lr"], gamma=SHARED["gamma"], tau=SHARED["tau"], alpha=SHARED["alpha"],
-        update_ratio=1.0, buffer_episodes=max(steps // task.episode_steps + 1, 10))
-
-
-class SuiteLearner:
-    """The suite's ``sac`` with a run context in a temporary folder."""
-
-    def __init__(self, task: Any, agent: Any, seed: int) -> None:
-        from benchmark.floor.context import RunContext
-        from benchmark.floor.runlog import RunLog
-        from methods.sac import SAC, SACConfig
-
-        self._folder = tempfile.TemporaryDirectory(prefix="rsbench-compare-sb3-")
-        self._log = RunLog(Path(self._folder.name))
-        self._log.open(None)
-        self.ctx = RunContext(seed, Path(self._folder.name), self._log)
-        self.method = SAC(task, SACConfig(agent=agent), self.ctx)
-
-    @property
-    def steps(self) -> int:
-        """Environment steps taken so far (the run context's count)."""
-        return self.ctx.env_steps
-
-    def learn(self, steps: int) -> None:
-        """Plays whole episodes, updating after each, until ``steps`` more are taken."""
-        self.method.learn(steps)
-
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Returns the deterministic policy's action."""
-        return self.method.act(obs)
-
-    def close(self) -> None:
-        """Closes the run log and removes the temporary folder."""
-        self._log.close()
-        self._folder.cleanup()
-
-
-class SB3Learner:
-    """stable-baselines3 SAC + HerReplayBuffer at the suite's settings (``sb3_sac_her``)."""
-
-    def __init__(self, task: Any, agent: Any, seed: int) -> None:
-        from benchmark.studies.speed import sb3_sac_her
-
-        self.model = sb3_sac_her(task, agent, seed, agent.buffer_episodes * task.episode_steps)
-
-    @property
-    def steps(self) -> int:
-        """Environment steps taken so far (SB3's ``num_timesteps``)."""
-        return int(self.model.num_timesteps)
-
-    def learn(self, steps: int) -> None:
-        """Trains ``steps`` more steps; with ``reset_num_timesteps=False`` SB3 keeps its step
-        count (and so ``learning_starts``) and its last observation, so calls in a row train
-        as one call does (module docstring)."""
-        self.model.learn(total_timesteps=steps, reset_num_timesteps=False)
-
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Returns the deterministic policy's action."""
-        return self.model.predict(obs, deterministic=True)[0]
-
-    def close(self) -> None:
-        """Closes SB3's training env."""
-        self.model.env.close()
-
-
-BUILDERS: dict[str, Callable[[Any, Any, int], Learner]] = {"suite": SuiteLearner,
-                                                          "sb3": SB3Learner}
-
-
 # ---- one run: a learning curve --------------------------------------------------------------
 
 
@@ -205,25 +93,35 @@ def eval_targets(steps: int, eval_every: int) -> list[int]:
 
 
 def run_curve(env_id: str, learner: str, seed: int, study: Study,
-              on_evaluation: Callable[[list[dict[str, float]]], None]) -> dict[str, float]:
-    """Trains one learner, evaluating it at ``eval_targets``; calls ``on_evaluation`` with
-    the evaluations so far after each one. Returns the throughput of its training.
+              on_evaluation: Callable[[list[dict[str, float]]], None], checkpoints: Path,
+              evaluations: list[dict[str, float]] | None = None) -> dict[str, float]:
+    """Trains one learner, evaluating it at ``eval_targets``; after each evaluation it saves
+    the learner under ``checkpoints`` and calls ``on_evaluation`` with the evaluations so far.
+    Given the ``evaluations`` of an unfinished run, it restores the checkpoint of the last
+    one and goes on from there. Returns the throughput of its training.
 
     CPU seconds (``time.process_time``) count from before the learner is built, training and
-    evaluations together; ``train_*`` count only ``learn``.
+    evaluations together, and go on from the stored ones on a resume; ``train_*`` count only
+    ``learn``.
     """
     from benchmark.harness.evaluation import evaluate
     from benchmark.harness.runner import seed_everything  # what a suite run does, exactly
 
-    task = _task(env_id)
+    task = fetch_task(env_id)
     seed_everything(seed, study.threads, "cpu")
-    cpu_start = time.process_time()
-    run = BUILDERS[learner](task, _agent(task, study.steps), seed)
+    evaluations = list(evaluations or [])
+    last = evaluations[-1] if evaluations else {"cpu_s": 0.0, "train_cpu_s": 0.0,
+                                                "train_wall_s": 0.0}
+    cpu_start = time.process_time() - last["cpu_s"]
+    train_wall, train_cpu = last["train_wall_s"], last["train_cpu_s"]
+    run = BUILDERS[learner](task, shared_agent(task, study.steps), seed)
+    if evaluations:
+        run.restore(checkpoint_folder(checkpoints, int(last["step"])))
     eval_env = task.make_env()
-    evaluations: list[dict[str, float]] = []
-    train_wall = train_cpu = 0.0
     try:
         for target in eval_targets(study.steps, study.eval_every):
+            if evaluations and target <= evaluations[-1]["step"]:
+                continue
             if target > run.steps:
                 wall, cpu = time.perf_counter(), time.process_time()
                 run.learn(target - run.steps)
@@ -233,12 +131,41 @@ def run_curve(env_id: str, learner: str, seed: int, study: Study,
             evaluations.append({"step": run.steps, "success": result.success_rate,
                                 "cpu_s": time.process_time() - cpu_start,
                                 "train_cpu_s": train_cpu, "train_wall_s": train_wall})
+            save_checkpoint(run, checkpoints, run.steps)
             on_evaluation(evaluations)
     finally:
         eval_env.close()
         run.close()
     return {"steps": run.steps, "train_wall_s": train_wall, "train_cpu_s": train_cpu,
             "steps_per_s": run.steps / train_wall if train_wall > 0 else float("nan")}
+
+
+def checkpoint_folder(checkpoints: Path, step: int) -> Path:
+    """Returns the folder of the learner saved after the evaluation at ``step``."""
+    return checkpoints / f"step{step}"
+
+
+def save_checkpoint(run: Learner, checkpoints: Path, step: int) -> None:
+    """Saves ``run`` as the checkpoint of ``step`` and drops the older ones: written into a
+    temporary folder and renamed, so a kill leaves the previous checkpoint whole."""
+    checkpoints.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=checkpoints))
+    run.save(tmp)
+    final = checkpoint_folder(checkpoints, step)
+    if final.exists():
+        shutil.rmtree(final)
+    tmp.rename(final)
+    for old in checkpoints.iterdir():
+        if old != final:
+            shutil.rmtree(old)
+
+
+def saved_steps(checkpoints: Path) -> list[int]:
+    """Returns the steps that have a whole checkpoint under ``checkpoints``."""
+    if not checkpoints.is_dir():
+        return []
+    return sorted(int(p.name[4:]) for p in checkpoints.iterdir()
+                  if p.name.startswith("step") and p.name[4:].isdigit())
 
 
 def run_path(out: Path, env_id: str, learner: str, seed: int) -> Path:
@@ -257,9 +184,9 @@ def _versions() -> dict[str, str]:
 
 def run_config(env_id: str, learner: str, seed: int, study: Study) -> dict[str, Any]:
     """Returns what a run's file records about how it was run."""
-    task = _task(env_id)
+    task = fetch_task(env_id)
     return {"task": env_id, "learner": learner, "seed": seed, "shared": dict(SHARED),
-            "agent": asdict(_agent(task, study.steps)), **asdict(study),
+            "agent": asdict(shared_agent(task, study.steps)), **asdict(study),
             "versions": _versions(),
             "machine": {**provenance.machine(), "processor": platform.processor()}}
 
@@ -269,10 +196,35 @@ def _write(path: Path, doc: dict[str, Any]) -> None:
     atomic_write(path, (json.dumps(doc, indent=1) + "\n").encode())
 
 
+def checkpoints_path(out: Path, env_id: str, learner: str, seed: int) -> Path:
+    """Returns the folder of one run's checkpoints (not committed; removed when it ends)."""
+    return out / env_id / learner / f"seed{seed}.checkpoints"
+
+
+SAME_RUN = ("shared", "agent", "steps", "eval_every", "episodes", "threads")
+"""The run-file settings a resumed run must share with the invocation."""
+
+
+def _resumable(old: dict[str, Any], new: dict[str, Any], checkpoints: Path) -> list[dict]:
+    """Returns the evaluations an unfinished run goes on from: those up to its latest
+    checkpoint, when its settings are the invocation's ([]: run it again from the start)."""
+    if any(old.get("config", {}).get(k) != new[k] for k in SAME_RUN):
+        return []
+    steps = [e["step"] for e in old.get("evaluations", [])]
+    saved = [s for s in saved_steps(checkpoints) if s in steps]
+    if not saved:
+        return []
+    return old["evaluations"][:steps.index(saved[-1]) + 1]
+
+
 def run_one(out: Path, env_id: str, learner: str, seed: int, study: Study) -> Path:
-    """Trains and stores one run unless its finished file exists; returns the file."""
+    """Trains and stores one run unless its finished file exists; an unfinished one goes on
+    from its latest checkpoint. Returns the file."""
     path = run_path(out, env_id, learner, seed)
+    checkpoints = checkpoints_path(out, env_id, learner, seed)
     name = f"{env_id} {learner} seed {seed}"
+    doc: dict[str, Any] = {"config": run_config(env_id, learner, seed, study),
+                           "finished": False, "evaluations": [], "resumed_at": []}
     if path.exists():
         old = json.loads(path.read_text())
         if old.get("finished"):
@@ -284,9 +236,15 @@ def run_one(out: Path, env_id: str, learner: str, seed: int, study: Study) -> Pa
                       "it with this invocation's settings", flush=True)
             print(f"{name}: finished already ({path}); skipped", flush=True)
             return path
-        print(f"{name}: {path} is unfinished; running it again from the start", flush=True)
-    doc: dict[str, Any] = {"config": run_config(env_id, learner, seed, study),
-                           "finished": False, "evaluations": []}
+        doc["evaluations"] = _resumable(old, doc["config"], checkpoints)
+        if doc["evaluations"]:
+            step = doc["evaluations"][-1]["step"]
+            doc["resumed_at"] = [*old.get("resumed_at", []), step]
+            print(f"{name}: {path} is unfinished; resuming from its checkpoint at step "
+                  f"{step:,}", flush=True)
+        else:
+            print(f"{name}: {path} is unfinished and has no checkpoint at these settings; "
+                  "running it again from the start", flush=True)
 
     def store(evaluations: list[dict[str, float]]) -> None:
         doc["evaluations"] = evaluations
@@ -295,9 +253,11 @@ def run_one(out: Path, env_id: str, learner: str, seed: int, study: Study) -> Pa
         print(f"{name}: step {last['step']:>7,}  success {100 * last['success']:5.1f}%  "
               f"CPU {last['cpu_s'] / 60:6.1f} min", flush=True)
 
-    doc["throughput"] = run_curve(env_id, learner, seed, study, store)
+    doc["throughput"] = run_curve(env_id, learner, seed, study, store, checkpoints,
+                                  doc["evaluations"])
     doc["finished"] = True
     _write(path, doc)
+    shutil.rmtree(checkpoints, ignore_errors=True)
     print(f"{name}: {doc['throughput']['steps_per_s']:.1f} env steps/s (updates included); "
           f"wrote {path}", flush=True)
     return path
@@ -473,7 +433,7 @@ def main(argv: list[str] | None = None) -> int:
     tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
     for env_id in tasks:
         try:
-            _task(env_id)
+            fetch_task(env_id)
         except Exception as exc:  # gymnasium's NameNotFound and kin: say which id
             parser.error(f"--tasks: '{env_id}' is not a registered env id ({exc})")
     study = Study(args.steps, args.eval_every, args.episodes, args.threads)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmark.studies import compare_sb3
+from benchmark.studies import compare_learners, compare_sb3
 from benchmark.studies.compare_sb3 import failing_steps, main, run_path, step_stats
 
 REPO = Path(__file__).resolve().parents[3]
@@ -18,8 +18,8 @@ TINY = ["--tasks", "FetchReach-v4", "--steps", "300", "--eval-every", "100", "--
 @pytest.fixture
 def small_networks(monkeypatch):
     """Both learners with 16-unit networks and batches of 32: seconds, not minutes."""
-    monkeypatch.setitem(compare_sb3.SHARED, "hidden", 16)
-    monkeypatch.setitem(compare_sb3.SHARED, "batch", 32)
+    monkeypatch.setitem(compare_learners.SHARED, "hidden", 16)
+    monkeypatch.setitem(compare_learners.SHARED, "batch", 32)
 
 
 def _fake_run(out: Path, learner: str, seed: int, successes: list[float]) -> None:
@@ -30,7 +30,7 @@ def _fake_run(out: Path, learner: str, seed: int, successes: list[float]) -> Non
              for i, s in enumerate(successes)]
     path.write_text(json.dumps({
         "config": {"task": "FetchPush-v4", "learner": learner, "seed": seed,
-                   "shared": compare_sb3.SHARED, "episodes": 50, "eval_every": 100,
+                   "shared": compare_learners.SHARED, "episodes": 50, "eval_every": 100,
                    "steps": 100 * (len(successes) - 1)},
         "finished": True, "evaluations": evals, "throughput": {"steps_per_s": 20.0}}))
 
@@ -68,6 +68,94 @@ def test_a_tiny_suite_run_stores_its_curve_and_a_relaunch_skips_it(
     assert "No verdict: no runs of sb3 yet." in printed
 
 
+def _trained_twice(learner: str, resume: bool, folder: Path) -> dict:
+    """Trains ``learner`` 200 steps on FetchPush in chunks of 100 and 50: in one process, or
+    saved after the first chunk and restored into a new learner for the rest. Returns the
+    policy's weights and the step count. (FetchPush: its resets draw the block's place as well
+    as the goal, so a restore that missed the simulator's state would show.)"""
+    from dataclasses import replace
+
+    from benchmark.harness.evaluation import evaluate
+    from benchmark.harness.runner import seed_everything
+
+    task = compare_learners.fetch_task("FetchPush-v4")
+    agent = replace(compare_learners.shared_agent(task, 200), lr=1e-2)
+    build = compare_learners.BUILDERS[learner]
+    seed_everything(0, 1, "cpu")
+    run = build(task, agent, 0)
+    run.learn(100)
+    evaluate(task, run.act, 1)
+    if resume:
+        run.save(folder)
+        run.close()
+        seed_everything(0, 1, "cpu")  # what a new process starts from
+        run = build(task, agent, 0)
+        run.restore(folder)
+    run.learn(50)
+    run.learn(50)
+    if learner == "sb3":
+        nets = {"policy": run.model.policy}
+    else:
+        agent = run.method.learner.agent
+        nets = {"actor": agent.actor, "critic": agent.critic}
+    weights = {f"{k}.{n}": w.clone() for k, net in nets.items()
+               for n, w in net.state_dict().items()}
+    steps = run.steps
+    run.close()
+    return {"weights": weights, "steps": steps}
+
+
+@pytest.mark.parametrize("learner", ["suite", "sb3"])
+def test_a_restored_learner_trains_as_the_uninterrupted_one(tmp_path, small_networks, learner):
+    if learner == "sb3":
+        pytest.importorskip("stable_baselines3")
+    one = _trained_twice(learner, False, tmp_path)
+    resumed = _trained_twice(learner, True, tmp_path)
+    assert one["steps"] == resumed["steps"] == 200
+    for name, weights in one["weights"].items():
+        assert weights.equal(resumed["weights"][name]), name
+
+
+def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, small_networks, capsys,
+                                                       monkeypatch):
+    args = [*TINY, "--learners", "suite", "--seeds", "0", "--out", str(tmp_path)]
+    assert main(args) == 0
+    whole = json.loads(run_path(tmp_path, "FetchReach-v4", "suite", 0).read_text())
+    assert not compare_sb3.checkpoints_path(tmp_path, "FetchReach-v4", "suite", 0).exists()
+    # The same run, stopped by a kill right after its evaluation at step 200.
+    out = tmp_path / "killed"
+    real = compare_sb3.save_checkpoint
+
+    def save_then_die(run, checkpoints, step):
+        real(run, checkpoints, step)
+        if step == 200:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(compare_sb3, "save_checkpoint", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        main([*args[:-1], str(out)])
+    monkeypatch.setattr(compare_sb3, "save_checkpoint", real)
+    path = run_path(out, "FetchReach-v4", "suite", 0)
+    stopped = json.loads(path.read_text())
+    assert not stopped["finished"] and [e["step"] for e in stopped["evaluations"]] == [0, 100]
+    assert compare_sb3.saved_steps(
+        compare_sb3.checkpoints_path(out, "FetchReach-v4", "suite", 0)) == [200]
+    # The file stops at 100 (the kill came before its write), the checkpoint at 200: the
+    # run goes on from the last step both hold, so step 200 is trained again.
+    stopped["evaluations"].append({**stopped["evaluations"][-1], "step": 200})
+    path.write_text(json.dumps(stopped))
+    capsys.readouterr()
+    assert main([*args[:-1], str(out)]) == 0
+    assert "resuming from its checkpoint at step 200" in capsys.readouterr().out
+    doc = json.loads(path.read_text())
+    assert doc["finished"] and doc["resumed_at"] == [200]
+    assert ([e["success"] for e in doc["evaluations"]]
+            == [e["success"] for e in whole["evaluations"]])
+    cpu = [e["cpu_s"] for e in doc["evaluations"]]
+    assert cpu == sorted(cpu)  # the CPU count goes on from the stored one
+    assert not compare_sb3.checkpoints_path(out, "FetchReach-v4", "suite", 0).exists()
+
+
 def test_an_unfinished_run_is_run_again(tmp_path, small_networks, capsys):
     path = run_path(tmp_path, "FetchReach-v4", "suite", 1)
     path.parent.mkdir(parents=True)
@@ -75,7 +163,7 @@ def test_an_unfinished_run_is_run_again(tmp_path, small_networks, capsys):
     args = ["--tasks", "FetchReach-v4", "--steps", "50", "--eval-every", "50", "--episodes",
             "1", "--learners", "suite", "--seeds", "1", "--out", str(tmp_path)]
     assert main(args) == 0
-    assert "running it again" in capsys.readouterr().out
+    assert "running it again from the start" in capsys.readouterr().out
     doc = json.loads(path.read_text())
     assert doc["finished"] and [e["step"] for e in doc["evaluations"]] == [0, 50]
 
@@ -87,14 +175,14 @@ def test_sb3_learning_in_chunks_between_evaluations_equals_one_learn_call(small_
     from benchmark.harness.evaluation import evaluate
     from benchmark.harness.runner import seed_everything
 
-    task = compare_sb3._task("FetchReach-v4")
+    task = compare_learners.fetch_task("FetchReach-v4")
     # lr 1e-2: weights that move far enough in 100 updates for a difference to show.
-    agent = replace(compare_sb3._agent(task, 200), lr=1e-2)
+    agent = replace(compare_learners.shared_agent(task, 200), lr=1e-2)
     learners = []
     # Chunks end at the warm-up's end (100) and between two updating episodes (150).
     for chunks in ([200], [100, 50, 50]):
         seed_everything(0, 1, "cpu")
-        learner = compare_sb3.SB3Learner(task, agent, 0)
+        learner = compare_learners.SB3Learner(task, agent, 0)
         for chunk in chunks:
             learner.learn(chunk)
             evaluate(task, learner.act, 1)
@@ -106,7 +194,7 @@ def test_sb3_learning_in_chunks_between_evaluations_equals_one_learn_call(small_
     for name, weights in one.items():
         assert weights.equal(chunked[name]), name
     seed_everything(0, 1, "cpu")
-    start = compare_sb3.SB3Learner(task, agent, 0).model.policy.state_dict()
+    start = compare_learners.SB3Learner(task, agent, 0).model.policy.state_dict()
     assert any(not w.equal(start[n]) for n, w in one.items())  # training moved them
 
 
