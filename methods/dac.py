@@ -87,6 +87,10 @@ class DACConfig:
         if self.demos.relabel:
             raise ValueError("demos.relabel must be false for dac: its reward is the "
                              "discriminator's, so there is no goal reward to relabel with")
+        if self.demos.noise > 0:
+            raise ValueError("demos.noise must be 0 for dac: its discriminator rates the "
+                             "expert's executed actions, which noise would make no longer "
+                             "the expert's")
 
 
 class DACBatch(NamedTuple):

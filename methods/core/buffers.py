@@ -106,6 +106,11 @@ class EpisodeBuffer:
 
     def sample(self, batch: int, rng: np.random.Generator, future_p: float) -> GoalBatch:
         """Samples transitions; a ``future_p`` fraction gets a goal achieved later on."""
+        return self.sample_at(batch, rng, future_p)[0]
+
+    def sample_at(self, batch: int, rng: np.random.Generator, future_p: float
+                  ) -> tuple[GoalBatch, np.ndarray, np.ndarray]:
+        """``sample``, with each row's (episode slot, step) for arrays kept beside the buffer."""
         ep = rng.integers(0, self.size, batch)
         length = self.length[ep]
         t = (rng.random(batch) * length).astype(np.int64)
@@ -115,7 +120,7 @@ class EpisodeBuffer:
         future = t + 1 + (rng.random(batch) * (length - t)).astype(np.int64)
         goal[relabel] = self.achieved[ep[relabel], future[relabel]]
         return GoalBatch(self.obs[ep, t], self.action[ep, t], self.obs[ep, t + 1],
-                         self.achieved[ep, t + 1], goal, relabel)
+                         self.achieved[ep, t + 1], goal, relabel), ep, t
 
     def state_dict(self) -> dict[str, Any]:
         n = self.size

@@ -63,6 +63,11 @@ class DemoConfig:
     reset_within: Annotated[int, Range(ge=0)] = 0
     """Latest demonstration step such a start is drawn from (uniformly from 0); 0: any
     step of the demonstration."""
+    noise: Annotated[float, Range(ge=0)] = 0.0
+    """Std of Gaussian noise on the actions a demonstration executes, while its cloning label
+    stays the scripted action (DART, Laskey et al. 2017): the demonstrations then show the
+    way back from the drift a cloned policy makes. The critic's rows keep the executed
+    actions (paper: 0, clean demonstrations)."""
 
     def __post_init__(self) -> None:
         check_ranges(self)
@@ -78,7 +83,9 @@ class Demonstration(NamedTuple):
     goal: np.ndarray
     """The desired goal at each step, (T, goal_dim)."""
     action: np.ndarray
-    """Demonstrated actions, (T, act_dim)."""
+    """Executed actions, (T, act_dim)."""
+    label: np.ndarray
+    """The scripted actions, the cloning labels (T, act_dim): ``action`` without ``noise``."""
     states: list[dict[str, np.ndarray]]
     """The env's saved state before each step, (T,) (``save_state``); empty when unused."""
     success: bool
@@ -99,19 +106,34 @@ def demo_seeds(ctx: RunContext, episodes: int) -> list[int]:
     return seeds
 
 
-def play_demonstration(env: Any, task: TaskSpec, seed: int, keep_states: bool) -> Demonstration:
+def play_demonstration(env: Any, task: TaskSpec, seed: int, keep_states: bool,
+                       noise: float = 0.0) -> Demonstration:
     """Plays the task's scripted demo from ``env.reset(seed=seed)``, saving the simulator
-    state before every step when ``keep_states``."""
+    state before every step when ``keep_states``; with ``noise``, each executed action is the
+    scripted one plus Gaussian noise of that std (drawn from ``seed``), clipped to [-1, 1]."""
     states: list[dict[str, np.ndarray]] = []
+    labels: list[np.ndarray] = []
+    rng = np.random.default_rng(seed)
 
     def choose(obs: dict[str, np.ndarray]) -> np.ndarray:
         if keep_states:  # the state the demonstrated action is taken from
             states.append(env.unwrapped.save_state())
-        return np.asarray(task.demo_policy(obs), dtype=np.float32)
+        label = np.asarray(task.demo_policy(obs), dtype=np.float32)
+        labels.append(label)
+        if noise <= 0:
+            return label
+        return np.clip(label + noise * rng.standard_normal(len(label)), -1, 1).astype(np.float32)
 
     ep = play_episode(env, seed, choose, lambda: None)  # not training steps
-    return Demonstration(ep.obs, ep.achieved, ep.goal, ep.action, states, ep.success,
-                         ep.terminated)
+    return Demonstration(ep.obs, ep.achieved, ep.goal, ep.action, np.array(labels), states,
+                         ep.success, ep.terminated)
+
+
+class DemoSample(NamedTuple):
+    """Demonstration transitions for one update and the cloning label of each row."""
+
+    batch: GoalBatch
+    label: np.ndarray
 
 
 class Demonstrations:
@@ -132,14 +154,16 @@ class Demonstrations:
         if cfg.reset_p > 0 and not hasattr(env.unwrapped, "save_state"):
             raise ValueError(f"task '{task.name}' cannot start an episode from a saved state "
                              "(its env has no save_state); set demos.reset_p = 0")
-        self.played = [play_demonstration(env, task, seed, cfg.reset_p > 0)
+        self.played = [play_demonstration(env, task, seed, cfg.reset_p > 0, cfg.noise)
                        for seed in demo_seeds(ctx, cfg.episodes)]
         laid_out = [goals(demo) for demo in self.played]
         first = self.played[0]
         self.buffer = EpisodeBuffer(cfg.episodes, task.episode_steps, first.obs.shape[1],
                                     laid_out[0][0].shape[1], first.action.shape[1])
-        for demo, (achieved, goal) in zip(self.played, laid_out):
+        self.labels = np.zeros_like(self.buffer.action)  # beside the buffer, slot by slot
+        for slot, (demo, (achieved, goal)) in enumerate(zip(self.played, laid_out)):
             self.buffer.add_episode(demo.obs, achieved, goal, demo.action)
+            self.labels[slot, :len(demo.label)] = demo.label
 
     @property
     def successes(self) -> int:
@@ -150,10 +174,12 @@ class Demonstrations:
         """Demonstration transitions per gradient step of ``batch`` replayed ones."""
         return int(round(self.cfg.batch_share * batch))
 
-    def sample(self, batch: int, rng: np.random.Generator, future_p: float) -> GoalBatch:
-        """Samples demonstration transitions, relabelled at ``future_p`` if ``relabel``."""
-        return self.buffer.sample(self.batch_size(batch), rng,
-                                  future_p if self.cfg.relabel else 0.0)
+    def sample(self, batch: int, rng: np.random.Generator, future_p: float) -> DemoSample:
+        """Samples demonstration transitions, relabelled at ``future_p`` if ``relabel``, with
+        their cloning labels."""
+        rows, ep, t = self.buffer.sample_at(self.batch_size(batch), rng,
+                                            future_p if self.cfg.relabel else 0.0)
+        return DemoSample(rows, self.labels[ep, t])
 
     def start_state(self, rng: np.random.Generator) -> dict[str, np.ndarray] | None:
         """Draws whether the next training episode starts along a demonstration, and from
@@ -176,10 +202,12 @@ def joined(replay: Batch, demo: Batch) -> Batch:
 
 
 def with_demonstrations(cfg: DemoConfig, replay: Batch, demo: Batch,
-                        inputs: Callable[[np.ndarray, np.ndarray], np.ndarray]
-                        ) -> tuple[Batch, DemoTerm]:
+                        inputs: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                        label: np.ndarray | None = None) -> tuple[Batch, DemoTerm]:
     """Returns one update's batch (the demonstration rows appended where ``in_critic``) and
-    its cloning term on them; ``inputs`` maps (observations, goals) to normalised inputs."""
+    its cloning term on them; ``inputs`` maps (observations, goals) to normalised inputs;
+    ``label``: the actions to clone (default: the rows' own)."""
     batch = joined(replay, demo) if cfg.in_critic else replay
-    return batch, DemoTerm(inputs(demo.obs, demo.goal), demo.action, cfg.bc_weight,
+    return batch, DemoTerm(inputs(demo.obs, demo.goal),
+                           demo.action if label is None else label, cfg.bc_weight,
                            cfg.q_filter)

@@ -97,9 +97,8 @@ class FlatGoalLearner:
             b = self.buffer.sample(cfg.batch_size, self.rng, cfg.future_p)
             demo = None
             if self.demos is not None:
-                b, demo = with_demonstrations(
-                    self.demos.cfg, b, self.demos.sample(cfg.batch_size, self.rng, cfg.future_p),
-                    self._input)
+                d = self.demos.sample(cfg.batch_size, self.rng, cfg.future_p)
+                b, demo = with_demonstrations(self.demos.cfg, b, d.batch, self._input, d.label)
             reward = np.asarray(self.reward(b.next_achieved, b.goal), dtype=np.float32)
             out = self.agent.update(self._input(b.obs, b.goal), b.action, reward,
                                     self._input(b.next_obs, b.goal), demo=demo)

@@ -358,9 +358,8 @@ class TwoLevelLearner:
         b = self.low_buffer.sample(agent.batch_size, self.rng, agent.future_p)
         demo = None
         if self.demos is not None:
-            b, demo = with_demonstrations(
-                self.demos.cfg, b, self.demos.sample(agent.batch_size, self.rng, agent.future_p),
-                self.low_input)
+            d = self.demos.sample(agent.batch_size, self.rng, agent.future_p)
+            b, demo = with_demonstrations(self.demos.cfg, b, d.batch, self.low_input, d.label)
         # DESIGN.md section 1: the low level is rewarded -1 until it reaches the subgoal.
         reward = self.sub.reached(b.next_achieved, b.goal).astype(np.float32) - 1.0
         x, next_x = self._update_inputs(b.obs, b.next_obs, b.goal, self.sub_norm)

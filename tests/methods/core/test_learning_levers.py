@@ -57,16 +57,41 @@ def test_demonstrations_avoid_evaluation_seeds_and_fill_their_share_of_a_batch(t
     demos = Demonstrations(task, cfg, ctx, env, lambda d: (d.achieved, d.goal))
     assert demos.successes == 2  # the scripted demo solves its episodes
     rng = np.random.default_rng(0)
-    d = demos.sample(64, rng, future_p=1.0)
+    sample = demos.sample(64, rng, future_p=1.0)
+    d = sample.batch
+    assert np.array_equal(sample.label, d.action)  # clean demonstrations clone what they did
     assert len(d.obs) == 16  # a quarter of a 64-transition batch
     assert not d.relabelled.any()  # relabel = false: the demonstrated goals as played
     demo_obs = np.concatenate([p.obs for p in demos.played]).astype(np.float32)
     assert all((demo_obs == row).all(1).any() for row in d.obs)  # rows are demonstrated
     relabelled = Demonstrations(task, DemoConfig(episodes=1, relabel=True), ctx, env,
-                                lambda p: (p.achieved, p.goal)).sample(256, rng, 0.8)
+                                lambda p: (p.achieved, p.goal)).sample(256, rng, 0.8).batch
     assert 0.6 < relabelled.relabelled.mean() < 0.95  # hindsight goals at future_p
     both = joined(d, d)
     assert len(both.obs) == 32 and np.array_equal(both.action[16:], d.action)
+    env.close()
+
+
+def test_noisy_demonstrations_execute_noise_and_clone_the_scripted_action(tmp_path):
+    task = get_task("pick_place")
+    env = task.make_env()
+    demos = Demonstrations(task, DemoConfig(episodes=2, noise=0.3), _ctx(tmp_path), env,
+                           lambda d: (d.achieved, d.goal))
+    played = demos.played[0]
+    scripted = np.array([task.demo_policy({"observation": o, "achieved_goal": a,
+                                           "desired_goal": g})
+                         for o, a, g in zip(played.obs, played.achieved, played.goal)])
+    assert np.allclose(played.label, scripted, atol=1e-6)  # the label: what the script says
+    moved = np.abs(played.action - played.label)
+    assert moved.mean() > 0.1 and np.abs(played.action).max() <= 1.0  # executed: clipped noise
+    # A sampled row's label is the scripted action at that row's observation.
+    sample = demos.sample(256, np.random.default_rng(1), future_p=0.0)
+    rows = [(p, t) for p in demos.played for t in range(len(p.action))]
+    stored = np.array([p.obs[t] for p, t in rows], dtype=np.float32)
+    for obs, action, label in zip(sample.batch.obs, sample.batch.action, sample.label):
+        p, t = rows[int(np.flatnonzero((stored == obs).all(1))[0])]
+        assert np.array_equal(label, p.label[t])
+        assert np.array_equal(action, p.action[t])  # the critic's row: what was executed
     env.close()
 
 
