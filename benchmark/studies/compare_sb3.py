@@ -187,7 +187,7 @@ def run_config(env_id: str, learner: str, seed: int, study: Study) -> dict[str, 
     task = fetch_task(env_id)
     return {"task": env_id, "learner": learner, "seed": seed, "shared": dict(SHARED),
             "agent": asdict(shared_agent(task, study.steps)), **asdict(study),
-            "versions": _versions(),
+            "versions": _versions(), "git": provenance.git_commit(),
             "machine": {**provenance.machine(), "processor": platform.processor()}}
 
 
@@ -201,8 +201,9 @@ def checkpoints_path(out: Path, env_id: str, learner: str, seed: int) -> Path:
     return out / env_id / learner / f"seed{seed}.checkpoints"
 
 
-SAME_RUN = ("shared", "agent", "steps", "eval_every", "episodes", "threads")
-"""The run-file settings a resumed run must share with the invocation."""
+SAME_RUN = ("shared", "agent", "steps", "eval_every", "episodes", "threads", "git")
+"""The run-file settings a resumed run must share with the invocation (the commit too: a
+run goes on only with the code that began it)."""
 
 
 def _resumable(old: dict[str, Any], new: dict[str, Any], checkpoints: Path) -> list[dict]:
