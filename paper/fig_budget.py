@@ -108,7 +108,9 @@ def plot(results: Path, out: Path, profile: str = STUDY_PROFILE,
                 seeds = df[df["task"] == task].groupby("method")["seed"].nunique()
                 counts = [f"{m}: {seeds[m]} seed" + ("s" if seeds[m] > 1 else "")
                           for m in methods if m in seeds]
-                ax.set_title(f"{task}\n" + ", ".join(counts), fontsize=9)
+                # Two methods a line, so four methods' counts fit over a column.
+                lines = [", ".join(counts[i:i + 2]) for i in range(0, len(counts), 2)]
+                ax.set_title("\n".join([task, *lines]), fontsize=9)
             if col == 0:
                 ax.set_ylabel(ylabel, fontsize=8)
             ax.set_xlabel(XLABEL[x], fontsize=8)
