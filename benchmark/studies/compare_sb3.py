@@ -95,8 +95,8 @@ def eval_targets(steps: int, eval_every: int) -> list[int]:
 def run_curve(env_id: str, learner: str, seed: int, study: Study,
               on_evaluation: Callable[[list[dict[str, float]]], None], checkpoints: Path,
               evaluations: list[dict[str, float]] | None = None) -> dict[str, float]:
-    """Trains one learner, evaluating it at ``eval_targets``; after each evaluation it saves
-    the learner under ``checkpoints`` and calls ``on_evaluation`` with the evaluations so far.
+    """Trains one learner, evaluating it at ``eval_targets``; after each evaluation it calls
+    ``on_evaluation`` with the evaluations so far and saves the learner under ``checkpoints``.
     Given the ``evaluations`` of an unfinished run, it restores the checkpoint of the last
     one and goes on from there. Returns the throughput of its training.
 
@@ -131,8 +131,10 @@ def run_curve(env_id: str, learner: str, seed: int, study: Study,
             evaluations.append({"step": run.steps, "success": result.success_rate,
                                 "cpu_s": time.process_time() - cpu_start,
                                 "train_cpu_s": train_cpu, "train_wall_s": train_wall})
-            save_checkpoint(run, checkpoints, run.steps)
+            # The file first: a kill between the two leaves the previous checkpoint, which the
+            # file also holds, so the run resumes from it and trains the last stretch again.
             on_evaluation(evaluations)
+            save_checkpoint(run, checkpoints, run.steps)
     finally:
         eval_env.close()
         run.close()

@@ -122,35 +122,35 @@ def test_a_killed_run_resumes_from_its_last_checkpoint(tmp_path, small_networks,
     assert main(args) == 0
     whole = json.loads(run_path(tmp_path, "FetchReach-v4", "suite", 0).read_text())
     assert not compare_sb3.checkpoints_path(tmp_path, "FetchReach-v4", "suite", 0).exists()
-    # The same run, stopped by a kill right after its evaluation at step 200.
+    # The same run, killed after its evaluation at step 200 was written to the file and
+    # before its checkpoint was saved.
     out = tmp_path / "killed"
     real = compare_sb3.save_checkpoint
 
-    def save_then_die(run, checkpoints, step):
-        real(run, checkpoints, step)
+    def die_before_saving(run, checkpoints, step):
         if step == 200:
             raise KeyboardInterrupt
+        real(run, checkpoints, step)
 
-    monkeypatch.setattr(compare_sb3, "save_checkpoint", save_then_die)
+    monkeypatch.setattr(compare_sb3, "save_checkpoint", die_before_saving)
     with pytest.raises(KeyboardInterrupt):
         main([*args[:-1], str(out)])
     monkeypatch.setattr(compare_sb3, "save_checkpoint", real)
     path = run_path(out, "FetchReach-v4", "suite", 0)
     stopped = json.loads(path.read_text())
-    assert not stopped["finished"] and [e["step"] for e in stopped["evaluations"]] == [0, 100]
+    assert not stopped["finished"] and [e["step"] for e in stopped["evaluations"]] == [0, 100,
+                                                                                        200]
     assert compare_sb3.saved_steps(
-        compare_sb3.checkpoints_path(out, "FetchReach-v4", "suite", 0)) == [200]
-    # The file stops at 100 (the kill came before its write), the checkpoint at 200: the
-    # run goes on from the last step both hold, so step 200 is trained again.
-    stopped["evaluations"].append({**stopped["evaluations"][-1], "step": 200})
-    path.write_text(json.dumps(stopped))
+        compare_sb3.checkpoints_path(out, "FetchReach-v4", "suite", 0)) == [100]
+    # The run goes on from the last step the file and a checkpoint both hold (100), so the
+    # stretch to 200 is trained again, exactly as before.
     capsys.readouterr()
     assert main([*args[:-1], str(out)]) == 0
-    assert "resuming from its checkpoint at step 200" in capsys.readouterr().out
+    assert "resuming from its checkpoint at step 100" in capsys.readouterr().out
     doc = json.loads(path.read_text())
-    assert doc["finished"] and doc["resumed_at"] == [200]
-    assert ([e["success"] for e in doc["evaluations"]]
-            == [e["success"] for e in whole["evaluations"]])
+    assert doc["finished"] and doc["resumed_at"] == [100]
+    assert ([(e["step"], e["success"]) for e in doc["evaluations"]]
+            == [(e["step"], e["success"]) for e in whole["evaluations"]])
     cpu = [e["cpu_s"] for e in doc["evaluations"]]
     assert cpu == sorted(cpu)  # the CPU count goes on from the stored one
     assert not compare_sb3.checkpoints_path(out, "FetchReach-v4", "suite", 0).exists()
