@@ -46,9 +46,22 @@ def _contents(root: Path) -> dict[str, bytes]:
     return out
 
 
+def _status(pid: int) -> list[str]:
+    """The lines of ``/proc/<pid>/status``; fails the test, saying so, once ``pid`` is gone."""
+    try:
+        return Path(f"/proc/{pid}/status").read_text().splitlines()
+    except FileNotFoundError:
+        pytest.fail(f"the sweep's worker {pid} is gone (killed by the sweep's stop grace?)")
+
+
+def _stopped(pid: int) -> bool:
+    """Whether process ``pid`` has acted on SIGSTOP (state T), not merely been sent it."""
+    return any(line.startswith("State:") and line.split()[1] == "T" for line in _status(pid))
+
+
 def _sigint_pending(pid: int) -> bool:
     """Whether SIGINT waits, undelivered, for process ``pid`` (a stopped one keeps it)."""
-    status = Path(f"/proc/{pid}/status").read_text().splitlines()
+    status = _status(pid)
     masks = [int(line.split()[1], 16) for line in status if line.startswith(("SigPnd", "ShdPnd"))]
     return any(mask & (1 << (signal.SIGINT - 1)) for mask in masks)
 
@@ -152,6 +165,10 @@ def test_ctrl_c_stops_the_workers_says_what_was_kept_and_the_same_command_resume
     wait_for((first / "checkpoint.pt").exists, "the first run's checkpoint", alive=sweep)
     (worker,) = _pids_with_parent(sweep.pid)
     os.kill(worker, signal.SIGSTOP)
+    # SIGSTOP acts only when the worker next runs. A SIGINT arriving before that is taken
+    # first (the lower number), leaving nothing pending to see, and the sweep kills the
+    # stopped worker after its grace: so wait until the worker has stopped.
+    wait_for(lambda: _stopped(worker), "the worker stopping on SIGSTOP", alive=sweep)
     sweep.send_signal(signal.SIGINT)
     wait_for(lambda: _sigint_pending(worker), "the sweep passing SIGINT to its worker",
              alive=sweep)
