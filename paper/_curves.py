@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -24,8 +25,8 @@ from _methods import (  # noqa: E402
     task_order,
     task_title,
 )
+from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
-from matplotlib.transforms import offset_copy  # noqa: E402
 
 from benchmark.harness.results import CELL, load_manifests  # noqa: E402
 
@@ -35,38 +36,35 @@ def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, ti
     """Draws ``df`` (rows of one metric) and saves it to ``out_file``.
 
     A method keeps its colour and its family's line style (``_methods.style``) in every
-    panel; each panel's legend sits under it, ordered by family. A method whose model was a
-    task script says so in its label, and methods the offline stand-ins cannot tell apart
+    panel, and one legend under the panels names each line once, ordered by family, with
+    its seeds (a range where the panels differ). A method whose model was a task script says
+    so in its label, and methods the offline stand-ins cannot tell apart
     (``_methods.coincidences``) carry a mark explained under the figure, with the models
     behind each method (stand-ins marked).
     """
     scripted, same = scripted_cells(results), coincidences(results)
     tasks = task_order(df["task"].unique())
     methods = ordered(df["method"].unique())
-    lines = df.groupby("task")[["profile", "method"]].apply(lambda g: len(g.drop_duplicates()))
-    ncol = 2 if int(lines.max()) > 6 else 1  # long legends in two columns
-    legend_h = 0.14 * -(-int(lines.max()) // ncol)
     width = 4.0 * len(tasks)
+    entries = _entries(df, methods, scripted, same)
+    ncol = max(1, min(len(entries), int(width // LEGEND_COLUMN_IN)))
+    legend_h = 0.15 * -(-len(entries) // ncol) + 0.1
     footer = _footer(df, load_manifests(results), methods, scripted, same, int(width * 24))
     footer_h = 0.11 * len(footer)
-    height = 3.2 + legend_h + footer_h
+    height = 3.4 + legend_h + footer_h
     fig, axes = plt.subplots(1, len(tasks), figsize=(width, height), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         part = df[df["task"] == task]
-        cells = sorted(part[["profile", "method"]].drop_duplicates().itertuples(index=False),
-                       key=lambda c: (c.profile, methods.index(c.method)))
-        for profile, method in cells:
+        for (profile, method), entry in entries.items():
             group = part[(part["profile"] == profile) & (part["method"] == method)]
+            if group.empty:
+                continue
             stats = group.groupby("step")["value"].agg(["mean", "std"]).fillna(0.0)
-            look = style(method, methods)
-            name = label(method, (profile, task, method) in scripted,
-                         bool(same_as(same, profile, task, method, part["method"].unique())))
-            ax.plot(stats.index, stats["mean"], color=look.color, linestyle=look.linestyle,
-                    label=f"{name} [{profile}], n={group['seed'].nunique()}")
+            ax.plot(stats.index, stats["mean"], color=entry.color, linestyle=entry.linestyle)
             lo, hi = stats["mean"] - stats["std"], stats["mean"] + stats["std"]
             if clip is not None:
                 lo, hi = lo.clip(*clip), hi.clip(*clip)
-            ax.fill_between(stats.index, lo, hi, alpha=0.15, color=look.color)
+            ax.fill_between(stats.index, lo, hi, alpha=0.15, color=entry.color)
         ax.set_title(task_title(task))
         ax.set_xlabel("environment steps")
         ax.xaxis.set_major_locator(MaxNLocator(5))
@@ -74,20 +72,53 @@ def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, ti
         if clip is not None:
             ax.set_ylim(clip[0] - 0.02, clip[1] + 0.02)
         ax.grid(alpha=0.3)
-        # A fixed offset under the axis label, in inches: one tight_layout pass then fits it
-        # (an offset in axes units moves as the axes shrink, leaving a gap).
-        below = offset_copy(ax.transAxes, fig, y=-0.45, units="inches")
-        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, 0.0),
-                  bbox_transform=below, frameon=False, ncol=ncol, columnspacing=1.0,
-                  handlelength=3.0)
     axes[0][0].set_ylabel(ylabel)
     fig.suptitle(title, fontsize=10)
     fig.text(0.01, 0.01, "\n".join(footer), fontsize=6, va="bottom")
-    fig.tight_layout(rect=(0, (footer_h + 0.05) / height, 1, 1))
+    below = (footer_h + 0.05) / height
+    fig.legend([Line2D([], [], color=e.color, linestyle=e.linestyle) for e in entries.values()],
+               [e.label for e in entries.values()], loc="lower center",
+               bbox_to_anchor=(0.5, below), fontsize=7, frameon=False, ncol=ncol,
+               columnspacing=1.0, handlelength=3.0)
+    fig.tight_layout(rect=(0, below + legend_h / height, 1, 1))
     out_file.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_file, dpi=120)
     plt.close(fig)
     return out_file
+
+
+LEGEND_COLUMN_IN = 2.6
+"""Inches a column of the figure's legend takes (a label as long as "cap (scripted stand-in)
+[quick], n=3" at 7 pt, with its line)."""
+
+
+@dataclass(frozen=True)
+class _Entry:
+    """One line of the figure's legend: a (profile, method) drawn in one or more panels."""
+
+    label: str
+    color: str
+    linestyle: str
+
+
+def _entries(df: pd.DataFrame, methods: list[str], scripted: dict[Cell, str],
+             same: list[Coincidence]) -> dict[tuple[str, str], _Entry]:
+    """The legend's lines, by (profile, method), in family order: a label is marked as a
+    scripted stand-in or coinciding where any panel's cell is (the footer names which)."""
+    out = {}
+    cells = df[["profile", "method"]].drop_duplicates().itertuples(index=False)
+    for profile, method in sorted(cells, key=lambda c: (methods.index(c.method), c.profile)):
+        rows = df[(df["profile"] == profile) & (df["method"] == method)]
+        tasks = list(rows["task"].unique())
+        seeds = sorted(rows.groupby("task")["seed"].nunique())
+        name = label(method, any((profile, t, method) in scripted for t in tasks),
+                     any(same_as(same, profile, t, method, df[df["task"] == t]["method"])
+                         for t in tasks))
+        n = str(seeds[0]) if seeds[0] == seeds[-1] else f"{seeds[0]}-{seeds[-1]}"
+        look = style(method, methods)
+        out[(profile, method)] = _Entry(f"{name} [{profile}], n={n}", look.color,
+                                        look.linestyle)
+    return out
 
 
 def _steps(x: float, _pos: int) -> str:

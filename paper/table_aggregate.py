@@ -37,7 +37,6 @@ from _methods import (
     scripted_cells,
     scripted_note,
 )
-from scipy.stats import trim_mean
 
 from benchmark.harness.results import CELL, SUCCESS, load_manifests, load_results
 
@@ -45,17 +44,23 @@ BOOTSTRAP = 2000
 ALL_TASKS = "all tasks"
 
 
-def iqm(values: np.ndarray) -> float:
-    """Interquartile mean: the mean with the lowest and highest 25% of values cut."""
-    return float(trim_mean(np.asarray(values, dtype=float), 0.25))
+def iqm(values: np.ndarray, axis: int = -1) -> np.ndarray | float:
+    """Interquartile mean along ``axis``: the mean with the lowest and highest 25% of values
+    cut (``int(n / 4)`` each side, as scipy's ``trim_mean``); a float for 1-D input."""
+    ordered = np.sort(np.asarray(values, dtype=float), axis=axis)
+    n = ordered.shape[axis]
+    cut = int(0.25 * n)
+    middle = np.take(ordered, np.arange(cut, n - cut), axis=axis).mean(axis=axis)
+    return float(middle) if np.ndim(middle) == 0 else middle
 
 
 def bootstrap_ci(groups: list[np.ndarray], rng: np.random.Generator,
                  reps: int = BOOTSTRAP) -> tuple[float, float]:
-    """95% interval of the IQM of the pooled groups, resampling within each group."""
-    stats = np.empty(reps)
-    for r in range(reps):
-        stats[r] = iqm(np.concatenate([g[rng.integers(0, len(g), len(g))] for g in groups]))
+    """95% interval of the IQM of the pooled groups, resampling within each group; all
+    ``reps`` resamples are drawn at once, one row each."""
+    samples = np.concatenate([g[rng.integers(0, len(g), (reps, len(g)))] for g in groups],
+                             axis=1)
+    stats = iqm(samples, axis=1)
     return float(np.percentile(stats, 2.5)), float(np.percentile(stats, 97.5))
 
 

@@ -9,6 +9,7 @@ function runs each subcommand.
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from benchmark.cli.report import add_parser as add_report
@@ -272,6 +273,8 @@ def add_results(sub: Subparsers) -> None:
                    help="results root to read (default: results/runs of this checkout)")
     p.add_argument("--out", type=Path, default=REPO_ROOT / "paper" / "figures",
                    help="folder for the figures (default: paper/figures)")
+    p.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),
+                   help="scripts drawing at once (default: the cores this process may use)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 from benchmark.cli.parsers import REPO_ROOT
 from benchmark.floor.errors import RsbenchError, RunError
@@ -24,17 +26,31 @@ def cmd_results(args: argparse.Namespace) -> int:
     return 0
 
 
+def _draw(script: Path, args: argparse.Namespace) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, str(script), "--results", str(args.results), "--out", str(args.out)]
+    return subprocess.run(cmd, capture_output=True, text=True)
+
+
 def cmd_figures(args: argparse.Namespace) -> int:
+    """Runs every figure and table script, ``--jobs`` at a time (each writes its own files, so
+    the order does not change them); prints each one's output in name order."""
     paper = REPO_ROOT / "paper"
     scripts = sorted(paper.glob("fig_*.py")) + sorted(paper.glob("table_*.py"))
     if not scripts:
         raise RsbenchError(f"no figure scripts under {paper}")
+    if args.jobs < 1:
+        raise RsbenchError(f"--jobs must be at least 1, got {args.jobs}")
     failed = []
-    for script in scripts:
-        print(f"== {script.name}", flush=True)
-        cmd = [sys.executable, str(script), "--results", str(args.results), "--out", str(args.out)]
-        if subprocess.run(cmd).returncode != 0:
-            failed.append(script.name)
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        drawn = [pool.submit(_draw, script, args) for script in scripts]
+        for script, future in zip(scripts, drawn):
+            proc = future.result()
+            print(f"== {script.name}", flush=True)
+            sys.stdout.write(proc.stdout)
+            sys.stderr.write(proc.stderr)
+            sys.stdout.flush()
+            if proc.returncode != 0:
+                failed.append(script.name)
     if failed:
         raise RunError(f"figure scripts failed: {', '.join(failed)}")
     return 0

@@ -161,7 +161,9 @@ def test_coincidence_is_detected_from_the_files_and_marked(paper, built, tmp_pat
     df = load_results(root)
     _curves.draw_curves(df[df["metric"] == SUCCESS], root, tmp_path / "f.png", "y", "t")
     fig = drawn["fig"]
-    assert sorted(t.get_text() for t in fig.axes[0].get_legend().get_texts()) == \
+    assert all(ax.get_legend() is None for ax in fig.axes)  # one legend, the figure's
+    (legend,) = fig.legends
+    assert sorted(t.get_text() for t in legend.get_texts()) == \
         ["twin ‡ [smoke], n=1", "vgrs ‡ [smoke], n=1"]
     assert any("‡ twin = vgrs on maze_wall" in t.get_text() for t in fig.texts)
 
@@ -205,3 +207,17 @@ def test_scripted_stand_ins_are_labelled(paper, built, tmp_path):
     assert "| smoke | maze | cap (scripted stand-in) |" in table
     assert "| smoke | maze | cap_live |" in table
     assert "| smoke | pick_place | direct_vlm (scripted stand-in) |" in table
+
+
+def test_the_legend_names_each_line_once_with_its_seeds_per_panel(paper):
+    import pandas as pd
+
+    _, _curves, _ = paper
+    rows = [("quick", task, method, seed)
+            for task, seeds in (("maze", 3), ("bin", 2)) for method in ("sac", "vgrs")
+            for seed in range(seeds)] + [("quick", "maze", "hier", 0)]
+    df = pd.DataFrame(rows, columns=["profile", "task", "method", "seed"])
+    entries = _curves._entries(df, ["vgrs", "hier", "sac"], {}, [])
+    assert [e.label for e in entries.values()] == \
+        ["vgrs [quick], n=2-3", "hier [quick], n=1", "sac [quick], n=2-3"]
+    assert entries[("quick", "vgrs")].color != entries[("quick", "sac")].color

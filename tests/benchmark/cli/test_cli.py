@@ -129,3 +129,32 @@ def test_run_then_results(tmp_path, capsys):
     assert "| reach | random |" in capsys.readouterr().out
     planned = plan(RunSpec("smoke", "reach", "random", 0), tmp_path)
     assert dataclasses.asdict(planned.config.run)["total_steps"] == 200
+
+
+def test_figures_runs_the_scripts_at_once_and_reports_them_in_name_order(tmp_path, monkeypatch,
+                                                                         capsys):
+    from benchmark.cli import results
+
+    paper = tmp_path / "paper"
+    paper.mkdir()
+    draw = ("import sys, pathlib, time\n"
+            "out = pathlib.Path(sys.argv[sys.argv.index('--out') + 1])\n"
+            "out.mkdir(parents=True, exist_ok=True)\n"
+            "time.sleep({wait})\n"
+            "(out / '{name}.txt').write_text('{name}')\n"
+            "print('{name}: wrote')\n"
+            "sys.exit({code})\n")
+    # The first script is the slowest, so a pool that printed as scripts end would misorder.
+    for name, wait, code in (("fig_a", 0.5, 0), ("fig_b", 0.0, 3), ("table_c", 0.0, 0)):
+        (paper / f"{name}.py").write_text(draw.format(name=name, wait=wait, code=code))
+    monkeypatch.setattr(results, "REPO_ROOT", tmp_path)
+    out = tmp_path / "figs"
+    assert main(["figures", "--results", str(tmp_path), "--out", str(out), "--jobs", "3"]) == 1
+    said = capsys.readouterr()
+    assert said.err == "error: figure scripts failed: fig_b.py\n"
+    printed = said.out.splitlines()
+    assert printed == ["== fig_a.py", "fig_a: wrote", "== fig_b.py", "fig_b: wrote",
+                       "== table_c.py", "table_c: wrote"]
+    assert sorted(p.name for p in out.iterdir()) == ["fig_a.txt", "fig_b.txt", "table_c.txt"]
+    assert main(["figures", "--out", str(out), "--jobs", "0"]) == 2
+    assert "--jobs must be at least 1, got 0" in capsys.readouterr().err
