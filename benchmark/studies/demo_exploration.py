@@ -21,8 +21,11 @@ from typing import Any
 import numpy as np
 
 SETTINGS = [(0.0, 0.0, True), (0.1, 0.05, True), (0.1, 0.05, False), (0.2, 0.05, True),
-            (0.2, 0.05, False), (0.3, 0.2, True), (0.3, 0.2, False)]
-"""(random_eps, noise_eps, random_fingers) settings played."""
+            (0.2, 0.05, False), (0.3, 0.2, True), (0.3, 0.2, False),
+            (0.0, 0.1, True), (0.0, 0.2, True), (0.0, 0.3, True)]
+"""(random_eps, noise_eps, random_fingers) settings played. The last three add noise alone,
+as noisy demonstrations (``demos.noise``) execute their actions: a demonstration that fails
+under its noise shows the learner no way to the goal."""
 
 
 def play(task: Any, env: Any, seed: int, rng: np.random.Generator, random_eps: float,
