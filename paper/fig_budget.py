@@ -121,6 +121,8 @@ def plot(results: Path, out: Path, profile: str = STUDY_PROFILE,
             if part.empty:
                 ax.text(0.5, 0.5, "not logged" if metric.startswith("train/") else "no runs",
                         ha="center", va="center", transform=ax.transAxes, fontsize=8)
+                ax.set_xticks([])  # no data: no step axis to label
+                ax.set_yticks([])
     handles, names = [], []
     for ax in axes.flat:
         for h, n in zip(*ax.get_legend_handles_labels()):
