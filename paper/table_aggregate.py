@@ -1,11 +1,14 @@
-"""Final success per task and method: mean +- std, and the interquartile mean with 95%
-stratified-bootstrap confidence intervals, as Markdown and CSV. Reads stored results only.
+"""Final success per task and method: mean +- std, the mean's 95% bootstrap interval, each
+seed's value, and the interquartile mean with its 95% stratified-bootstrap interval, as
+Markdown and CSV. Reads stored results only.
 
 The IQM is the mean of the middle 50% of runs (Agarwal et al., "Deep RL at the Edge of the
 Statistical Precipice", NeurIPS 2021). Per-cell intervals resample the cell's seeds; the
 per-method aggregate over tasks resamples seeds within each task (stratified). The bootstrap
-uses its own seeded generator, so the same results give the same intervals (rliable's
-``random_state`` argument is ignored by its bootstrap, which is why it is not used here).
+(``benchmark.harness.seed_stats``, which ``rsbench results`` uses too) has its own
+generator, seeded per row, so the same results give the same intervals in both tables
+(rliable's ``random_state`` argument is ignored by its bootstrap, which is why it is not
+used here).
 
 ``n`` counts seeds, and every cell under ``MIN_SEEDS`` seeds is flagged; the 'all tasks'
 rows pool only the tasks every method of the profile has, so no method's aggregate leans on
@@ -39,29 +42,9 @@ from _methods import (
 )
 
 from benchmark.harness.results import CELL, SUCCESS, load_manifests, load_results
+from benchmark.harness.seed_stats import bootstrap_ci, iqm
 
-BOOTSTRAP = 2000
 ALL_TASKS = "all tasks"
-
-
-def iqm(values: np.ndarray, axis: int = -1) -> np.ndarray | float:
-    """Interquartile mean along ``axis``: the mean with the lowest and highest 25% of values
-    cut (``int(n / 4)`` each side, as scipy's ``trim_mean``); a float for 1-D input."""
-    ordered = np.sort(np.asarray(values, dtype=float), axis=axis)
-    n = ordered.shape[axis]
-    cut = int(0.25 * n)
-    middle = np.take(ordered, np.arange(cut, n - cut), axis=axis).mean(axis=axis)
-    return float(middle) if np.ndim(middle) == 0 else middle
-
-
-def bootstrap_ci(groups: list[np.ndarray], rng: np.random.Generator,
-                 reps: int = BOOTSTRAP) -> tuple[float, float]:
-    """95% interval of the IQM of the pooled groups, resampling within each group; all
-    ``reps`` resamples are drawn at once, one row each."""
-    samples = np.concatenate([g[rng.integers(0, len(g), (reps, len(g)))] for g in groups],
-                             axis=1)
-    stats = iqm(samples, axis=1)
-    return float(np.percentile(stats, 2.5)), float(np.percentile(stats, 97.5))
 
 
 def final_per_run(results: Path) -> pd.DataFrame:
@@ -83,14 +66,25 @@ def shared_tasks(runs: pd.DataFrame) -> dict[str, list[str]]:
     return out
 
 
-def _row(profile: str, task: str, method: str, per_task: list[np.ndarray],
-         rng: np.random.Generator) -> dict:
+def _row(profile: str, task: str, method: str, per_task: list[np.ndarray], seed: int,
+         seeds: tuple[tuple[int, float], ...] = ()) -> dict:
     pooled = np.concatenate(per_task)
-    lo, hi = bootstrap_ci(per_task, rng)
+    (lo, hi), (iqm_lo, iqm_hi) = bootstrap_ci(per_task, [np.mean, iqm], seed)
     return {"profile": profile, "task": task, "method": method,
             "n": min(len(v) for v in per_task), "runs": len(pooled), "mean": pooled.mean(),
+            "mean_lo": lo, "mean_hi": hi,
             "std": pooled.std(ddof=1) if len(pooled) > 1 else np.nan, "iqm": iqm(pooled),
-            "iqm_lo": lo, "iqm_hi": hi}
+            "iqm_lo": iqm_lo, "iqm_hi": iqm_hi, "seeds": seeds}
+
+
+def _seeds(cell: pd.DataFrame) -> tuple[tuple[int, float], ...]:
+    """A cell's (seed, final success) pairs, in seed order."""
+    cell = cell.sort_values("seed")
+    return tuple(zip(cell["seed"].astype(int), cell["value"].astype(float), strict=True))
+
+
+def _interval(lo: float, hi: float) -> str:
+    return "-" if np.isnan(lo) else f"[{100 * lo:.1f}, {100 * hi:.1f}]"
 
 
 def aggregate(runs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
@@ -98,10 +92,10 @@ def aggregate(runs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
 
     ``n`` counts seeds: a cell's runs, and for 'all tasks' the fewest seeds of any pooled
     task (``runs`` is the number of runs pooled). 'all tasks' pools only ``shared_tasks``;
-    a profile whose methods share no task gets no such rows.
+    a profile whose methods share no task gets no such rows. Each row's intervals (of the
+    mean and of the IQM) come from the same bootstrap resamples, drawn with ``seed``.
     """
-    rng = np.random.default_rng(seed)
-    rows = [_row(profile, task, method, [cell["value"].to_numpy()], rng)
+    rows = [_row(profile, task, method, [cell["value"].to_numpy()], seed, _seeds(cell))
             for (profile, task, method), cell in runs.groupby(CELL)]
     for profile, tasks in shared_tasks(runs).items():
         if not tasks:
@@ -109,7 +103,7 @@ def aggregate(runs: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
         shared = runs[(runs["profile"] == profile) & runs["task"].isin(tasks)]
         for method, group in shared.groupby("method"):
             per_task = [g["value"].to_numpy() for _, g in group.groupby("task")]
-            rows.append(_row(profile, ALL_TASKS, str(method), per_task, rng))
+            rows.append(_row(profile, ALL_TASKS, str(method), per_task, seed))
     return pd.DataFrame(rows)
 
 
@@ -156,16 +150,19 @@ def notes(table: pd.DataFrame, runs: pd.DataFrame, scripted: dict[Cell, str],
 def markdown(table: pd.DataFrame, models: dict[tuple[str, str, str], str],
              footnotes: Sequence[str] = ()) -> str:
     """Formats the table (from ``mark``) in percent, naming the models behind each method."""
-    lines = ["| profile | task | method | n | success mean +- std (%) | IQM [95% CI] (%) | "
-             "models |", "|---|---|---|---:|---:|---:|---|"]
+    lines = ["| profile | task | method | n | success mean +- std (%) | mean 95% CI (%) | "
+             "per seed (%) | IQM [95% CI] (%) | models |",
+             "|---|---|---|---:|---:|---:|---|---:|---|"]
     for r in table.itertuples(index=False):
         std = "-" if np.isnan(r.std) else f"{100 * r.std:.1f}"
         few = f" {FEW_SEEDS_MARK}" if r.few_seeds else ""
+        seeds = ", ".join(f"{s}: {100 * v:.0f}" for s, v in r.seeds) or "-"
         who = models.get((r.profile, r.task, r.method), models.get((r.profile, "*", r.method), "?"))
         name = label(r.method, r.scripted, bool(r.same_as))
         lines.append(f"| {r.profile} | {r.task} | {name} | {r.n}{few} | "
                      f"{100 * r.mean:.1f} +- {std} | "
-                     f"{100 * r.iqm:.1f} [{100 * r.iqm_lo:.1f}, {100 * r.iqm_hi:.1f}] | {who} |")
+                     f"{_interval(r.mean_lo, r.mean_hi)} | {seeds} | "
+                     f"{100 * r.iqm:.1f} {_interval(r.iqm_lo, r.iqm_hi)} | {who} |")
     if footnotes:
         lines += ["", *(f"- {note}" for note in footnotes)]
     return "\n".join(lines)
@@ -191,7 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     models.update({(p, "*", m): "; ".join(sorted(set(g["models"])))
                    for (p, m), g in manifests.groupby(["profile", "method"])})
     args.out.mkdir(parents=True, exist_ok=True)
-    table.to_csv(args.out / "table_aggregate.csv", index=False, float_format="%.4f")
+    csv = table.assign(seeds=[" ".join(f"{s}:{v:.4f}" for s, v in pairs)
+                              for pairs in table["seeds"]])
+    csv.to_csv(args.out / "table_aggregate.csv", index=False, float_format="%.4f")
     text = markdown(table, models, notes(table, runs, scripted, found))
     (args.out / "table_aggregate.md").write_text(text + "\n")
     print(text)

@@ -182,8 +182,10 @@ def _cell(row: dict, hrefs: dict[tuple, str]) -> str:
     """Returns one table cell: mean, interval, each seed linked to its page, the models."""
     values = [value for _, value in row["seeds"]]
     std = "" if pd.isna(row["std"]) else f" &plusmn; {100 * row['std']:.1f} std,"
-    interval = (f"{std} min&ndash;max {100 * min(values):.0f}&ndash;{100 * max(values):.0f}%"
-                f" (n={row['n']})")
+    ci = ("" if pd.isna(row["ci_lo"]) else
+          f" 95% CI {100 * row['ci_lo']:.1f}&ndash;{100 * row['ci_hi']:.1f}%,")
+    interval = (f"{std}{ci} min&ndash;max {100 * min(values):.0f}&ndash;"
+                f"{100 * max(values):.0f}% (n={row['n']})")
     key = (row["profile"], row["task"], row["method"])
     seeds = ", ".join(f'<a href="{esc(hrefs[(*key, seed)])}">seed {esc(seed)}: '
                       f"{100 * value:.0f}%</a>" if (*key, seed) in hrefs
@@ -219,7 +221,8 @@ def _success_tables(runs: list[tuple[RunData, str]]) -> str:
     hrefs = {(r.manifest["profile"], r.manifest["task"], r.manifest["method"],
               r.manifest["seed"]): href for r, href in finished}
     parts = ["<p>Each cell: the mean over seeds of each run's success rate at its last "
-             "evaluation; the sample standard deviation over seeds (none for one seed) and "
+             "evaluation; the sample standard deviation over seeds, the bootstrap 95% "
+             "interval of the mean (neither for one seed) and "
              "the min&ndash;max over seeds; each seed's own, linked to its run page; the "
              "models behind the cell.</p>"]
     for profile in sorted(set(cells["profile"])):

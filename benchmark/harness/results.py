@@ -17,6 +17,7 @@ import pandas as pd
 from benchmark.floor.fm.backends import is_standin
 from benchmark.floor.runlog import LATENCY_AWARE_SUCCESS, read_events
 from benchmark.harness.run_folder import EVALS, TRAIN, find_runs, read_manifest
+from benchmark.harness.seed_stats import mean_ci
 
 COLUMNS = ["profile", "task", "method", "seed", "run_id", "step", "metric", "value"]
 SUCCESS = "eval/success_rate"
@@ -142,24 +143,30 @@ CELL = ["profile", "task", "method"]
 
 
 def final_success(df: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Returns final success per (profile, task, method): mean, std over seeds, n, each
-    seed's own (``seeds``: (seed, success) pairs in seed order), and the FM models (runs of
+    """Returns final success per (profile, task, method): mean, its 95% bootstrap interval
+    over seeds (``ci_lo``, ``ci_hi``; ``seed_stats.mean_ci``), std over seeds, n, each seed's
+    own (``seeds``: (seed, success) pairs in seed order), and the FM models (runs of
     different profiles are never pooled).
 
     A run's final success is its ``eval/success_rate`` at its last evaluated step. The std is
-    the sample std (ddof=1) and is NaN for a single seed. ``runs`` (from ``load_manifests``)
-    adds a ``models`` column naming the models behind each cell, stand-ins marked as such,
-    a ``scripted`` one (a control-loop role answered by a stand-in, ``CONTROL_ROLES``) and a
-    ``native`` one (a run made with portable numerics off, ``NATIVE``). Cells with
-    latency-aware evaluations get their final ``eval/latency_aware_success`` in
-    ``latency_aware`` (its mean over those seeds; NaN elsewhere).
+    the sample std (ddof=1); it and the interval are NaN for a single seed. ``runs`` (from
+    ``load_manifests``) adds a ``models`` column naming the models behind each cell,
+    stand-ins marked as such, a ``scripted`` one (a control-loop role answered by a stand-in,
+    ``CONTROL_ROLES``) and a ``native`` one (a run made with portable numerics off,
+    ``NATIVE``). Cells with latency-aware evaluations get their final
+    ``eval/latency_aware_success`` in ``latency_aware`` (its mean over those seeds; NaN
+    elsewhere).
     """
     evals = df[df["metric"] == SUCCESS]
     if evals.empty:
-        return pd.DataFrame(columns=[*CELL, "mean", "std", "n"])
+        return pd.DataFrame(columns=[*CELL, "mean", "ci_lo", "ci_hi", "std", "n"])
     last = evals.sort_values("step").groupby([*CELL, "seed"]).tail(1)
-    table = last.groupby(CELL)["value"].agg(["mean", "std", "count"])
-    table = table.rename(columns={"count": "n"}).reset_index()
+    cells = last.groupby(CELL)["value"]
+    table = cells.agg(["mean", "std", "count"]).rename(columns={"count": "n"})
+    intervals = cells.apply(lambda v: mean_ci(v.to_numpy()))
+    table.insert(1, "ci_lo", intervals.str[0])
+    table.insert(2, "ci_hi", intervals.str[1])
+    table = table.reset_index()
     by_seed = last.sort_values("seed").groupby(CELL)[["seed", "value"]]
     table = table.merge(by_seed.apply(lambda g: list(zip(g["seed"], g["value"], strict=True)))
                         .rename("seeds").reset_index(), on=CELL)
@@ -178,7 +185,8 @@ def final_success(df: pd.DataFrame, runs: pd.DataFrame | None = None) -> pd.Data
 
 
 def markdown_table(table: pd.DataFrame) -> str:
-    """Formats the final-success table as Markdown (success in percent).
+    """Formats the final-success table as Markdown (success in percent; the 95% interval is
+    the seeds' bootstrap interval of the mean, "-" for one seed).
 
     Where a cell has latency-aware evaluations a column shows their success next to the
     ordinary one, and a method whose control-loop model was an offline stand-in is named
@@ -187,16 +195,19 @@ def markdown_table(table: pd.DataFrame) -> str:
     """
     with_models = "models" in table.columns
     held = "latency_aware" in table.columns
-    head = ("| profile | task | method | success (%) mean | std | n | per seed (%) |"
+    head = ("| profile | task | method | success (%) mean | 95% CI | std | n | per seed (%) |"
             + (" latency-aware success (%) |" if held else "")
             + (" models |" if with_models else ""))
-    rule = ("|---|---|---|---:|---:|---:|---|" + ("---:|" if held else "")
+    rule = ("|---|---|---|---:|---:|---:|---:|---|" + ("---:|" if held else "")
             + ("---|" if with_models else ""))
     lines = [head, rule]
     for row in table.to_dict("records"):
         std = "-" if np.isnan(row["std"]) else f"{100 * row['std']:.1f}"
         seeds = ", ".join(f"{seed}: {100 * value:.0f}" for seed, value in row["seeds"])
-        method, cells = row["method"], [f"{100 * row['mean']:.1f}", std, str(row["n"]), seeds]
+        ci = ("-" if np.isnan(row["ci_lo"])
+              else f"[{100 * row['ci_lo']:.1f}, {100 * row['ci_hi']:.1f}]")
+        method = row["method"]
+        cells = [f"{100 * row['mean']:.1f}", ci, std, str(row["n"]), seeds]
         if held:
             value = row["latency_aware"]
             cells.append("-" if pd.isna(value) else f"{100 * value:.1f}")

@@ -23,6 +23,7 @@ def test_success_figure_is_drawn_from_stored_runs(tmp_path):
 
 def test_aggregate_table_iqm_and_seeded_intervals(tmp_path, monkeypatch):
     import numpy as np
+    import pandas as pd
 
     mod = _load_script(monkeypatch, "table_aggregate")
     assert mod.iqm(np.array([0.0, 0.2, 0.4, 0.6, 10.0, 1.0, 0.8, -5.0])) == 0.5
@@ -39,6 +40,13 @@ def test_aggregate_table_iqm_and_seeded_intervals(tmp_path, monkeypatch):
         (out[1] / "table_aggregate.csv").read_bytes()
     table = (out[0] / "table_aggregate.md").read_text()
     assert "| smoke | reach | random | 2 † |" in table
+    # the mean's interval is the one `rsbench results` gives the cell
+    from benchmark.harness.results import final_success, load_results
+
+    ours = final_success(load_results(tmp_path / "runs")).iloc[0]
+    row = pd.read_csv(out[0] / "table_aggregate.csv").iloc[0]
+    assert (row["task"], row["mean_lo"], row["mean_hi"]) == (
+        "reach", round(ours["ci_lo"], 4), round(ours["ci_hi"], 4))
     assert "| smoke | all tasks | random | 2 † |" in table
 
 

@@ -68,7 +68,7 @@ def test_the_results_table_shows_both_successes_and_names_the_scripted_stand_in(
     assert table["latency_aware"].tolist() == [0.0] and table["mean"].tolist() == [1.0]
     text = markdown_table(table)
     assert "latency-aware success (%)" in text.splitlines()[0]
-    assert "| cap (scripted stand-in) | 100.0 | - | 1 | 0: 100 | 0.0 |" in text
+    assert "| cap (scripted stand-in) | 100.0 | - | - | 1 | 0: 100 | 0.0 |" in text
 
 
 def _answer(vector, latency_s, standin=False):

@@ -156,6 +156,11 @@ def test_the_index_shows_each_cell_with_its_seeds_and_models(tmp_path):
     cell = text.split('<table class="success">')[1].split("</table>")[0]
     assert "50.0%" in cell  # mean of 25, 50, 75
     assert "&plusmn; 25.0 std" in cell and "min&ndash;max 25&ndash;75% (n=3)" in cell
+    import numpy as np
+
+    from benchmark.harness.seed_stats import mean_ci
+    lo, hi = mean_ci(np.array([0.25, 0.5, 0.75]))
+    assert f"95% CI {100 * lo:.1f}&ndash;{100 * hi:.1f}%," in cell
     for seed, value in ((0, 25), (1, 50), (2, 75)):
         assert f'<a href="runs/smoke_maze_vgrs_seed{seed}.html">seed {seed}: {value}%</a>' in cell
     assert f"coder=surrogate/coder ({STANDIN_TAG}), critic=openai/gpt-4o" in cell

@@ -48,3 +48,28 @@ def test_a_cell_with_a_run_made_without_portable_numerics_says_so():
     table = markdown_table(final_success(pd.DataFrame(rows), runs))
     assert "| quick | maze | hier (native numerics) | 50.0 |" in table
     assert "| quick | maze | sac | 50.0 |" in table
+
+
+def test_a_cell_has_the_bootstrap_interval_of_its_mean_and_one_seed_has_none():
+    import numpy as np
+    import pandas as pd
+
+    from benchmark.harness.results import SUCCESS
+    from benchmark.harness.seed_stats import bootstrap_ci, iqm, mean_ci
+
+    values = {"sac": [0.2, 0.4, 0.9], "hier": [0.5]}
+    rows = [{"profile": "quick", "task": "maze", "method": m, "seed": s, "run_id": f"{m}{s}",
+             "step": 100, "metric": SUCCESS, "value": v}
+            for m, vs in values.items() for s, v in enumerate(vs)]
+    table = final_success(pd.DataFrame(rows)).set_index("method")
+    lo, hi = table.loc["sac", ["ci_lo", "ci_hi"]]
+    assert 0.2 <= lo < np.mean(values["sac"]) < hi <= 0.9
+    assert (lo, hi) == mean_ci(np.array(values["sac"]))  # seeded: the same every time
+    assert np.isnan(table.loc["hier", "ci_lo"]) and np.isnan(table.loc["hier", "ci_hi"])
+    md = markdown_table(table.reset_index())
+    assert "| 50.0 | - | - | 1 | 0: 50 |" in md
+    assert f"| {100 * np.mean(values['sac']):.1f} | [{100 * lo:.1f}, {100 * hi:.1f}] |" in md
+    # one draw of resamples serves both statistics: the mean's interval is the same alone
+    both = bootstrap_ci([np.array(values["sac"])], [np.mean, iqm])
+    assert both[0] == (lo, hi)
+    assert np.isnan(bootstrap_ci([np.array([0.3])], [np.mean, iqm])).all()
