@@ -53,7 +53,7 @@ else:  # pragma: no cover
 
 PROFILE_DIR = Path(__file__).parent / "profiles"
 
-IDENTITY_SCHEMA = 3
+IDENTITY_SCHEMA = 4
 """The version of what a run id hashes (``ResolvedConfig.identity``): bump it when that
 changes, so that runs made before carry an older schema in their manifest and ``rsbench
 reproduce`` names them as such.
@@ -63,7 +63,8 @@ reproduce`` names them as such.
 2. {schema, run, method (every field, parts nested), learner version for a method with an
    ``agent`` part, FM settings of the method's roles};
 3. as 2, where the run schedule has ``portable_numerics`` (and a frame sent to a model is
-   keyed by what rendered it, so the FM requests of schema-2 runs differ too).
+   keyed by what rendered it, so the FM requests of schema-2 runs differ too);
+4. as 3, where the run schedule has ``final_eval_episodes``.
 """
 
 
@@ -113,6 +114,12 @@ class RunConfig:
     """Steps between evaluations; every evaluation is followed by a checkpoint."""
     eval_episodes: Annotated[int, Range(ge=1)] = 10
     """Episodes per evaluation, on the task's fixed eval seeds."""
+    final_eval_episodes: Annotated[int, Range(ge=1)] = 50
+    """Episodes of the last evaluation (at ``total_steps``), the run's final success: on the
+    same fixed eval seeds, of which every periodic evaluation plays the first
+    ``eval_episodes``; a final evaluation never plays fewer than ``eval_episodes``. Fifty
+    episodes put one episode at 2 points, so that a final success can tell methods apart
+    where ten (10 points an episode) cannot."""
     torch_threads: Annotated[int, Range(ge=1)] = 1
     """torch intra-op threads (fixed, so results do not depend on the machine's load)."""
     device: str = "cpu"

@@ -35,6 +35,7 @@ from benchmark.harness.config import (
     IDENTITY_SCHEMA,
     Profile,
     ResolvedConfig,
+    RunConfig,
     load_profile,
     resolve,
 )
@@ -285,9 +286,10 @@ def _train(planned: PlannedRun, manifest: dict[str, Any], progress: Progress | N
                 method.learn(next_eval - ctx.env_steps)
             train_clock = clock.lap()
             method.watch(eval_env)
-            result = evaluate(task, method.act, run_cfg.eval_episodes, env=eval_env,
+            episodes = eval_episodes(run_cfg, next_eval)
+            result = evaluate(task, method.act, episodes, env=eval_env,
                               reset=method.reset_episode)
-            held = evaluate_latency_aware(task, method, run_cfg.eval_episodes, eval_env,
+            held = evaluate_latency_aware(task, method, episodes, eval_env,
                                           planned.config.fm.standin_latency_s) \
                 if latency_aware else None
             log.eval_row(ctx.env_steps, result.episodes, result.success_rate, result.mean_return,
@@ -332,6 +334,14 @@ class _Clock:
 
 def _gateway(planned: PlannedRun, mode: str, on_call):
     return FMGateway(planned.config.fm, mode, on_call=on_call)
+
+
+def eval_episodes(run_cfg: RunConfig, target: int) -> int:
+    """Episodes of the evaluation due at step ``target``: the last one (at ``total_steps``)
+    plays ``final_eval_episodes``, never fewer than a periodic one's ``eval_episodes``."""
+    if target >= run_cfg.total_steps:
+        return max(run_cfg.final_eval_episodes, run_cfg.eval_episodes)
+    return run_cfg.eval_episodes
 
 
 def _next_eval(step: int, every: int, total: int) -> int:

@@ -24,6 +24,29 @@ def test_same_config_twice_gives_identical_evals(tmp_path):
     assert [r.split(",")[0] for r in rows[1:]] == ["0", "100", "200"]
 
 
+def test_the_final_evaluation_plays_final_eval_episodes_and_is_another_run(tmp_path):
+    planned = plan(RunSpec("smoke", "reach", "random", 3, ("run.final_eval_episodes=5",)),
+                   tmp_path)
+    execute(planned)
+    rows = [r.split(",") for r in (planned.run_dir / "evals.csv").read_text().splitlines()[1:]]
+    assert [(r[0], r[1]) for r in rows] == [("0", "2"), ("100", "2"), ("200", "5")]
+    # another number of final episodes is another run
+    assert plan(RunSpec("smoke", "reach", "random", 3), tmp_path / "b").run_id != \
+        planned.run_id
+
+
+def test_a_final_evaluation_never_plays_fewer_episodes_than_the_periodic_ones():
+    from benchmark.harness.config import RunConfig
+    from benchmark.harness.runner import eval_episodes
+
+    schedule = RunConfig(total_steps=1000, eval_every=500, eval_episodes=20,
+                         final_eval_episodes=50)
+    assert [eval_episodes(schedule, t) for t in (0, 500, 1000)] == [20, 20, 50]
+    fewer = RunConfig(total_steps=1000, eval_episodes=20, final_eval_episodes=5)
+    assert eval_episodes(fewer, 1000) == 20
+    assert eval_episodes(RunConfig(total_steps=0, eval_episodes=10), 0) == 50
+
+
 def test_manifest_records_config_versions_and_machine(tmp_path):
     planned = plan(RunSpec("smoke", "reach", "random", 0), tmp_path)
     manifest = execute(planned)
