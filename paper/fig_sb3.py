@@ -3,8 +3,8 @@
 One panel per task, one line per learner: the mean over seeds of the success on the fixed
 evaluation episodes, with a band of +-1 std (ddof 1). Each panel's title gives the seeds
 behind each line and the verdict of ``benchmark.studies.compare_sb3``'s rule (suite mean >=
-SB3 mean - the larger std at every common step). Reads the study's stored JSON files only
-(``python -m benchmark.studies.compare_sb3`` writes them); never trains.
+SB3 mean - the larger std at every common step after step 0). Reads the study's stored
+JSON files only (``python -m benchmark.studies.compare_sb3`` writes them); never trains.
 
 Usage: python paper/fig_sb3.py [--results results/studies/compare_sb3] [--out paper/figures]
 """

@@ -26,9 +26,10 @@ is run again from the start.
 ``--summary`` reads those files and prints, per task, each learner's mean +- std success over
 its seeds at every evaluation step, final success, CPU minutes and steps/s, and a verdict by
 this rule: the suite is **at least as sample-efficient** as SB3 when, at every evaluation
-step both learners reached, suite mean >= SB3 mean - max(suite std, SB3 std) (std over seeds,
-ddof 1; 0 for one seed), i.e. it is never behind by more than the seed noise; the steps that
-break the rule are listed.
+step after step 0 that both learners reached, suite mean >= SB3 mean - max(suite std, SB3
+std) (std over seeds, ddof 1; 0 for one seed), i.e. it is never behind by more than the seed
+noise; the steps that break the rule are listed. Step 0 is shown but not judged: there
+neither learner has taken a sample, and success is the initial networks'.
 
 Training imports torch, the envs and the learners where it needs them, so ``--summary`` and
 paper/fig_sb3.py, which only read the JSON files, start fast.
@@ -292,9 +293,11 @@ def step_stats(runs: list[dict[str, Any]]) -> dict[int, tuple[float, float, int]
 
 def failing_steps(suite: dict[int, tuple[float, float, int]],
                   sb3: dict[int, tuple[float, float, int]]) -> tuple[list[int], list[int]]:
-    """Returns (the evaluation steps both learners reached, those of them where the suite's
-    mean is below SB3's by more than the larger std: the module docstring's rule)."""
-    common = sorted(set(suite) & set(sb3))
+    """Returns (the evaluation steps after step 0 both learners reached, those of them where
+    the suite's mean is below SB3's by more than the larger std: the module docstring's
+    rule). Step 0 is left out: neither learner has trained, so its success is the initial
+    networks', which says nothing of how much either learns from its samples."""
+    common = sorted((set(suite) & set(sb3)) - {0})
     fail = [s for s in common
             if suite[s][0] < sb3[s][0] - max(suite[s][1], sb3[s][1]) - TOLERANCE]
     return common, fail
@@ -344,12 +347,13 @@ def task_summary(task: str, runs: list[dict[str, Any]]) -> str:
     cfg = runs[0]["config"]
     lines = [f"## {task}", "",
              f"Success (%) on {cfg['episodes']} fixed evaluation episodes, mean ± std over "
-             "seeds; '≥' marks a step where the suite is within seed noise of SB3 or ahead.",
+             "seeds; '≥' marks a step where the suite is within seed noise of SB3 or ahead "
+             "(step 0, before any training, is not judged).",
              "", "| step | " + " | ".join(LEARNERS[n] for n in by_learner) + " | ≥ |",
              "|---:|" + "---:|" * len(by_learner) + ":---:|"]
     fail = failing_steps(stats["suite"], stats["sb3"])[1] if len(stats) == 2 else []
     for step in sorted({s for st in stats.values() for s in st}):
-        both = len(stats) == 2 and all(step in st for st in stats.values())
+        both = len(stats) == 2 and step > 0 and all(step in st for st in stats.values())
         mark = ("no" if step in fail else "yes") if both else "-"
         lines.append(f"| {step:,} | " + " | ".join(_cell(stats[n], step) for n in by_learner)
                      + f" | {mark} |")

@@ -212,19 +212,21 @@ def test_the_verdict_allows_seed_noise_and_names_the_steps_behind_it(tmp_path, c
         _fake_run(tmp_path, "sb3", seed, theirs)
     assert main(["--summary", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert "| 0 | 0.0 ± 0.0 (n=2) | 0.0 ± 0.0 (n=2) | yes |" in printed
+    assert "| 0 | 0.0 ± 0.0 (n=2) | 0.0 ± 0.0 (n=2) | - |" in printed  # untrained: not judged
     # 50 < 80 - 14.1: behind by more than the noise.
     assert "| 100 | 50.0 ± 0.0 (n=2) | 80.0 ± 14.1 (n=2) | no |" in printed
     assert "| 200 | 100.0 ± 0.0 (n=2) | 50.0 ± 0.0 (n=2) | yes |" in printed
     assert "| rsbench sac | 2 | 200 | 100.0 ± 0.0 | 3.0 | 20.0 |" in printed
     assert "NOT at least as sample-efficient" in printed
-    assert "step(s) 100 (of 3 common steps)" in printed
+    assert "step(s) 100 (of 2 common steps)" in printed
     _fake_run(tmp_path, "sb3", 0, [0, .3, .5])  # now 50 >= 50 - 28.3: within the noise
     assert main(["--summary", "--out", str(tmp_path)]) == 0
     assert "is at least as sample-efficient" in capsys.readouterr().out
-    suite = step_stats([{"evaluations": [{"step": 0, "success": 0.4}]}])
-    assert suite == {0: (0.4, 0.0, 1)}  # one seed: no noise, the suite must not be behind
-    assert failing_steps(suite, {0: (0.5, 0.0, 1)}) == ([0], [0])
+    suite = step_stats([{"evaluations": [{"step": 0, "success": 0.0},
+                                         {"step": 100, "success": 0.4}]}])
+    assert suite == {0: (0.0, 0.0, 1), 100: (0.4, 0.0, 1)}
+    # one seed: no noise, the suite must not be behind; at step 0 nothing has trained
+    assert failing_steps(suite, {0: (0.5, 0.0, 1), 100: (0.5, 0.0, 1)}) == ([100], [100])
 
 
 def test_the_figure_is_drawn_from_the_stored_runs_only(tmp_path):
