@@ -157,12 +157,13 @@ def markdown(table: pd.DataFrame, models: dict[tuple[str, str, str], str],
         std = "-" if np.isnan(r.std) else f"{100 * r.std:.1f}"
         few = f" {FEW_SEEDS_MARK}" if r.few_seeds else ""
         seeds = ", ".join(f"{s}: {100 * v:.0f}" for s, v in r.seeds) or "-"
+        iqm_interval = "" if np.isnan(r.iqm_lo) else f" {_interval(r.iqm_lo, r.iqm_hi)}"
         who = models.get((r.profile, r.task, r.method), models.get((r.profile, "*", r.method), "?"))
         name = label(r.method, r.scripted, bool(r.same_as))
         lines.append(f"| {r.profile} | {r.task} | {name} | {r.n}{few} | "
                      f"{100 * r.mean:.1f} +- {std} | "
                      f"{_interval(r.mean_lo, r.mean_hi)} | {seeds} | "
-                     f"{100 * r.iqm:.1f} {_interval(r.iqm_lo, r.iqm_hi)} | {who} |")
+                     f"{100 * r.iqm:.1f}{iqm_interval} | {who} |")
     if footnotes:
         lines += ["", *(f"- {note}" for note in footnotes)]
     return "\n".join(lines)
