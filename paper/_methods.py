@@ -14,11 +14,10 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchmark.cli.reward import read_attempts
 from benchmark.floor.errors import RsbenchError
 from benchmark.floor.fm.backends import is_standin
 from benchmark.harness.results import CONTROL_ROLES, SCRIPTED
-from benchmark.harness.run_folder import EVALS, find_runs, read_manifest
+from benchmark.harness.run_folder import EVALS, find_runs, read_attempts, read_manifest
 
 STUDY_PROFILE = "budget"
 """The budget study's profile (issue 18): ``fig_budget`` draws its runs."""

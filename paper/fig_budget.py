@@ -29,6 +29,7 @@ from _methods import STUDY_PROFILE, ordered, style, task_order  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
 from benchmark.harness.results import SUCCESS, load_results, load_timing  # noqa: E402
+from benchmark.harness.run_folder import find_runs  # noqa: E402
 
 ROWS = (  # (metric, x axis, y label)
     (SUCCESS, "step", "evaluation success"),
@@ -45,10 +46,9 @@ SOLVED = 0.5
 def budget_table(results: Path, profile: str, unfinished: bool = False) -> pd.DataFrame:
     """The study's tidy rows with each row's CPU hours (``cpu_h``; NaN where the run
     recorded no timing at that step)."""
-    df = load_results(results, include_unfinished=unfinished)
-    df = df[df["profile"] == profile]
-    timing = load_timing(results, include_unfinished=unfinished)
-    timing = timing[timing["profile"] == profile][["run_id", "step", "cpu_s"]]
+    runs = find_runs(results, profile=profile)  # only the study's runs are read in full
+    df = load_results(runs, include_unfinished=unfinished)
+    timing = load_timing(runs, include_unfinished=unfinished)[["run_id", "step", "cpu_s"]]
     df = df.merge(timing, on=["run_id", "step"], how="left")
     df["cpu_h"] = df["cpu_s"] / 3600.0
     return df.drop(columns="cpu_s")

@@ -269,8 +269,9 @@ def add_results(sub: Subparsers) -> None:
     p.add_argument("--csv", type=Path, default=None, help="also write the tidy table to CSV")
 
     p = sub.add_parser("figures", help="regenerate the paper's figures from stored results")
-    p.add_argument("--results", type=Path, default=REPO_ROOT / "results" / "runs",
-                   help="results root to read (default: results/runs of this checkout)")
+    p.add_argument("--results", type=Path, default=None,
+                   help="results root every script reads (default: each script's own in this "
+                        "checkout: results/runs, and results/studies/compare_sb3 for fig_sb3)")
     p.add_argument("--out", type=Path, default=REPO_ROOT / "paper" / "figures",
                    help="folder for the figures (default: paper/figures)")
     p.add_argument("--jobs", type=int, default=len(os.sched_getaffinity(0)),

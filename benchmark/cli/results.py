@@ -27,8 +27,12 @@ def cmd_results(args: argparse.Namespace) -> int:
 
 
 def _draw(script: Path, args: argparse.Namespace) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, str(script), "--results", str(args.results), "--out", str(args.out)]
-    return subprocess.run(cmd, capture_output=True, text=True)
+    """Runs one script from the checkout's root, so that without ``--results`` each reads
+    its own default root there (fig_sb3 the SB3 study's, the others results/runs)."""
+    cmd = [sys.executable, str(script), "--out", str(Path(args.out).resolve())]
+    if args.results is not None:
+        cmd += ["--results", str(Path(args.results).resolve())]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=REPO_ROOT)
 
 
 def cmd_figures(args: argparse.Namespace) -> int:

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import json
 from pathlib import Path
 
 from benchmark.floor.errors import RsbenchError
 from benchmark.floor.reward_code.program import check_file
-from benchmark.harness.run_folder import REWARD_VERSIONS
+from benchmark.harness.run_folder import read_attempts
 from envs import get_task
 
 
@@ -23,15 +22,6 @@ def cmd_check(args: argparse.Namespace) -> int:
         return 0
     print(f"{path}: refused [{category}]\n{message}")
     return 1
-
-
-def read_attempts(run_dir: Path) -> list[dict]:
-    """Returns every saved synthesis attempt of a run, in order."""
-    index = Path(run_dir) / REWARD_VERSIONS / "attempts.jsonl"
-    if not index.exists():
-        raise RsbenchError(f"{run_dir} has no reward_versions/attempts.jsonl (no reward "
-                           "programs were synthesized in this run)")
-    return [json.loads(line) for line in index.read_text(encoding="utf-8").splitlines() if line]
 
 
 def cmd_show(args: argparse.Namespace) -> int:

@@ -197,6 +197,20 @@ def read_manifest(run_dir: Path | str) -> dict[str, Any]:
     return manifest
 
 
+def read_attempts(run_dir: Path | str) -> list[dict[str, Any]]:
+    """Returns every saved synthesis attempt of a run (``reward_versions/attempts.jsonl``),
+    in order.
+
+    Raises:
+        RsbenchError: the run synthesized no reward program.
+    """
+    index = Path(run_dir) / REWARD_VERSIONS / "attempts.jsonl"
+    if not index.exists():
+        raise RsbenchError(f"{run_dir} has no {REWARD_VERSIONS}/attempts.jsonl (no reward "
+                           "programs were synthesized in this run)")
+    return [json.loads(line) for line in index.read_text(encoding="utf-8").splitlines() if line]
+
+
 def manifest_bytes(manifest: dict[str, Any]) -> bytes:
     """Returns the bytes of ``manifest.json`` for a manifest (sorted keys, indent 2)."""
     return (json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n").encode()

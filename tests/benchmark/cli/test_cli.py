@@ -158,3 +158,19 @@ def test_figures_runs_the_scripts_at_once_and_reports_them_in_name_order(tmp_pat
     assert sorted(p.name for p in out.iterdir()) == ["fig_a.txt", "fig_b.txt", "table_c.txt"]
     assert main(["figures", "--out", str(out), "--jobs", "0"]) == 2
     assert "--jobs must be at least 1, got 0" in capsys.readouterr().err
+
+
+def test_figures_without_results_lets_each_script_read_its_own_root(tmp_path, monkeypatch,
+                                                                    capsys):
+    # fig_sb3 reads the SB3 study, the others results/runs: without --results each gets
+    # none and runs from the checkout's root, where its default path resolves.
+    from benchmark.cli import results
+
+    (tmp_path / "paper").mkdir()
+    (tmp_path / "paper" / "fig_x.py").write_text(
+        "import os, sys\nprint(os.getcwd(), '--results' in sys.argv)\n")
+    monkeypatch.setattr(results, "REPO_ROOT", tmp_path)
+    assert main(["figures", "--out", str(tmp_path / "f"), "--jobs", "1"]) == 0
+    assert f"{tmp_path} False" in capsys.readouterr().out
+    assert main(["figures", "--results", "somewhere", "--out", str(tmp_path / "f")]) == 0
+    assert "True" in capsys.readouterr().out
