@@ -180,11 +180,12 @@ def test_a_method_runs_only_on_the_tasks_it_supports(monkeypatch, tmp_path):
 @pytest.mark.parametrize("task", ["pick_place", "bin", "kitchen"])
 def test_quick_takes_the_learning_studys_setting_on_the_manipulation_tasks(task):
     # The reference sweep's budgets and levers come from the learning study
-    # (docs/learning-study.md): each studied method gets the same method config in both
-    # profiles, only the run schedule differs.
+    # (docs/learning-study.md): each studied method gets the same method config and the same
+    # number of steps in both profiles; only how often the run is evaluated may differ.
     import dataclasses
 
     quick, study = load_profile("quick"), load_profile("learning")
     for method in ("vgrs", "hier", "sac", "l2r"):
         ours, theirs = resolve(quick, task, method), resolve(study, task, method)
         assert dataclasses.asdict(ours.method) == dataclasses.asdict(theirs.method), method
+        assert ours.run.total_steps == theirs.run.total_steps == 150_000, method
