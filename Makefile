@@ -61,12 +61,12 @@ test: $(STAMP)
 	$(BIN)/ruff check benchmark methods envs tests paper
 	$(BIN)/lint-imports
 	$(BIN)/mypy
-	MUJOCO_GL=egl $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
+	MUJOCO_GL=egl $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 # As `make test` (its lint steps are `make lint`), less the tests marked slow: end-to-end
 # sweeps, replays and many-process tests of a minute or more each (pyproject.toml's markers).
 test-fast: lint
-	MUJOCO_GL=egl $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not slow"
+	MUJOCO_GL=egl $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup -m "not slow"
 
 bench: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/rsbench sweep --tasks $(TASK) --methods $(METHODS) \

@@ -9,6 +9,9 @@ from envs import _kitchen_scene as scene
 from envs import get_task
 from envs.base import record_episode
 
+# Its module-scoped fixtures are built once: under --dist loadgroup the module runs in one worker.
+pytestmark = pytest.mark.xdist_group("kitchen")
+
 
 @pytest.fixture(scope="module")
 def task():

@@ -27,6 +27,10 @@ RUNS = {
 """The runs these tests read: (task, method, overrides) at the smoke profile, seed 0."""
 
 
+# Its module-scoped fixtures are built once: under --dist loadgroup the module runs in one worker.
+pytestmark = pytest.mark.xdist_group("presentation")
+
+
 @pytest.fixture(scope="module")
 def built(tmp_path_factory) -> dict[str, Path]:
     """The run folders of ``RUNS``, made once per module by the runner with the offline

@@ -25,6 +25,10 @@ require(shutil.which("redis-server") is not None, "redis-server (Debian package 
 redis = pytest.importorskip("redis")
 
 
+# Its module-scoped fixtures are built once: under --dist loadgroup the module runs in one worker.
+pytestmark = pytest.mark.xdist_group("redis_store")
+
+
 @pytest.fixture(scope="module")
 def redis_base():
     with redis_server() as url:

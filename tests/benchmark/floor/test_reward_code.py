@@ -10,6 +10,7 @@ error) are stored as ``.md`` model answers so that ruff can lint the ``.py`` cor
 from __future__ import annotations
 
 import ast
+import gc
 import glob
 import json
 import os
@@ -84,6 +85,17 @@ def nothing_left_running(groups: list[int]) -> bool:
     return not running_in(groups)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _earlier_heap_frozen():
+    """Collects once what the worker's earlier tests left, then freezes the survivors, so
+    each ``contained`` test's collection scans only what this module made: in a worker that
+    had run many other tests first, collecting its whole heap took seconds a test."""
+    gc.collect()
+    gc.freeze()
+    yield
+    gc.unfreeze()
+
+
 @pytest.fixture
 def contained(tmp_path, monkeypatch):
     """Runs a test in an empty cwd, records probe children, and checks nothing escaped."""
@@ -98,8 +110,6 @@ def contained(tmp_path, monkeypatch):
         return pid
 
     monkeypatch.setattr(os, "fork", recording_fork)
-    import gc
-
     gc.collect()  # files other tests left to the garbage collector must not close mid-check
     fds = len(os.listdir("/proc/self/fd"))
     yield forked

@@ -18,6 +18,9 @@ from benchmark.floor.fm.request import to_png
 from benchmark.floor.fm.standins import TERM_MARK, called_for, compose_program, initial_terms
 from envs.base import get_task, record_episode
 
+# Its module-scoped fixtures are built once: under --dist loadgroup the module runs in one worker.
+pytestmark = pytest.mark.xdist_group("standins")
+
 
 @pytest.fixture(scope="module")
 def maze_wall():

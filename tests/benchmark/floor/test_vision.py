@@ -12,6 +12,10 @@ TASKS = ("maze", "maze_wall", "pick_place", "bin", "kitchen")
 SIZE, FRAMES = 128, 5
 
 
+# Its module-scoped fixtures are built once: under --dist loadgroup the module runs in one worker.
+pytestmark = pytest.mark.xdist_group("vision")
+
+
 @pytest.fixture(scope="module")
 def episodes():
     """PNG frames of one demo and one random episode (seed 0) of every task."""

@@ -27,7 +27,9 @@ require(importlib.util.find_spec("ray") is not None and importlib.util.find_spec
         is not None, "the [ray] extra (make setup-ray)")
 require(shutil.which("redis-server") is not None, "redis-server (Debian package redis-server)")
 
-pytestmark = pytest.mark.slow  # every test here runs whole sweeps on a Ray head
+# Every test here runs whole sweeps on a Ray head, which the module starts once: under
+# --dist loadgroup the module runs in one worker.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
 RSBENCH = [sys.executable, "-m", "benchmark.cli.main"]
 SMOKE = ["--tasks", "reach", "--seeds", "0-1", "--profile", "smoke", "--plain",

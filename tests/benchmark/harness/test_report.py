@@ -211,6 +211,10 @@ def _missing(why: str) -> None:
     pytest.skip(why)
 
 
+# Its module-scoped fixtures are built once: under --dist loadgroup the module runs in one worker.
+pytestmark = pytest.mark.xdist_group("report")
+
+
 @pytest.fixture(scope="module")
 def browser():
     """A headless Chromium driven by Playwright, launched from the system's binary:

@@ -83,7 +83,9 @@ def _pids_with_parent(pid: int) -> list[int]:
 
 @pytest.mark.slow
 def test_sigkilled_sweep_resumes_to_the_same_results(tmp_path):
-    whole = _sweep(tmp_path / "whole")
+    # Only seed1 is cut; seeds 0 and 2 run uninterrupted in both sweeps, so the reference
+    # sweep makes seed1 alone (the later argument wins).
+    whole = _sweep(tmp_path / "whole", "--seeds", "1")
     out, err = finish(whole, "the uninterrupted sweep")
     assert whole.returncode == 0, err
 
@@ -102,8 +104,9 @@ def test_sigkilled_sweep_resumes_to_the_same_results(tmp_path):
     out, err = finish(again, "the resumed sweep")
     assert again.returncode == 0, err
     assert "1 already finished" in out
-    assert _contents(cut_root) == _contents(tmp_path / "whole")
-    assert len(find_runs(cut_root)) == 3
+    resumed = {name: data for name, data in _contents(cut_root).items() if "seed1/" in name}
+    assert resumed == _contents(tmp_path / "whole")
+    assert len(find_runs(cut_root, status="finished")) == 3
     for name, data in _contents(cut_root).items():
         steps = [line.split(",")[0] for line in data.decode().splitlines()[1:]]
         if name.endswith("evals.csv"):
