@@ -45,7 +45,7 @@ def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, ti
     scripted, same = scripted_cells(results), coincidences(results)
     tasks = task_order(df["task"].unique())
     methods = ordered(df["method"].unique())
-    width = 4.0 * len(tasks)
+    width = max(4.0 * len(tasks), MIN_WIDTH_IN)
     entries = _entries(df, methods, scripted, same)
     ncol = max(1, min(len(entries), int(width // LEGEND_COLUMN_IN)))
     legend_h = 0.15 * -(-len(entries) // ncol) + 0.1
@@ -90,6 +90,9 @@ def draw_curves(df: pd.DataFrame, results: Path, out_file: Path, ylabel: str, ti
 LEGEND_COLUMN_IN = 2.6
 """Inches a column of the figure's legend takes (a label as long as "cap (scripted stand-in)
 [quick], n=3" at 7 pt, with its line)."""
+
+MIN_WIDTH_IN = 6.0
+"""Inches the figure takes at least: its title at 10 pt does not fit over one 4-inch panel."""
 
 
 @dataclass(frozen=True)
