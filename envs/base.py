@@ -226,6 +226,21 @@ class EpisodeRecord:
         return [Frame(pixels, source) for pixels, source in zip(self.frames, self.frame_sources)]
 
 
+def render_frame(env: gym.Env) -> np.ndarray:
+    """``env.render()`` as an array, with the env's own GL context made current first.
+
+    Freeing any off-screen context (another env's ``close``, or the collector finalising a
+    renderer) calls ``eglReleaseThread``, which leaves no context current in the thread; an env
+    rendered after that reads back an all-black frame, since Gymnasium makes a renderer's
+    context current only when it holds several viewers. An env exposes its MuJoCo renderer as
+    ``mujoco_renderer`` (the wrappers of other suites' envs pass theirs on).
+    """
+    viewer = getattr(getattr(env.unwrapped, "mujoco_renderer", None), "viewer", None)
+    if viewer is not None:
+        viewer.make_context_current()
+    return np.asarray(env.render())
+
+
 def record_episode(task: TaskSpec,
                    policy: Callable[[dict[str, np.ndarray]], np.ndarray] | None,
                    seed: int, n_frames: int = 0, size: int = 256) -> EpisodeRecord:
@@ -253,7 +268,7 @@ def record_episode(task: TaskSpec,
         obs, info = env.reset(seed=seed)
         for step in range(task.episode_steps):
             if step in keep:
-                frames.append(np.asarray(env.render()))
+                frames.append(render_frame(env))
                 sources.append(frame_source(task, size, seed=np.int64(seed), step=np.int64(step),
                                             actions=np.asarray(actions, dtype=np.float64)))
             action = policy(obs)

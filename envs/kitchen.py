@@ -241,6 +241,11 @@ class KitchenMicrowaveKnobEnv(GoalEnv):
     def render(self):
         return self._kitchen.render()
 
+    @property
+    def mujoco_renderer(self) -> Any:
+        """The wrapped kitchen's renderer, whose context ``render_frame`` makes current."""
+        return self._kitchen.robot_env.mujoco_renderer
+
     def close(self) -> None:
         self._kitchen.close()
 

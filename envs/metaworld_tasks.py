@@ -154,6 +154,11 @@ class MetaWorldGoalEnv(gym.Env):
         # image is upside down; turning it half round is the same view with the y axis up.
         return np.ascontiguousarray(np.asarray(frame)[::-1, ::-1])
 
+    @property
+    def mujoco_renderer(self) -> Any:
+        """Meta-World's renderer, whose context ``render_frame`` makes current."""
+        return self._mw.mujoco_renderer
+
     def close(self) -> None:
         self._mw.close()
 

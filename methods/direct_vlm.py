@@ -43,7 +43,7 @@ from benchmark.floor.fm.request import Frame
 from benchmark.floor.fm.stages import declare_stage
 from benchmark.floor.fm.standins import scripted_planner
 from benchmark.floor.ranges import Range, check_ranges
-from envs.base import TaskSpec, frame_source
+from envs.base import TaskSpec, frame_source, render_frame
 from methods.base import Method, register_method
 from methods.core.demos import DemoConfig
 from methods.core.hierarchy import (
@@ -139,7 +139,7 @@ class DirectVLM(Method):
         """The scene as the planner sees it, keyed by the observation it shows (not by its
         pixels, which a renderer on another CPU may draw differently)."""
         source = frame_source(self.task, self.cfg.frame_size, **obs)
-        return Frame(np.asarray(self.scene.render()), source)
+        return Frame(render_frame(self.scene), source)
 
     def learn(self, env_steps: int) -> None:
         self.scene = self.learner.env

@@ -16,6 +16,7 @@ from benchmark.floor.errors import FolderError, RsbenchError, path_problem
 from benchmark.floor.fm.request import to_png
 from benchmark.harness.evaluation import evaluate
 from envs import get_task
+from envs.base import render_frame
 
 
 def demo_success(task_name: str, episodes: int) -> tuple[float, float]:
@@ -49,7 +50,7 @@ def render_initial(task_name: str, seed: int, out_path: str | Path, size: int = 
                    width=size, height=size)
     try:
         env.reset(seed=seed)
-        frame = np.asarray(env.render())
+        frame = render_frame(env)
         times = []
         for _ in range(repeat - 1 if repeat > 1 else 0):
             start = time.perf_counter()
@@ -92,7 +93,7 @@ def render_episode(task_name: str, seed: int, policy: str, n_frames: int,
             steps, done = 0, False
             while True:
                 if steps in picks:
-                    frames += [np.asarray(env.render())] * picks.count(steps)
+                    frames += [render_frame(env)] * picks.count(steps)
                 if done or steps == task.episode_steps:
                     break
                 obs, _, terminated, truncated, info = env.step(act(obs))
