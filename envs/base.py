@@ -253,10 +253,8 @@ def record_episode(task: TaskSpec,
         n_frames: evenly spaced frames to render off-screen (``MUJOCO_GL=egl`` without a screen).
         size: frame width and height in pixels.
     """
-    render = "rgb_array" if n_frames else None
-    kwargs = {"width": size, "height": size} if n_frames else {}
-    env = gym.make(task.env_id, max_episode_steps=task.episode_steps, render_mode=render,
-                   **kwargs)
+    env = task.make_env(render_mode="rgb_array" if n_frames else None,
+                        size=size if n_frames else 0)
     keep = set(np.linspace(0, task.episode_steps - 1, n_frames).round().astype(int).tolist())
     records, frames, sources, info = [], [], [], {}
     actions: list[np.ndarray] = []
