@@ -53,3 +53,19 @@ def bootstrap_ci(groups: Sequence[np.ndarray], statistics: Sequence[Statistic],
 def mean_ci(values: np.ndarray, seed: int = 0) -> tuple[float, float]:
     """The bootstrap interval of the mean of one cell's values (NaN, NaN for one value)."""
     return bootstrap_ci([np.asarray(values, dtype=float)], [np.mean], seed)[0]
+
+
+def difference_ci(a: np.ndarray, b: np.ndarray, seed: int = 0,
+                  reps: int = BOOTSTRAP) -> tuple[float, float]:
+    """The bootstrap interval of ``mean(a) - mean(b)``: each side's seeds resampled within
+    themselves (two methods' runs are independent, so the resamples are not paired), from one
+    generator seeded with ``seed``. (NaN, NaN) unless both sides have two values: resampling
+    one side alone would give an interval that ignores the other's spread."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if min(len(a), len(b)) < 2:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    diffs = (a[rng.integers(0, len(a), (reps, len(a)))].mean(axis=1)
+             - b[rng.integers(0, len(b), (reps, len(b)))].mean(axis=1))
+    tail = 100 * (1 - CONFIDENCE) / 2
+    return float(np.percentile(diffs, tail)), float(np.percentile(diffs, 100 - tail))

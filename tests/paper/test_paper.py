@@ -123,3 +123,28 @@ def test_figures_take_the_paper_tasks_in_its_order_then_the_rest_by_name(monkeyp
                                             "maze_wall", "reach"]
     assert methods.task_title("maze_wall") == "maze_wall (case study)"
     assert methods.task_title("maze") == "maze"
+
+
+def test_the_comparison_table_reads_each_difference_from_its_interval(monkeypatch):
+    import pandas as pd
+
+    mod = _load_script(monkeypatch, "table_compare")
+    finals = {"vgrs": [0.9, 0.95, 1.0, 0.9, 1.0], "sac": [0.1, 0.2, 0.15, 0.1, 0.2],
+              "hier": [1.0, 1.0, 1.0, 1.0, 1.0], "l2r": [0.8, 1.0, 0.9], "eureka": [0.5],
+              "vlm_only": [0.9, 0.95, 1.0, 0.9, 1.0]}
+    runs = pd.DataFrame([{"profile": "quick", "task": t, "method": m, "seed": s, "value": v}
+                         for t in ("bin", "maze") for m, vs in finals.items()
+                         for s, v in enumerate(vs)])
+    table = mod.compare(runs, "vgrs", coinciding={("quick", "bin", "vlm_only")})
+    got = {(r.task, r.method): r.verdict for r in table.itertuples()}
+    assert got[("bin", "sac")] == got[("maze", "sac")] == mod.AHEAD
+    assert got[("bin", "hier")] == mod.BEHIND
+    assert got[("bin", "l2r")] == mod.OPEN
+    assert got[("bin", "eureka")] == mod.ONE_SEED
+    assert got[("bin", "vlm_only")] == mod.UNTESTED  # coinciding: not read from its numbers
+    assert got[("maze", "vlm_only")] == mod.OPEN
+    assert list(table["task"].unique()) == ["maze", "bin"]  # the paper's order
+    assert table.set_index(["task", "method"]).loc[("bin", "l2r"), "few_seeds"]
+    text = mod.markdown(table, "vgrs", {}, [])
+    assert "| quick | bin | 95.0 | sac | 15.0 | 5 vs 5 | +80.0 [+75.0, +85.0] | ahead |" in text
+    assert "| vlm_only ‡ |" in text

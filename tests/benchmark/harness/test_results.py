@@ -73,3 +73,16 @@ def test_a_cell_has_the_bootstrap_interval_of_its_mean_and_one_seed_has_none():
     both = bootstrap_ci([np.array(values["sac"])], [np.mean, iqm])
     assert both[0] == (lo, hi)
     assert np.isnan(bootstrap_ci([np.array([0.3])], [np.mean, iqm])).all()
+
+
+def test_a_difference_interval_excludes_zero_only_where_the_seeds_separate():
+    import numpy as np
+
+    from benchmark.harness.seed_stats import difference_ci
+
+    apart = difference_ci(np.array([0.9, 0.95, 1.0]), np.array([0.1, 0.2, 0.15]))
+    assert 0.7 <= apart[0] < apart[1] <= 0.9
+    overlap = difference_ci(np.array([0.2, 0.8, 0.5]), np.array([0.3, 0.7, 0.4]))
+    assert overlap[0] < 0 < overlap[1]
+    assert overlap == difference_ci(np.array([0.2, 0.8, 0.5]), np.array([0.3, 0.7, 0.4]))
+    assert np.isnan(difference_ci(np.array([0.9, 1.0]), np.array([0.1]))).all()
