@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +28,11 @@ from _methods import (
     FEW_SEEDS_MARK,
     MIN_SEEDS,
     SAME_MARK,
+    Coincidence,
     coincidences,
     label,
     ordered,
+    same_as,
     scripted_cells,
     scripted_note,
     task_order,
@@ -47,38 +50,34 @@ AHEAD, BEHIND, OPEN, UNTESTED, ONE_SEED = (
 
 
 def compare(runs: pd.DataFrame, reference: str = REFERENCE, seed: int = 0,
-            coinciding: set[tuple[str, str, str]] = frozenset()) -> pd.DataFrame:
+            found: Sequence[Coincidence] = ()) -> pd.DataFrame:
     """Returns one row per (profile, task, other method) where both have runs: each side's
-    mean, seeds and per-seed values, the difference and its interval, and the verdict.
+    mean and seeds, the difference and its interval, and the verdict.
 
-    ``runs`` is ``final_per_run``'s table; ``coinciding`` holds the (profile, task, method)
-    whose runs coincide with the reference's there. Rows come in the figures' task order,
-    then legend order.
+    ``runs`` is ``final_per_run``'s table; ``found`` the coincidences among the stored runs
+    (``_methods.coincidences``), which make a pair "not tested". Rows come by profile, then
+    in the figures' task order, then in legend order.
     """
     rows = []
-    for (profile, task), cell in runs.groupby(["profile", "task"]):
-        ref = cell[cell["method"] == reference]["value"].to_numpy()
-        if not len(ref):
-            continue
-        for method in ordered(set(cell["method"]) - {reference}):
-            other = cell[cell["method"] == method]["value"].to_numpy()
-            lo, hi = difference_ci(ref, other, seed)
-            tied = (profile, task, method) in coinciding
-            verdict = (UNTESTED if tied else ONE_SEED if np.isnan(lo)
-                       else AHEAD if lo > 0 else BEHIND if hi < 0 else OPEN)
-            rows.append({"profile": profile, "task": task, "method": method,
-                         "reference_mean": ref.mean(), "reference_n": len(ref),
-                         "mean": other.mean(), "n": len(other),
-                         "difference": ref.mean() - other.mean(), "lo": lo, "hi": hi,
-                         "verdict": verdict,
-                         "few_seeds": min(len(ref), len(other)) < MIN_SEEDS})
-    table = pd.DataFrame(rows)
-    if table.empty:
-        return table
-    rank = {t: i for i, t in enumerate(task_order(table["task"]))}
-    legend = {m: i for i, m in enumerate(ordered(table["method"]))}
-    key = table["task"].map(rank) * len(legend) + table["method"].map(legend)
-    return table.assign(_key=key).sort_values(["profile", "_key"]).drop(columns="_key")
+    for profile, by_profile in runs.groupby("profile"):
+        for task in task_order(by_profile["task"]):
+            cell = by_profile[by_profile["task"] == task]
+            ref = cell[cell["method"] == reference]["value"].to_numpy()
+            if not len(ref):
+                continue
+            tied = set(same_as(found, str(profile), task, reference))
+            for method in ordered(set(cell["method"]) - {reference}):
+                other = cell[cell["method"] == method]["value"].to_numpy()
+                lo, hi = difference_ci(ref, other, seed)
+                verdict = (UNTESTED if method in tied else ONE_SEED if np.isnan(lo)
+                           else AHEAD if lo > 0 else BEHIND if hi < 0 else OPEN)
+                rows.append({"profile": profile, "task": task, "method": method,
+                             "reference_mean": ref.mean(), "reference_n": len(ref),
+                             "mean": other.mean(), "n": len(other),
+                             "difference": ref.mean() - other.mean(), "lo": lo, "hi": hi,
+                             "verdict": verdict,
+                             "few_seeds": min(len(ref), len(other)) < MIN_SEEDS})
+    return pd.DataFrame(rows)
 
 
 def markdown(table: pd.DataFrame, reference: str, scripted: dict, notes: list[str]) -> str:
@@ -97,7 +96,8 @@ def markdown(table: pd.DataFrame, reference: str, scripted: dict, notes: list[st
     return "\n".join([*lines, "", *(f"- {n}" for n in notes)])
 
 
-def footnotes(table: pd.DataFrame, reference: str, scripted: dict, found: list) -> list[str]:
+def footnotes(table: pd.DataFrame, reference: str, scripted: dict,
+              found: Sequence[Coincidence]) -> list[str]:
     """What the marks and verdicts mean, once each, for the rows shown."""
     out = [f"n: seeds of {reference} vs seeds of the method; the interval resamples each "
            f"method's seeds within themselves ({BOOTSTRAP} resamples, seeded); 'ahead' and "
@@ -129,9 +129,7 @@ def main(argv: list[str] | None = None) -> int:
               "nothing written")
         return 0
     scripted, found = scripted_cells(args.results), coincidences(args.results)
-    coinciding = {(c.profile, c.task, m) for c in found if args.reference in c.methods
-                  for m in c.methods if m != args.reference}
-    table = compare(runs, args.reference, args.seed, coinciding)
+    table = compare(runs, args.reference, args.seed, found)
     if table.empty:
         print(f"table_compare: no task has runs of {args.reference} and another method; "
               "nothing written")

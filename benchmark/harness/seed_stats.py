@@ -42,12 +42,13 @@ def bootstrap_ci(groups: Sequence[np.ndarray], statistics: Sequence[Statistic],
     samples = np.concatenate(
         [np.asarray(g, dtype=float)[rng.integers(0, len(g), (reps, len(g)))] for g in groups],
         axis=1)
+    return [_interval(statistic(samples, axis=1)) for statistic in statistics]
+
+
+def _interval(resampled: np.ndarray | float) -> tuple[float, float]:
+    """The percentile interval (``CONFIDENCE``) of a statistic's resampled values."""
     tail = 100 * (1 - CONFIDENCE) / 2
-    out = []
-    for statistic in statistics:
-        values = statistic(samples, axis=1)
-        out.append((float(np.percentile(values, tail)), float(np.percentile(values, 100 - tail))))
-    return out
+    return float(np.percentile(resampled, tail)), float(np.percentile(resampled, 100 - tail))
 
 
 def mean_ci(values: np.ndarray, seed: int = 0) -> tuple[float, float]:
@@ -65,7 +66,5 @@ def difference_ci(a: np.ndarray, b: np.ndarray, seed: int = 0,
     if min(len(a), len(b)) < 2:
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
-    diffs = (a[rng.integers(0, len(a), (reps, len(a)))].mean(axis=1)
-             - b[rng.integers(0, len(b), (reps, len(b)))].mean(axis=1))
-    tail = 100 * (1 - CONFIDENCE) / 2
-    return float(np.percentile(diffs, tail)), float(np.percentile(diffs, 100 - tail))
+    return _interval(a[rng.integers(0, len(a), (reps, len(a)))].mean(axis=1)
+                     - b[rng.integers(0, len(b), (reps, len(b)))].mean(axis=1))

@@ -126,6 +126,8 @@ def test_figures_take_the_paper_tasks_in_its_order_then_the_rest_by_name(monkeyp
 
 
 def test_the_comparison_table_reads_each_difference_from_its_interval(monkeypatch):
+    import importlib
+
     import pandas as pd
 
     mod = _load_script(monkeypatch, "table_compare")
@@ -135,7 +137,9 @@ def test_the_comparison_table_reads_each_difference_from_its_interval(monkeypatc
     runs = pd.DataFrame([{"profile": "quick", "task": t, "method": m, "seed": s, "value": v}
                          for t in ("bin", "maze") for m, vs in finals.items()
                          for s, v in enumerate(vs)])
-    table = mod.compare(runs, "vgrs", coinciding={("quick", "bin", "vlm_only")})
+    methods = importlib.import_module("_methods")
+    tied = methods.Coincidence("quick", "bin", ("vgrs", "vlm_only"), (0, 1, 2, 3, 4), True)
+    table = mod.compare(runs, "vgrs", found=[tied])
     got = {(r.task, r.method): r.verdict for r in table.itertuples()}
     assert got[("bin", "sac")] == got[("maze", "sac")] == mod.AHEAD
     assert got[("bin", "hier")] == mod.BEHIND
