@@ -172,7 +172,8 @@ def measure_run(run_dir: Path, calls: int = 20_000, episodes: int = 5) -> dict[s
     (manifest and events), so a committed run without its checkpoint is measured too."""
     run_dir = Path(run_dir)
     manifest = read_manifest(run_dir)
-    k = (manifest.get("config", {}).get("method") or {}).get("k")
+    # A planner's interval is its two-level config's ``k``, as the run recorded it.
+    k = ((manifest.get("config", {}).get("method") or {}).get("two_level") or {}).get("k")
     in_loop = recorded_model_latency(run_dir, manifest, k)
     if in_loop is not None:
         return {"run": str(run_dir), "task": manifest["task"], "method": manifest["method"],

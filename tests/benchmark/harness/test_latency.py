@@ -89,11 +89,12 @@ def test_latency_refuses_folders_without_a_checkpoint(tmp_path, capsys):
     assert "no run folder with a checkpoint" in capsys.readouterr().err
 
 
-def test_models_in_the_loop_are_reported_from_the_latencies_their_run_recorded(tmp_path,
-                                                                                capsys):
+@pytest.mark.parametrize("method, role", [("cap", "policy"), ("direct_vlm", "planner")])
+def test_models_in_the_loop_are_reported_from_the_latencies_their_run_recorded(tmp_path, capsys,
+                                                                                method, role):
     from benchmark.harness.latency import measure_run
 
-    planned = plan(RunSpec("smoke", "reach", "cap", 0, ("run.eval_episodes=1",)), tmp_path)
+    planned = plan(RunSpec("smoke", "reach", method, 0, ("run.eval_episodes=1",)), tmp_path)
     execute(planned)
     # Measured from the run folder alone: a committed run has no checkpoint.
     (planned.run_dir / "checkpoint.pt").unlink()
@@ -101,9 +102,14 @@ def test_models_in_the_loop_are_reported_from_the_latencies_their_run_recorded(t
     recorded = [e["latency_s"] for e in events if e["kind"] == "fm_call"]
     record = measure_run(planned.run_dir)
     calls = record["model_calls"]
-    assert calls["calls"] == len(recorded) and calls["role"] == "policy"
+    assert calls["calls"] == len(recorded) and calls["role"] == role
     assert calls["median_us"] == pytest.approx(np.median(recorded) * 1e6)
-    assert calls["steps_per_call"] == 1 and calls["standin"] is True
+    # A policy is called every step, a planner every k steps (its two-level config's k).
+    config = json.loads((planned.run_dir / "manifest.json").read_text())["config"]["method"]
+    expected = 1 if role == "policy" else config["two_level"]["k"]
+    assert expected > 1 or role == "policy"
+    assert calls["steps_per_call"] == expected and calls["standin"] is True
+    assert calls["control_hz"] == pytest.approx(expected * calls["median_hz"])
     assert "torch" not in record  # a model in the loop is not timed through the cache
     assert main(["latency", "--run", str(planned.run_dir)]) == 0
     assert "offline stand-in: no model inference" in capsys.readouterr().out
