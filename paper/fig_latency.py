@@ -9,7 +9,7 @@ forward pass of a VLA-sized transformer (SmolVLA's dimensions, random weights: i
 measured, its success is not) from ``results/latency/vla.json``
 (``python -m benchmark.studies.vla_latency``). One panel per task, in the paper's order, on
 one log axis; the VLA-sized model, measured for no task, has its own.
-Each bar is labelled with its median rate and the mean evaluation success of the runs behind
+Each bar is labelled with its median rate and the mean final success of the runs behind
 it; where those runs were also evaluated latency-aware (``run.latency_aware``: the model's last
 answer held while a call is in flight), the label gives that success too, with the latency
 assumed for an offline stand-in. A method whose control-loop model is an offline stand-in is
@@ -42,10 +42,13 @@ METHODS = ("vgrs", "cap", "direct_vlm")
 FORMS = {"numpy": "NumPy", "torch": "PyTorch"}
 
 
-def _latency_aware(run_dir: Path, record: dict) -> None:
-    """Adds the run's final latency-aware success (and the stand-in latency it assumed) to
-    ``record`` where the run has one."""
+def _final_success(run_dir: Path, record: dict) -> None:
+    """Adds the run's final evaluation success to ``record`` (the figure's success is the
+    run's own final value, as the tables give it, not that of the few episodes whose
+    observations ``rsbench latency`` timed), and its latency-aware success (with the
+    stand-in latency it assumed) where the run has one."""
     manifest = read_manifest(run_dir)
+    record["final_success"] = float((manifest.get("final") or {})["success_rate"])
     held = (manifest.get("final") or {}).get(LATENCY_AWARE_SUCCESS)
     if held is not None:
         record["latency_aware_success"] = float(held)
@@ -73,7 +76,7 @@ def _bars(results: Path) -> list[dict]:
         record = json.loads((run_dir / LATENCY).read_text())
         if record.get("method") not in METHODS:
             continue
-        _latency_aware(run_dir, record)
+        _final_success(run_dir, record)
         for form in (*FORMS, "model_calls"):
             if form in record:
                 groups.setdefault((record["task"], record["method"], form), []).append(record)
@@ -102,7 +105,7 @@ def _bars(results: Path) -> list[dict]:
             # A stand-in's recorded latency is a function call, not a model's inference:
             # drawn hatched, so it is never read as a foundation model's rate.
             "standin_rate": form == "model_calls" and standin,
-            "success": float(np.mean([r["eval_success"] for r in records])),
+            "success": float(np.mean([r["final_success"] for r in records])),
             "n": len(records),
             "held": float(np.mean([r["latency_aware_success"] for r in held])) if held else None,
             "held_n": len(held),

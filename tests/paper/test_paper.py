@@ -1,3 +1,5 @@
+import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -82,6 +84,23 @@ def _load_script(monkeypatch, name):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def test_the_latency_figure_labels_each_bar_with_its_runs_final_success(tmp_path, monkeypatch):
+    # rsbench latency times a policy on the observations of a few episodes and records their
+    # success; the bar gives the run's own final success (its 50 episodes), as the tables do.
+    src = REPO / "results" / "runs" / "quick" / "bin" / "vgrs" / "seed0"
+    run_dir = tmp_path / "quick" / "bin" / "vgrs" / "seed0"
+    run_dir.mkdir(parents=True)
+    shutil.copy(src / "manifest.json", run_dir)
+    record = json.loads((src / "latency.json").read_text())
+    final = json.loads((src / "manifest.json").read_text())["final"]["success_rate"]
+    record["eval_success"] = 1.0 - final  # what the latency command's episodes gave, apart
+    (run_dir / "latency.json").write_text(json.dumps(record))
+    fig = _load_script(monkeypatch, "fig_latency")
+    bars = [b for b in fig._bars(tmp_path) if b["task"] == "bin"]
+    assert {b["label"].split("\n")[1] for b in bars} == {"NumPy, batch 1", "PyTorch, batch 1"}
+    assert all(b["success"] == pytest.approx(final) and b["n"] == 1 for b in bars)
 
 
 def test_the_budget_figure_puts_each_evaluation_at_its_cpu_time_and_only_it_draws_the_study(
