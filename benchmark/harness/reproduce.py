@@ -446,12 +446,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     os.environ["RSBENCH_FM_CACHE"] = str(work / "fm-cache")
     if args.cassettes:
         os.environ["RSBENCH_CASSETTES"] = str(args.cassettes)
-    failures: dict[Path, str] = {}
+    failures: dict[Path, str] = {}  # replayed, and it differs or failed
+    not_replayed: dict[Path, str] = {}  # this tree cannot replay it (why, and where it can)
     planned: list[tuple[Path, PlannedRun]] = []
     for run_dir in runs:
         p, problem = replan(run_dir, work)
         if problem:
-            failures[run_dir] = problem
+            not_replayed[run_dir] = problem
         else:
             planned.append((run_dir, p))
     print(f"reproducing {len(planned)} of {len(runs)} stored {args.task} runs in {work} "
@@ -477,12 +478,19 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
               + _tidy(work, scratch, args.keep, keep_reason=None), file=sys.stderr)
         return 130
     for run_dir in runs:
-        print(f"{'DIFFERS' if run_dir in failures else 'same   '}  {run_dir}"
-              + (f": {failures[run_dir]}" if run_dir in failures else ""))
-    print(f"{len(runs) - len(failures)} of {len(runs)} runs reproduced exactly "
+        if run_dir in not_replayed:
+            print(f"NOT REPLAYED  {run_dir}: {not_replayed[run_dir]}")
+        else:
+            print(f"{'DIFFERS' if run_dir in failures else 'same   '}  {run_dir}"
+                  + (f": {failures[run_dir]}" if run_dir in failures else ""))
+    exact = len(runs) - len(failures) - len(not_replayed)
+    print(f"{exact} of {len(runs)} runs reproduced exactly "
           f"({', '.join(COMPARED)})")
+    if not_replayed:
+        print(f"{len(not_replayed)} not replayed in this tree (each line says why, and where "
+              "it replays)")
     print(_tidy(work, scratch, args.keep, "to compare" if failures else None))
-    return 1 if failures else 0
+    return 1 if failures or not_replayed else 0
 
 
 def _tidy(work: Path, scratch: bool, keep: bool, keep_reason: str | None) -> str:

@@ -309,3 +309,7 @@ def test_a_run_of_the_older_learner_is_named_as_such(stored, capsys):
     assert (f"trained by learner version {LEARNER_VERSION - 1}, and this tree's is "
             f"{LEARNER_VERSION}") in out
     assert "git worktree add ../rsbench-c38d6f2 c38d6f2aaaa" in out
+    # Not replayed is not a difference: the line and the count say which it is.
+    assert f"NOT REPLAYED  {run_dir}: it was trained by learner version" in out
+    assert "DIFFERS" not in out
+    assert "0 of 1 runs reproduced exactly" in out and "1 not replayed in this tree" in out
