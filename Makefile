@@ -77,7 +77,8 @@ figures: $(STAMP)
 
 # Re-runs the committed runs of TASK from the committed cassettes (--fm-mode replay, empty
 # local cache) and compares each new evals.csv with the stored one; non-zero on any change.
-# METHODS, SEEDS and PROFILE, when given, pick a part (default: every profile's runs of TASK).
+# METHODS, SEEDS and PROFILE, when given, pick a part (default: TASK's runs of every profile
+# but the studies', budget and learning; PROFILE=learning replays that study's).
 reproduce: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/rsbench reproduce --task $(TASK) --workers $(WORKERS) \
 		$(if $(filter command line,$(origin METHODS)),--methods $(METHODS)) \

@@ -21,9 +21,6 @@ from benchmark.harness.run_folder import EVALS, find_runs, read_attempts, read_m
 
 STUDY_PROFILE = "budget"
 """The budget study's profile (issue 18): ``fig_budget`` draws its runs."""
-STUDY_PROFILES = ("budget", "learning")
-"""The studies' profiles (``fig_budget``, ``fig_learning`` draw their runs); the comparison
-figures and tables leave them out (a few methods, at another schedule and budget)."""
 
 PAPER_TASKS = ("maze", "pick_place", "bin", "kitchen")
 """The paper's four tasks, in the order its figures take them; other tasks (the case study's

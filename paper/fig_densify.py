@@ -15,9 +15,9 @@ import sys
 from pathlib import Path
 
 from _curves import draw_curves
-from _methods import STUDY_PROFILES
 
 from benchmark.harness.results import load_results
+from benchmark.harness.run_folder import STUDY_PROFILES
 
 METRIC = "train/high_reward"
 METHODS = ("vgrs", "hier", "llm_static")

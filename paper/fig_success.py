@@ -13,9 +13,9 @@ import sys
 from pathlib import Path
 
 from _curves import draw_curves
-from _methods import STUDY_PROFILES
 
 from benchmark.harness.results import SUCCESS, load_results
+from benchmark.harness.run_folder import STUDY_PROFILES
 
 
 def plot(results: Path, out: Path, profile: str | None = None) -> Path | None:

@@ -31,7 +31,6 @@ import pandas as pd
 from _methods import (
     FEW_SEEDS_MARK,
     MIN_SEEDS,
-    STUDY_PROFILES,
     Cell,
     Coincidence,
     coincidences,
@@ -42,6 +41,7 @@ from _methods import (
 )
 
 from benchmark.harness.results import CELL, SUCCESS, load_manifests, load_results
+from benchmark.harness.run_folder import STUDY_PROFILES
 from benchmark.harness.seed_stats import bootstrap_ci, iqm
 
 ALL_TASKS = "all tasks"

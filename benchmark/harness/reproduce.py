@@ -31,7 +31,13 @@ from typing import TYPE_CHECKING, Any
 from benchmark.floor.errors import RsbenchError
 from benchmark.floor.numerics import mismatch_cause
 from benchmark.floor.runlog import EVALS, REWARD_VERSIONS, TRAIN, read_events
-from benchmark.harness.run_folder import find_runs, is_temporary, read_manifest, run_path
+from benchmark.harness.run_folder import (
+    STUDY_PROFILES,
+    find_runs,
+    is_temporary,
+    read_manifest,
+    run_path,
+)
 
 if TYPE_CHECKING:
     from benchmark.harness.runner import PlannedRun
@@ -437,9 +443,20 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     methods = args.methods.split(",") if args.methods else None
     seeds = parse_seeds(args.seeds) if args.seeds else None
     runs = stored_runs(args.results, args.task, methods, seeds, args.profile)
+    studies: list[Path] = []
+    if args.profile is None:  # the reference runs; a study's are replayed by naming it
+        studies = [r for r in runs if read_manifest(r)["profile"] in STUDY_PROFILES]
+        runs = [r for r in runs if r not in studies]
     if not runs:
         of = f" at profile '{args.profile}'" if args.profile else ""
-        raise RsbenchError(f"no finished runs of task '{args.task}'{of} under {args.results}")
+        but = (f" but {len(studies)} of the study profiles ({', '.join(STUDY_PROFILES)}): "
+               "--profile names one" if studies else "")
+        raise RsbenchError(f"no finished runs of task '{args.task}'{of} under "
+                           f"{args.results}{but}")
+    if studies:
+        print(f"leaving out {len(studies)} run(s) of the study profiles "
+              f"({', '.join(STUDY_PROFILES)}), made at their studies' commits: --profile "
+              "names one to replay its runs", flush=True)
     scratch = args.work is None  # a folder of our own, removed unless asked or needed
     work = Path(args.work or tempfile.mkdtemp(prefix="rsbench-reproduce-"))
     # An empty local cache: every answer a replay needs must come from the cassettes.

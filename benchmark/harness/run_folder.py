@@ -31,6 +31,10 @@ from benchmark.floor.runlog import TRAIN as TRAIN
 DEFAULT_RESULTS = Path(os.environ.get("RSBENCH_RESULTS", "results/runs"))
 """The results root runs go to unless told otherwise (``$RSBENCH_RESULTS``)."""
 
+STUDY_PROFILES = ("budget", "learning")
+"""The studies' profiles: a few methods at another schedule and budget, each study made at
+its own commits. The comparison figures and tables leave their runs out, and so does
+``rsbench reproduce`` unless ``--profile`` names one."""
 MANIFEST = "manifest.json"
 """Resolved config, seed, versions, git commit, machine, FM models, status."""
 CHECKPOINT = "checkpoint.pt"

@@ -1,6 +1,7 @@
 """``rsbench reproduce``: stored runs re-run from cassettes alone, compared byte for byte."""
 
 import json
+import shutil
 
 import pytest
 
@@ -203,14 +204,35 @@ def _reproduce(root, cassettes, work):
                  "--cassettes", str(cassettes), "--workers", "1", "--work", str(work)])
 
 
+def _as_study_run(run_dir, root, profile="learning"):
+    """A copy of a stored run filed under a study profile (as a study's runs are stored)."""
+    study = root / "results" / profile / run_dir.relative_to(root / "results" / "smoke")
+    shutil.copytree(run_dir, study)
+    manifest = json.loads((study / "manifest.json").read_text())
+    (study / "manifest.json").write_text(json.dumps({**manifest, "profile": profile}))
+    return study
+
+
 @pytest.mark.slow
 def test_a_stored_run_reproduces_from_its_cassette(stored, capsys):
     root, run_dir, cassettes = stored
+    study = _as_study_run(run_dir, root)  # left out: no --profile names its study
     assert _reproduce(root, cassettes, root / "work") == 0
     out = capsys.readouterr().out
-    assert f"same     {run_dir}" in out
+    assert f"same     {run_dir}" in out and str(study) not in out
+    assert "leaving out 1 run(s) of the study profiles (budget, learning)" in out
     assert ("1 of 1 runs reproduced exactly (train.csv, evals.csv, reward programs, FM "
             "requests)") in out
+
+
+def test_a_task_with_only_study_runs_asks_for_the_profile(stored, capsys):
+    root, run_dir, cassettes = stored
+    _as_study_run(run_dir, root)
+    shutil.rmtree(run_dir)
+    assert _reproduce(root, cassettes, root / "work") == 2
+    err = capsys.readouterr().err
+    assert "no finished runs of task 'reach' under" in err
+    assert "but 1 of the study profiles (budget, learning): --profile names one" in err
 
 
 @pytest.mark.slow
