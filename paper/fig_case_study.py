@@ -6,7 +6,8 @@ left). For each of ``llm_static``, ``eureka`` and ``vgrs``, one panel per reward
 path of the first evaluation episode at the last evaluation while that version was in force
 (the runner records it as an ``eval_path`` event), with that evaluation's success rate. A
 ``llm_static`` run (the first program, never refined) gets one panel, its last evaluation.
-The lowest seed of each method is drawn. Reads stored results only; never trains.
+The lowest seed of each method is drawn, the studies' runs left out. Reads stored results
+only; never trains.
 
 Usage: python paper/fig_case_study.py [--results results/runs] [--out paper/figures]
 """
@@ -29,7 +30,12 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from benchmark.floor.fm.backends import is_standin  # noqa: E402
 from benchmark.floor.runlog import read_events  # noqa: E402
-from benchmark.harness.run_folder import EVALS, find_runs, read_manifest  # noqa: E402
+from benchmark.harness.run_folder import (  # noqa: E402
+    EVALS,
+    STUDY_PROFILES,
+    find_runs,
+    read_manifest,
+)
 from envs._maze_scene import CELL_M, GRID_N, GRID_X_MAX_M, GRID_Y_MAX_M  # noqa: E402
 from envs.maze_wall import LAYOUT, OPENING_CELL  # noqa: E402
 
@@ -38,8 +44,11 @@ METHODS = ("llm_static", "eureka", "vgrs")
 
 
 def _run_dirs(results: Path, method: str) -> list[Path]:
-    """The runs of ``method`` on the case-study task under ``results``, lowest seed first."""
-    runs = find_runs(results, task=TASK, method=method)
+    """The runs of ``method`` on the case-study task under ``results``, lowest seed first,
+    less the studies' (``STUDY_PROFILES``: the budget study ran ``vgrs`` on maze_wall for
+    200,000 steps, and its seed 0 would stand in for the case study's)."""
+    runs = [d for d in find_runs(results, task=TASK, method=method)
+            if read_manifest(d)["profile"] not in STUDY_PROFILES]
     return sorted(runs, key=lambda d: read_manifest(d)["seed"])
 
 

@@ -76,6 +76,19 @@ def test_figures_draw_from_the_committed_runs_and_skip_empty_roots(tmp_path, scr
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_the_case_study_figure_leaves_the_study_profiles_out(monkeypatch):
+    # The budget study ran vgrs on maze_wall too (200,000 steps); its seed 0 was drawn as the
+    # case study's, with a panel at step 200,040 of a 40,000-step profile.
+    from benchmark.harness.run_folder import find_runs, read_manifest
+
+    runs = REPO / "results" / "runs"
+    every = find_runs(runs, task="maze_wall", method="vgrs")
+    assert "budget" in {read_manifest(r)["profile"] for r in every}  # there to be left out
+    fig = _load_script(monkeypatch, "fig_case_study")
+    drawn = fig._run_dirs(runs, "vgrs")
+    assert drawn and {read_manifest(r)["profile"] for r in drawn} == {"case_study"}
+
+
 def _load_script(monkeypatch, name):
     import importlib.util
 
