@@ -47,9 +47,9 @@ def _run_dirs(results: Path, method: str) -> list[Path]:
     """The runs of ``method`` on the case-study task under ``results``, lowest seed first,
     less the studies' (``STUDY_PROFILES``: the budget study ran ``vgrs`` on maze_wall for
     200,000 steps, and its seed 0 would stand in for the case study's)."""
-    runs = [d for d in find_runs(results, task=TASK, method=method)
-            if read_manifest(d)["profile"] not in STUDY_PROFILES]
-    return sorted(runs, key=lambda d: read_manifest(d)["seed"])
+    manifests = {d: read_manifest(d) for d in find_runs(results, task=TASK, method=method)}
+    runs = [d for d, m in manifests.items() if m["profile"] not in STUDY_PROFILES]
+    return sorted(runs, key=lambda d: manifests[d]["seed"])
 
 
 
